@@ -1,0 +1,82 @@
+"""The ``markerfill`` command: argument parsing and printing only.
+
+Each subcommand is one module in this package (discovered automatically) defining::
+
+    HELP = "one line for --help"
+    def add_arguments(parser: argparse.ArgumentParser) -> None
+    def run(args: argparse.Namespace, env: Environment) -> int
+
+Exit codes (see :class:`ExitStatus`): 0 success, 1 some work failed (batch), 2 usage error,
+3 bad input, 130 interrupted.  Known errors become one line on stderr; ``--traceback`` shows
+the Python traceback instead.
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import pkgutil
+import sys
+
+from ._common import Environment, ExitStatus, UsageError, report_error
+
+__all__ = ["main", "program", "build_parser", "Environment", "ExitStatus"]
+
+
+def _commands() -> dict:
+    out = {}
+    for info in sorted(pkgutil.iter_modules(__path__), key=lambda i: i.name):
+        if not info.name.startswith("_"):
+            module = importlib.import_module(f"{__name__}.{info.name}")
+            out[getattr(module, "NAME", info.name)] = module
+    return out
+
+
+class _Parser(argparse.ArgumentParser):
+    def error(self, message):  # usage errors: one line, exit code 2
+        raise UsageError(f"{self.prog}: {message}")
+
+
+def build_parser() -> argparse.ArgumentParser:
+    from .. import __version__
+
+    parser = _Parser(
+        prog="markerfill",
+        description="Recover missing markers in motion-capture trials (C3D, TRC, CSV, NPZ).",
+    )
+    parser.add_argument("--version", action="version", version=f"markerfill {__version__}")
+    parser.add_argument("--traceback", action="store_true", help="show the Python traceback on errors")
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND", parser_class=_Parser)
+    for name, module in _commands().items():
+        p = sub.add_parser(name, help=module.HELP, description=getattr(module, "DESCRIPTION", module.HELP))
+        p.add_argument("--traceback", action="store_true", default=argparse.SUPPRESS, help=argparse.SUPPRESS)
+        module.add_arguments(p)
+        p.set_defaults(_run=module.run)
+    return parser
+
+
+def program(argv: list[str] | None = None, env: Environment | None = None) -> int:
+    """Run the command line in-process and return the exit status (tests call this)."""
+    env = env or Environment()
+    argv = sys.argv[1:] if argv is None else list(argv)
+    traceback_wanted = "--traceback" in argv
+    try:
+        parser = build_parser()
+        args = parser.parse_args(argv)
+        if not getattr(args, "command", None):
+            parser.print_help(env.stdout)
+            return ExitStatus.USAGE
+        return int(args._run(args, env))
+    except SystemExit as exc:  # --help / --version
+        return int(exc.code or 0)
+    except KeyboardInterrupt:
+        env.stderr.write("markerfill: interrupted\n")
+        return ExitStatus.INTERRUPTED
+    except Exception as exc:  # noqa: BLE001 - every error becomes one line (or a traceback)
+        if traceback_wanted:
+            raise
+        return report_error(exc, env)
+
+
+def main() -> None:
+    sys.exit(program())

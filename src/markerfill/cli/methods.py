@@ -1,0 +1,24 @@
+"""``markerfill methods``: the registered fill methods, one line each."""
+
+from __future__ import annotations
+
+HELP = "list the fill methods"
+
+
+def add_arguments(parser) -> None:
+    parser.add_argument("--params", action="store_true", help="also list each method's parameters and defaults")
+
+
+def run(args, env) -> int:
+    from ..methods import available_methods
+
+    methods = available_methods()
+    width = max(len(n) for n in methods)
+    for name, cls in methods.items():
+        env.print(f"{name:<{width}}  {cls.summary}")
+        if args.params:
+            defaults = cls().get_params()
+            for key, value in defaults.items():
+                rule = cls.parameter_constraints.get(key, "")
+                env.print(f"{'':<{width}}    {key}={value!r}  {rule}")
+    return 0

@@ -1,0 +1,110 @@
+"""Gaps: runs of missing samples per marker, whole-frame gaps, markers missing throughout.
+
+Frame positions in a :class:`Gap` are 0-based row indices into ``trial.positions``
+(``first`` and ``last`` inclusive).  Add ``trial.first_frame`` for the file's frame numbers.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from .trial import Trial
+
+__all__ = ["Gap", "GapReport", "find_gaps", "runs"]
+
+
+@dataclass(frozen=True, order=True)
+class Gap:
+    """One run of consecutive missing samples of one marker (rows ``first..last`` inclusive)."""
+
+    marker: int
+    first: int
+    last: int
+    label: str = ""
+
+    @property
+    def length(self) -> int:
+        """Number of missing frames."""
+        return self.last - self.first + 1
+
+    @property
+    def stop(self) -> int:
+        """Row after the gap (``first:stop`` slices it)."""
+        return self.last + 1
+
+    def touches_edge(self, n_frames: int) -> bool:
+        """True if the gap includes the trial's first or last frame."""
+        return self.first == 0 or self.last == n_frames - 1
+
+    def as_dict(self, first_frame: int = 0) -> dict:
+        return {
+            "marker": self.label,
+            "first_frame": self.first + first_frame,
+            "last_frame": self.last + first_frame,
+            "length": self.length,
+        }
+
+
+def runs(flags: np.ndarray) -> np.ndarray:
+    """Runs of True in a boolean array (..., frames) along the last axis.
+
+    Returns an int array of shape (n_runs, ndim + 1): the leading indices, then first and last
+    (inclusive) frame of each run, sorted by leading index then first frame.  Vectorised.
+    """
+    flags = np.asarray(flags, dtype=bool)
+    pad = np.zeros(flags.shape[:-1] + (1,), dtype=bool)
+    edges = np.diff(np.concatenate([pad, flags, pad], axis=-1).astype(np.int8), axis=-1)
+    starts = np.argwhere(edges == 1)
+    ends = np.argwhere(edges == -1)
+    # argwhere sorts lexicographically, so starts[i] and ends[i] belong to the same run
+    return np.concatenate([starts, ends[:, -1:] - 1], axis=1)
+
+
+@dataclass
+class GapReport:
+    """All gaps of a trial."""
+
+    gaps: list[Gap]
+    whole_frames: list[tuple[int, int]]
+    missing_throughout: list[str]
+    n_frames: int
+    n_markers: int
+    mask: np.ndarray  # (frames, markers) bool, True = missing (fillable markers only)
+
+    def __iter__(self):
+        return iter(self.gaps)
+
+    def __len__(self) -> int:
+        return len(self.gaps)
+
+    def by_marker(self) -> dict[int, list[Gap]]:
+        out: dict[int, list[Gap]] = {}
+        for g in self.gaps:
+            out.setdefault(g.marker, []).append(g)
+        return out
+
+    @property
+    def n_missing(self) -> int:
+        return int(self.mask.sum())
+
+
+def find_gaps(trial: Trial) -> GapReport:
+    """Every run of missing samples of every labelled marker of ``trial``.
+
+    Unlabelled points are not reported: they are carried through, never filled.  A marker
+    missing throughout appears both as one gap spanning the trial and in
+    ``missing_throughout``; whole-frame gaps are runs of frames where no labelled marker is seen.
+    """
+    missing = trial.missing & trial.fillable[None, :]
+    found = runs(missing.T)
+    gaps = [Gap(int(m), int(a), int(b), trial.labels[m]) for m, a, b in found]
+    fillable = trial.fillable
+    if fillable.any() and trial.n_frames:
+        whole = missing[:, fillable].all(axis=1)
+        whole_frames = [(int(a), int(b)) for a, b in runs(whole)]
+        throughout = [trial.labels[i] for i in np.flatnonzero(fillable & missing.all(axis=0))]
+    else:
+        whole_frames, throughout = [], []
+    return GapReport(gaps, whole_frames, throughout, trial.n_frames, trial.n_markers, missing)
