@@ -1,0 +1,88 @@
+"""``markerfill inspect IN``: what is missing in a trial, marker by marker."""
+
+from __future__ import annotations
+
+import argparse
+import json
+
+from ._common import Environment, ExitStatus
+
+HELP = "show the gaps of a trial: per marker and in summary"
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("input", metavar="IN", help="trial to inspect (.c3d, .trc, .csv, .npz)")
+    parser.add_argument("--json", action="store_true", help="print the same information as JSON")
+
+
+def describe(trial) -> dict:
+    """Summary and per-marker gap table of ``trial`` as plain data (frames, seconds, %)."""
+    from ..gaps import find_gaps
+    from ..trial import is_unlabelled
+
+    gaps = find_gaps(trial)
+    by_marker = gaps.by_marker()
+    n = trial.n_frames
+    missing = trial.missing
+    markers = []
+    for i, label in enumerate(trial.labels):
+        if is_unlabelled(label):
+            continue
+        mine = by_marker.get(i, [])
+        markers.append({
+            "label": label,
+            "gaps": len(mine),
+            "longest_gap": max((g.length for g in mine), default=0),
+            "missing_pct": round(100.0 * float(missing[:, i].sum()) / n, 2) if n else 0.0,
+        })
+    unlabelled = [x for x in trial.labels if is_unlabelled(x)]
+    fillable = trial.fillable
+    total_pct = 100.0 * float(missing[:, fillable].sum()) / missing[:, fillable].size if fillable.any() and n else 0.0
+    summary = {
+        "file": str(trial.source) if trial.source else None,
+        "frames": n,
+        "markers": int(fillable.sum()),
+        "rate_hz": trial.rate,
+        "unit": trial.unit,
+        "first_frame": trial.first_frame,
+        "duration_s": round(n / trial.rate, 6),
+        "missing_pct": round(total_pct, 2),
+        "gaps": len(gaps),
+        "longest_gap": max((g.length for g in gaps), default=0),
+        "whole_frame_gaps": len(gaps.whole_frames),
+        "whole_frames_missing": int(sum(b - a + 1 for a, b in gaps.whole_frames)),
+        "missing_throughout": list(gaps.missing_throughout),
+        "unlabelled_points": unlabelled,
+    }
+    return {"summary": summary, "markers": markers}
+
+
+def run(args: argparse.Namespace, env: Environment) -> int:
+    from ..io import load
+
+    trial = load(args.input)
+    info = describe(trial)
+    if args.json:
+        env.print(json.dumps(info, indent=2))
+        return ExitStatus.OK
+    s = info["summary"]
+    rows = info["markers"]
+    width = max([6] + [len(r["label"]) for r in rows])
+    env.print(f"  {'marker':<{width}}  {'gaps':>4}  {'longest':>7}  {'missing':>8}")
+    for r in rows:
+        env.print(f"  {r['label']:<{width}}  {r['gaps']:>4}  {r['longest_gap']:>7}  {r['missing_pct']:>7.2f}%")
+    env.print()
+    env.print(f"file:               {args.input}")
+    env.print(f"frames:             {s['frames']} (first frame {s['first_frame']})")
+    env.print(f"markers:            {s['markers']} labelled")
+    env.print(f"rate:               {s['rate_hz']:g} Hz")
+    env.print(f"unit:               {s['unit']}")
+    env.print(f"duration:           {s['duration_s']:.3f} s")
+    env.print(f"missing:            {s['missing_pct']:.2f}% of labelled samples")
+    env.print(f"gaps:               {s['gaps']} (longest {s['longest_gap']} frames)")
+    env.print(f"whole-frame gaps:   {s['whole_frame_gaps']} ({s['whole_frames_missing']} frames)")
+    throughout = s["missing_throughout"]
+    env.print(f"missing throughout: {len(throughout)}" + (f" ({', '.join(throughout)})" if throughout else ""))
+    unl = s["unlabelled_points"]
+    env.print(f"unlabelled points:  {len(unl)}" + (f" ({', '.join(unl)}; carried, never filled)" if unl else ""))
+    return ExitStatus.OK
