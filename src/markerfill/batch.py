@@ -1,0 +1,630 @@
+"""Many trials at once: local processes or a dask.distributed cluster, one code path.
+
+A batch is planned in the calling process (which files, where each output goes, which are
+already done), then one task per trial is submitted to an executor; both executors hand back
+futures and results stream back as tasks finish.  Each task loads its trial (and its training
+partners), fills it, and writes the output itself (atomically, through :func:`markerfill.save`),
+so only a small :class:`TrialResult` travels back.  A task never raises: a bad trial becomes a
+``failed`` result with a one-line reason and the batch goes on.
+
+Resuming follows from the skip rule: a trial whose output exists and is not older than its
+input is ``skipped`` unless ``force`` is set, so re-running an interrupted batch redoes only
+what is missing.
+
+With a Dask cluster the workers read inputs and write outputs by path: every worker must see
+the same file system paths as the submitting process.
+"""
+
+from __future__ import annotations
+
+import csv
+import glob
+import io
+import json
+import os
+import tempfile
+import time
+import traceback
+import warnings
+from collections import OrderedDict
+from concurrent.futures import ProcessPoolExecutor
+from concurrent.futures import as_completed as _cf_as_completed
+from concurrent.futures.process import BrokenProcessPool
+from dataclasses import asdict, dataclass, field, replace
+from pathlib import Path
+from typing import Callable, Iterable, Iterator, Sequence
+
+from .io import FORMATS
+
+__all__ = [
+    "Job",
+    "TrialResult",
+    "BatchPlan",
+    "LocalExecutor",
+    "DaskExecutor",
+    "find_trials",
+    "plan_batch",
+    "assign_session_partners",
+    "run_batch",
+    "fill_one",
+    "write_summary",
+    "SUMMARY_FIELDS",
+]
+
+_GLOB_CHARS = set("*?[")
+
+
+# -- records ----------------------------------------------------------------------------------
+@dataclass(frozen=True)
+class Job:
+    """One trial to fill: paths, method, options; small and picklable (it travels to workers).
+
+    ``max_gap`` is in frames (int), or in seconds as a string ending in "s" (e.g. "0.5s"),
+    converted with each trial's own frame rate.
+    """
+
+    input: Path
+    output: Path
+    method: str = "lwpca"
+    options: dict = field(default_factory=dict)
+    max_gap: int | str | None = None
+    edge: str | None = None
+    train: tuple[Path, ...] = ()
+    markers: tuple[str, ...] | None = None
+
+
+@dataclass
+class TrialResult:
+    """What happened to one trial (one row of the summary).  ``seconds`` is wall time in the
+    worker for load + fill + save; ``fill_seconds`` the method's own time."""
+
+    input: str
+    output: str
+    status: str  # "ok", "skipped", "failed"
+    reason: str = ""
+    gaps: int | None = None
+    filled: int | None = None
+    left: int | None = None
+    frames_filled: int | None = None
+    method: str = ""
+    seconds: float | None = None
+    fill_seconds: float | None = None
+    train: int = 0
+    notes: list[str] = field(default_factory=list)
+
+    def row(self) -> dict:
+        d = asdict(self)
+        d["notes"] = "; ".join(self.notes)
+        return d
+
+
+#: columns of the CSV summary, in order
+SUMMARY_FIELDS = [
+    "input", "output", "status", "reason", "gaps", "filled", "left", "frames_filled",
+    "method", "seconds", "fill_seconds", "train", "notes",
+]
+
+
+@dataclass
+class BatchPlan:
+    """The jobs to run and the trials already done (skipped), in input order."""
+
+    jobs: list[Job]
+    skipped: list[TrialResult]
+    root: Path  # the folder whose layout the outputs mirror
+    order: list[str] = field(default_factory=list)  # every input, in the order found
+
+    @property
+    def total(self) -> int:
+        return len(self.jobs) + len(self.skipped)
+
+
+# -- finding trials and planning ------------------------------------------------------------
+def _has_glob(text: str) -> bool:
+    return any(c in text for c in _GLOB_CHARS)
+
+
+def _glob_base(pattern: str) -> Path:
+    """The folder part of a glob pattern before its first wildcard component."""
+    parts = Path(pattern).parts
+    base: list[str] = []
+    for part in parts[:-1]:
+        if _has_glob(part):
+            break
+        base.append(part)
+    return Path(*base) if base else Path(".")
+
+
+def _is_trial_file(path: Path, extensions: set[str]) -> bool:
+    return path.is_file() and path.suffix.lower() in extensions and not path.name.startswith(".")
+
+
+def _inside(path: Path, folder: Path | None) -> bool:
+    if folder is None:
+        return False
+    try:
+        path.resolve().relative_to(folder.resolve())
+        return True
+    except ValueError:
+        return False
+
+
+def find_trials(
+    inputs: Sequence[str | os.PathLike],
+    *,
+    extensions: Iterable[str] | None = None,
+    exclude: str | os.PathLike | None = None,
+) -> tuple[list[Path], Path]:
+    """Trial files named by ``inputs`` and the folder whose layout outputs mirror.
+
+    Each input is a file, a folder (searched recursively for files with a known extension;
+    hidden files are ignored) or a glob pattern (``**`` recurses).  Files under ``exclude``
+    (the output folder) are ignored.  The mirrored folder is the deepest folder common to the
+    inputs (a folder counts itself, a file its parent, a pattern its literal leading folder).
+    Raises FileNotFoundError for an input that names nothing.
+    """
+    exts = {e.lower() if e.startswith(".") else "." + e.lower() for e in (extensions or FORMATS)}
+    excl = Path(exclude) if exclude is not None else None
+    found: list[Path] = []
+    roots: list[Path] = []
+    for item in inputs:
+        text = os.fspath(item)
+        path = Path(text)
+        if path.is_dir():
+            roots.append(path)
+            hits = sorted(p for p in path.rglob("*") if _is_trial_file(p, exts) and not _hidden_below(p, path))
+        elif path.is_file():
+            roots.append(path.parent)
+            hits = [path]
+        elif _has_glob(text):
+            roots.append(_glob_base(text))
+            hits = sorted(Path(p) for p in glob.glob(text, recursive=True) if _is_trial_file(Path(p), exts))
+        else:
+            raise FileNotFoundError(f"{text}: no such file or folder")
+        if not path.is_file():  # a file named explicitly is taken whatever its folder
+            hits = [p for p in hits if not _inside(p, excl)]
+        found.extend(hits)
+    unique = list(OrderedDict.fromkeys(p.resolve() for p in found))
+    if roots:
+        root = Path(os.path.commonpath([str(r.resolve()) for r in roots]))
+    else:
+        root = Path(".").resolve()
+    return unique, root
+
+
+def _hidden_below(path: Path, folder: Path) -> bool:
+    """True if some folder between ``folder`` and ``path`` is hidden (``.git``, ``.cache``)."""
+    return any(part.startswith(".") for part in path.relative_to(folder).parts[:-1])
+
+
+def _output_path(path: Path, root: Path, outdir: Path, fmt: str | None) -> Path:
+    rel = path.relative_to(root)
+    out = outdir / rel
+    if fmt:
+        out = out.with_suffix(fmt)
+    return out
+
+
+def normalise_format(fmt: str | None) -> str | None:
+    """``"c3d"`` or ``".C3D"`` -> ``".c3d"``; None stays None; unknown formats are a ValueError."""
+    if fmt is None:
+        return None
+    ext = fmt.lower() if fmt.startswith(".") else "." + fmt.lower()
+    if ext not in FORMATS:
+        raise ValueError(f"unknown output format {fmt!r} (known: {', '.join(e[1:] for e in FORMATS)})")
+    return ext
+
+
+def is_up_to_date(input_path: Path, output_path: Path) -> bool:
+    """True if the output exists and is not older than the input (the skip rule)."""
+    try:
+        return output_path.stat().st_mtime_ns >= input_path.stat().st_mtime_ns
+    except FileNotFoundError:
+        return False
+
+
+def plan_batch(
+    inputs: Sequence[str | os.PathLike],
+    outdir: str | os.PathLike,
+    *,
+    method: str = "lwpca",
+    options: dict | None = None,
+    max_gap: int | str | None = None,
+    edge: str | None = None,
+    markers: Sequence[str] | None = None,
+    fmt: str | None = None,
+    force: bool = False,
+    extensions: Iterable[str] | None = None,
+) -> BatchPlan:
+    """Find the trials, map each to its output under ``outdir`` and apply the skip rule.
+
+    Raises FileNotFoundError (an input names nothing, or no trial file found) and ValueError
+    (two inputs would write the same output, or an output would overwrite its input).
+    """
+    outdir = Path(outdir).resolve()
+    fmt = normalise_format(fmt)
+    files, root = find_trials(inputs, extensions=extensions, exclude=outdir)
+    if not files:
+        raise FileNotFoundError(f"no trial files ({', '.join(sorted(extensions or FORMATS))}) found in {', '.join(map(str, inputs))}")
+    jobs: list[Job] = []
+    skipped: list[TrialResult] = []
+    seen: dict[Path, Path] = {}
+    for path in files:
+        out = _output_path(path, root, outdir, fmt)
+        if out in seen:
+            raise ValueError(f"{path} and {seen[out]} would both be written to {out}")
+        if out == path:
+            raise ValueError(f"{path}: the output would overwrite the input (choose another output folder)")
+        seen[out] = path
+        if not force and is_up_to_date(path, out):
+            skipped.append(TrialResult(str(path), str(out), "skipped", "output is up to date (--force to redo)", method=method))
+        else:
+            jobs.append(Job(path, out, method, dict(options or {}), max_gap, edge,
+                            markers=None if markers is None else tuple(markers)))
+    return BatchPlan(jobs, skipped, root, [str(p) for p in files])
+
+
+def session_key(trial) -> frozenset[str]:
+    """The marker set of a trial: its labelled marker names without subject prefix."""
+    return frozenset(n for n, ok in zip(trial.names, trial.fillable) if ok)
+
+
+def read_marker_set(path: Path) -> tuple[str, frozenset[str] | None, str]:
+    """Task: (path, marker set, "") or (path, None, reason) when the file cannot be read."""
+    try:
+        trial = _load_cached(Path(path))
+        return str(path), session_key(trial), ""
+    except Exception as exc:  # noqa: BLE001 - a bad file is reported, never raised
+        return str(path), None, _one_line(exc)
+
+
+def assign_session_partners(jobs: Sequence[Job], marker_sets: dict[Path, frozenset[str]]) -> list[Job]:
+    """Give each job the other trials of its folder with the same marker set as training.
+
+    ``marker_sets`` maps every readable input (skipped ones included) to its marker set;
+    trials missing from it (unreadable) train nobody.
+    """
+    groups: dict[tuple[Path, frozenset[str]], list[Path]] = {}
+    for path, key in marker_sets.items():
+        groups.setdefault((Path(path).parent, key), []).append(Path(path))
+    out = []
+    for job in jobs:
+        key = marker_sets.get(job.input)
+        if key is None:
+            out.append(job)
+            continue
+        partners = sorted(p for p in groups[(job.input.parent, key)] if p != job.input)
+        out.append(replace(job, train=tuple(partners)))
+    return out
+
+
+# -- the task ---------------------------------------------------------------------------------
+_CACHE: "OrderedDict[tuple[str, int], object]" = OrderedDict()
+_CACHE_SIZE = 32  # trials kept per worker process (training partners are read many times)
+
+
+def _load_cached(path: Path):
+    """``markerfill.load`` with a small per-process cache keyed by path and mtime."""
+    from .io import load
+
+    key = (str(path), path.stat().st_mtime_ns)
+    if key in _CACHE:
+        _CACHE.move_to_end(key)
+        return _CACHE[key]
+    trial = load(path)
+    _CACHE[key] = trial
+    while len(_CACHE) > _CACHE_SIZE:
+        _CACHE.popitem(last=False)
+    return trial
+
+
+def _resolve_max_gap(max_gap, rate: float) -> int | None:
+    """Frames from an int (frames) or a string "N" (frames) / "Xs" (seconds at ``rate`` Hz)."""
+    if max_gap is None or isinstance(max_gap, int):
+        return max_gap
+    text = str(max_gap).strip().lower()
+    if text.endswith("s"):
+        seconds = float(text[:-1])
+        return max(1, int(round(seconds * rate)))
+    return int(text)
+
+
+def _one_line(exc: BaseException) -> str:
+    """One line saying why: ValueErrors (FormatError, TrialError, bad parameters) speak for
+    themselves; other exceptions are prefixed with their type."""
+    text = " ".join(str(exc).split())
+    if not text:
+        return type(exc).__name__
+    return text if isinstance(exc, ValueError) else f"{type(exc).__name__}: {text}"
+
+
+def fill_one(job: Job) -> TrialResult:
+    """Task: load, fill and save one trial.  Never raises: failures become a result."""
+    from .filling import fill
+    from .io import save
+
+    t0 = time.perf_counter()
+    result = TrialResult(str(job.input), str(job.output), "failed", method=job.method, train=len(job.train))
+    try:
+        with warnings.catch_warnings(record=True) as caught:
+            warnings.simplefilter("always")
+            trial = _load_cached(Path(job.input))
+            train = [_load_cached(Path(p)) for p in job.train]
+            max_gap = _resolve_max_gap(job.max_gap, trial.rate)
+            filled, report = fill(trial, job.method, train, max_gap=max_gap, edge=job.edge,
+                                  markers=None if job.markers is None else list(job.markers), **job.options)
+            out = Path(job.output)
+            out.parent.mkdir(parents=True, exist_ok=True)
+            save(filled, out)
+        result.status = "ok"
+        result.gaps, result.filled = report.n_gaps, report.n_filled
+        result.left, result.frames_filled = report.n_left, report.frames_filled
+        result.fill_seconds = round(report.seconds, 4)
+        result.notes = list(dict.fromkeys([*report.notes, *(_one_line_text(w.message) for w in caught)]))
+    except Exception as exc:  # noqa: BLE001 - one bad trial never stops the batch
+        reason = _one_line(exc)
+        prefix = f"{job.input}: "
+        result.reason = reason[len(prefix):] if reason.startswith(prefix) else reason  # the row names the file
+        if os.environ.get("MARKERFILL_BATCH_TRACEBACK"):
+            result.notes.append(traceback.format_exc())
+    result.seconds = round(time.perf_counter() - t0, 4)
+    return result
+
+
+def _one_line_text(message) -> str:
+    return " ".join(str(message).split())
+
+
+# -- executors --------------------------------------------------------------------------------
+class LocalExecutor:
+    """Local worker processes (concurrent.futures.ProcessPoolExecutor)."""
+
+    def __init__(self, workers: int | None = None):
+        self.workers = workers or default_workers()
+        self._pool: ProcessPoolExecutor | None = None
+
+    @property
+    def description(self) -> str:
+        return f"{self.workers} local process{'es' if self.workers != 1 else ''}"
+
+    def _get_pool(self) -> ProcessPoolExecutor:
+        if self._pool is None:
+            self._pool = ProcessPoolExecutor(max_workers=self.workers)
+        return self._pool
+
+    def submit(self, fn: Callable, *args):
+        return self._get_pool().submit(fn, *args)
+
+    def as_completed(self, futures) -> Iterator:
+        return _cf_as_completed(futures)
+
+    def restart(self) -> None:
+        """Replace a pool broken by a dying worker process."""
+        if self._pool is not None:
+            self._pool.shutdown(wait=False, cancel_futures=True)
+        self._pool = None
+
+    def cancel(self, futures) -> None:
+        for f in futures:
+            f.cancel()
+
+    def close(self) -> None:
+        if self._pool is not None:
+            self._pool.shutdown(wait=True, cancel_futures=True)
+            self._pool = None
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        self.close()
+
+
+class DaskExecutor:
+    """A dask.distributed cluster: a scheduler address, or a ``Client`` the caller owns."""
+
+    def __init__(self, scheduler, *, timeout: float = 10.0):
+        try:
+            from dask.distributed import Client
+        except ImportError as exc:  # the optional extra
+            raise ImportError(
+                "distributed runs need dask.distributed: pip install 'markerfill[dask]'"
+            ) from exc
+        if isinstance(scheduler, Client):
+            self.client, self._owned = scheduler, False
+        else:
+            try:
+                self.client = Client(scheduler, timeout=timeout, set_as_default=False)
+            except (OSError, TimeoutError) as exc:
+                raise ConnectionError(f"cannot reach the Dask scheduler at {scheduler}: {_one_line(exc)}") from exc
+            self._owned = True
+
+    @property
+    def workers(self) -> int:
+        info = self.client.scheduler_info()
+        return sum(w.get("nthreads", 1) for w in info.get("workers", {}).values()) or 1
+
+    @property
+    def description(self) -> str:
+        return f"Dask scheduler {self.client.scheduler.address} ({self.workers} worker threads)"
+
+    def submit(self, fn: Callable, *args):
+        return self.client.submit(fn, *args, pure=False)
+
+    def as_completed(self, futures) -> Iterator:
+        from dask.distributed import as_completed
+
+        return iter(as_completed(futures))
+
+    def cancel(self, futures) -> None:
+        self.client.cancel(list(futures))
+
+    def close(self) -> None:
+        if self._owned:
+            self.client.close()
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        self.close()
+
+
+def default_workers() -> int:
+    """The number of cores this process may run on."""
+    try:
+        return max(1, len(os.sched_getaffinity(0)))
+    except AttributeError:  # not on Linux
+        return max(1, os.cpu_count() or 1)
+
+
+# -- running ----------------------------------------------------------------------------------
+def _stream(executor, fn: Callable, items: Sequence, on_crash: Callable) -> Iterator[tuple[object, object]]:
+    """Submit one task per item and yield (item, result) as tasks finish.
+
+    Tasks whose worker process died (BrokenProcessPool: a crash in native code, out of
+    memory) are submitted once more to a fresh pool; those broken again run one at a time,
+    so that only the trial that kills its worker is reported, through
+    ``on_crash(item, reason)``, which makes its result.
+    """
+    pending = list(items)
+    for _attempt in range(2):
+        if not pending:
+            return
+        futures = {executor.submit(fn, item): item for item in pending}
+        broken = []
+        try:
+            for fut in executor.as_completed(futures):
+                item = futures[fut]
+                try:
+                    res = fut.result()
+                except BrokenProcessPool:
+                    broken.append(item)
+                    continue
+                except Exception as exc:  # noqa: BLE001 - e.g. a Dask worker killed
+                    res = on_crash(item, _one_line(exc))
+                yield item, res
+        except BaseException:  # interrupted, or the consumer stopped: drop what has not started
+            executor.cancel(futures)
+            raise
+        if broken:
+            executor.restart()
+        pending = broken
+    for item in pending:  # isolate the culprit(s)
+        fut = executor.submit(fn, item)
+        try:
+            res = fut.result()
+        except BrokenProcessPool:
+            executor.restart()
+            res = on_crash(item, "the worker process died while filling this trial")
+        except Exception as exc:  # noqa: BLE001
+            res = on_crash(item, _one_line(exc))
+        yield item, res
+
+
+def run_batch(
+    plan: BatchPlan,
+    executor,
+    *,
+    train_from_session: bool = False,
+    on_result: Callable[[TrialResult], None] | None = None,
+    on_scan: Callable[[int, int], None] | None = None,
+) -> list[TrialResult]:
+    """Run the plan's jobs on ``executor`` and return every trial's result, in input order.
+
+    ``on_result`` is called with each result as it arrives (skipped ones first);
+    ``on_scan(done, total)`` as each file is read when ``train_from_session`` needs the
+    marker sets first (that scan runs on the same executor).  If interrupted, the results so
+    far stay in ``plan``'s order in the exception's ``results`` attribute.
+    """
+    results: dict[str, TrialResult] = {}
+    for r in plan.skipped:
+        results[r.input] = r
+        if on_result:
+            on_result(r)
+
+    def crashed(job: Job, reason: str) -> TrialResult:
+        return TrialResult(str(job.input), str(job.output), "failed", reason, method=job.method, train=len(job.train))
+
+    jobs = list(plan.jobs)
+    try:
+        if train_from_session and jobs:
+            jobs = _scan_partners(plan, jobs, executor, results, on_result, on_scan)
+        for job, res in _stream(executor, fill_one, jobs, crashed):
+            results[str(job.input)] = res
+            if on_result:
+                on_result(res)
+    except BaseException as exc:
+        exc.results = [results[k] for k in plan.order if k in results]
+        raise
+    return [results[k] for k in plan.order if k in results]
+
+
+def _scan_partners(plan, jobs, executor, results, on_result, on_scan) -> list[Job]:
+    """Read the marker set of every trial in the folders of the jobs; unreadable trials fail."""
+    folders = {j.input.parent for j in jobs}
+    to_scan = [j.input for j in jobs] + [Path(r.input) for r in plan.skipped if Path(r.input).parent in folders]
+    if on_scan:
+        on_scan(0, len(to_scan))
+    sets: dict[Path, frozenset[str]] = {}
+    reasons: dict[Path, str] = {}
+
+    def scan_crashed(path, reason):
+        return str(path), None, reason
+
+    for done, (path, (_, key, reason)) in enumerate(_stream(executor, read_marker_set, to_scan, scan_crashed), 1):
+        if on_scan:
+            on_scan(done, len(to_scan))
+        if key is None:
+            reasons[Path(path)] = reason
+        else:
+            sets[Path(path)] = key
+    runnable = []
+    for job in jobs:
+        if job.input in reasons:
+            res = TrialResult(str(job.input), str(job.output), "failed", reasons[job.input], method=job.method)
+            results[str(job.input)] = res
+            if on_result:
+                on_result(res)
+        else:
+            runnable.append(job)
+    return assign_session_partners(runnable, sets)
+
+
+# -- summary ----------------------------------------------------------------------------------
+def counts(results: Iterable[TrialResult]) -> dict[str, int]:
+    out = {"ok": 0, "skipped": 0, "failed": 0}
+    for r in results:
+        out[r.status] = out.get(r.status, 0) + 1
+    return out
+
+
+def write_summary(results: Sequence[TrialResult], path: str | os.PathLike, *, meta: dict | None = None) -> Path:
+    """Write the summary as CSV or JSON (by ``path``'s extension), atomically."""
+    path = Path(path)
+    ext = path.suffix.lower()
+    if ext == ".csv":
+        buf = io.StringIO()
+        writer = csv.DictWriter(buf, fieldnames=SUMMARY_FIELDS, lineterminator="\n")
+        writer.writeheader()
+        for r in results:
+            writer.writerow({k: ("" if v is None else v) for k, v in r.row().items()})
+        text = buf.getvalue()
+    elif ext == ".json":
+        doc = dict(meta or {})
+        doc["counts"] = counts(results)
+        doc["trials"] = [asdict(r) for r in results]
+        text = json.dumps(doc, indent=2) + "\n"
+    else:
+        raise ValueError(f"{path}: a summary is written as .csv or .json")
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.stem}.", suffix=ext, dir=path.parent)
+    try:
+        with os.fdopen(fd, "w", encoding="utf-8", newline="") as fh:
+            fh.write(text)
+        os.replace(tmp, path)
+    except BaseException:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+        raise
+    return path

@@ -1,0 +1,196 @@
+"""``markerfill batch INPUTS... -o OUTDIR``: fill whole sessions on local processes or on Dask.
+
+Parsing and printing only; the work is :mod:`markerfill.batch`.
+"""
+
+from __future__ import annotations
+
+import argparse
+import datetime as _dt
+import time
+from pathlib import Path
+
+from ._common import Environment, ExitStatus, InputError, UsageError, progress
+
+HELP = "fill many trials (files, folders, glob patterns) on local processes or a Dask cluster"
+DESCRIPTION = (
+    "Fill every trial named by INPUTS (files; folders, searched recursively for .c3d/.trc/.csv/"
+    ".npz files; glob patterns, quoted, ** recurses) and write each one under OUTDIR, mirroring "
+    "the input folders below their common folder. One bad trial never stops the batch: it is "
+    "reported and the exit code is 1. A trial whose output is not older than its input is "
+    "skipped (--force redoes it), so re-running an interrupted batch resumes it. A summary "
+    "(CSV and JSON) lists every trial."
+)
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("inputs", metavar="INPUTS", nargs="+", help="trial files, folders or glob patterns")
+    parser.add_argument("-o", "--output", metavar="OUTDIR", required=True, help="folder for the filled trials")
+    parser.add_argument("--method", metavar="NAME", help="fill method (default: lwpca if available, else pchip)")
+    parser.add_argument("--max-gap", metavar="FRAMES", type=int,
+                        help="longest gap to fill, in frames; longer gaps stay missing (default: no limit)")
+    parser.add_argument("--edge", choices=("leave", "hold", "extrapolate"),
+                        help="gaps touching the first or last frame (default: the method's own)")
+    parser.add_argument("--markers", metavar="LABEL,...",
+                        help="fill only these markers (comma-separated labels; default: all labelled markers)")
+    parser.add_argument("--option", metavar="KEY=VALUE", action="append", default=[],
+                        help="a method parameter (repeatable), as for 'markerfill fill'")
+    parser.add_argument("--train-from-session", action="store_true",
+                        help="train each trial on the other trials of its folder with the same marker set")
+    parser.add_argument("--workers", metavar="N", type=int,
+                        help="local worker processes (default: the number of cores)")
+    parser.add_argument("--scheduler", metavar="ADDRESS",
+                        help="run on a dask.distributed cluster (e.g. tcp://host:8786); "
+                             "needs 'markerfill[dask]' and the same paths on every worker")
+    parser.add_argument("--force", action="store_true", help="redo trials whose output is up to date")
+    parser.add_argument("--format", metavar="EXT", help="output format (c3d, trc, csv, npz; default: the input's)")
+    parser.add_argument("--ext", metavar="EXT,...",
+                        help="only inputs with these extensions when searching folders and patterns")
+    parser.add_argument("--summary", metavar="PATH", action="append", default=[],
+                        help="summary file, .csv or .json (repeatable; default: OUTDIR/batch-summary.csv and .json)")
+    parser.add_argument("-q", "--quiet", action="store_true", help="print nothing but failures and errors")
+
+
+def _executor(args):
+    from ..batch import DaskExecutor, LocalExecutor
+
+    if args.scheduler:
+        if args.workers is not None:
+            raise UsageError("--workers is for local processes: the Dask cluster decides its workers")
+        try:
+            return DaskExecutor(args.scheduler)
+        except ImportError as exc:
+            raise UsageError(f"--scheduler: {exc}") from None
+        except ConnectionError as exc:
+            raise InputError(str(exc)) from None
+    if args.workers is not None and args.workers < 1:
+        raise UsageError(f"--workers must be >= 1, got {args.workers}")
+    return LocalExecutor(args.workers)
+
+
+def _summary_paths(args, outdir: Path) -> list[Path]:
+    paths = [Path(p) for p in args.summary] or [outdir / "batch-summary.csv", outdir / "batch-summary.json"]
+    for p in paths:
+        if p.suffix.lower() not in (".csv", ".json"):
+            raise UsageError(f"--summary {p}: a summary is written as .csv or .json")
+    return paths
+
+
+def run(args: argparse.Namespace, env: Environment) -> int:
+    from .. import __version__
+    from ..batch import TrialResult, counts, normalise_format, plan_batch, run_batch, write_summary
+    from .fill import default_method, make_method, parse_options
+
+    method = make_method(args.method or default_method(), parse_options(args.option))
+    if args.max_gap is not None and args.max_gap < 1:
+        raise UsageError(f"--max-gap must be a whole number of frames >= 1, got {args.max_gap}")
+    markers = None
+    if args.markers is not None:
+        markers = [m.strip() for m in args.markers.split(",") if m.strip()]
+        if not markers:
+            raise UsageError("--markers needs at least one label")
+    try:
+        fmt = normalise_format(args.format)
+    except ValueError as exc:
+        raise UsageError(f"--format: {exc}") from None
+    extensions = None
+    if args.ext:
+        try:
+            extensions = [normalise_format(e.strip()) for e in args.ext.split(",") if e.strip()]
+        except ValueError as exc:
+            raise UsageError(f"--ext: {exc}") from None
+    outdir = Path(args.output)
+    if outdir.exists() and not outdir.is_dir():
+        raise InputError(f"-o {outdir}: exists and is not a folder")
+    summaries = _summary_paths(args, outdir)
+    try:
+        plan = plan_batch(args.inputs, outdir, method=method.name, options=method.get_params(),
+                          max_gap=args.max_gap, edge=args.edge, markers=markers, fmt=fmt,
+                          force=args.force, extensions=extensions)
+    except FileNotFoundError as exc:
+        raise UsageError(str(exc)) from None
+    except ValueError as exc:
+        raise InputError(str(exc)) from None
+    train = args.train_from_session
+    if train and not method.uses_training:
+        env.stderr.write(f"markerfill: note: method {method.name!r} does not use training data: "
+                         "--train-from-session has no effect\n")
+        train = False
+    outdir.mkdir(parents=True, exist_ok=True)
+
+    started = _dt.datetime.now(_dt.timezone.utc)
+    t0 = time.perf_counter()
+    executor = _executor(args)
+    meta = {
+        "markerfill": __version__,
+        "started": started.isoformat(timespec="seconds"),
+        "inputs": list(args.inputs),
+        "output": str(outdir),
+        "root": str(plan.root),
+        "method": method.name,
+        "params": {k: v for k, v in method.get_params().items() if isinstance(v, (bool, int, float, str, type(None)))},
+        "max_gap": args.max_gap,
+        "edge": args.edge or method.default_edge,
+        "train_from_session": train,
+        "executor": executor.description,
+    }
+    tally = {"ok": 0, "skipped": 0, "failed": 0}
+    bar = progress(env=env, total=plan.total, desc="batch", unit="trial")
+    scan_bar = None
+
+    def on_scan(done: int, total: int) -> None:
+        nonlocal scan_bar
+        if scan_bar is None:
+            scan_bar = progress(env=env, total=total, desc="reading marker sets", unit="trial")
+        scan_bar.update(done - scan_bar.n)
+
+    def on_result(res: TrialResult) -> None:
+        tally[res.status] += 1
+        if res.status == "failed":
+            bar.write(f"failed: {res.input}: {res.reason}", file=env.stderr)
+        bar.update(1)
+        bar.set_postfix(ok=tally["ok"], failed=tally["failed"], skipped=tally["skipped"], refresh=False)
+
+    interrupted = False
+    try:
+        with executor:
+            results = run_batch(plan, executor, train_from_session=train, on_result=on_result, on_scan=on_scan)
+    except KeyboardInterrupt as exc:
+        interrupted = True
+        results = _with_unfinished(plan, getattr(exc, "results", []))
+    finally:
+        bar.close()
+        if scan_bar is not None:
+            scan_bar.close()
+    elapsed = time.perf_counter() - t0
+    meta["finished"] = _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds")
+    meta["seconds"] = round(elapsed, 3)
+    meta["interrupted"] = interrupted
+    for path in summaries:
+        write_summary(results, path, meta=meta)
+    if interrupted:
+        raise KeyboardInterrupt
+    c = counts(results)
+    if not args.quiet:
+        done = c["ok"] + c["failed"]
+        rate = f" ({60.0 * done / elapsed:.1f} trials/min)" if done and elapsed > 0 else ""
+        env.print(f"{plan.total} trials: {c['ok']} ok, {c['skipped']} skipped, {c['failed']} failed "
+                  f"in {elapsed:.1f} s on {executor.description}{rate}")
+        env.print("summary: " + ", ".join(map(str, summaries)))
+    return ExitStatus.FAILED if c["failed"] else ExitStatus.OK
+
+
+def _with_unfinished(plan, finished):
+    """Every trial of the plan: the finished results, then 'failed: interrupted' rows."""
+    from ..batch import TrialResult
+
+    have = {r.input: r for r in finished}
+    out = []
+    jobs = {str(j.input): j for j in plan.jobs}
+    for key in plan.order:
+        if key in have:
+            out.append(have[key])
+        elif key in jobs:
+            j = jobs[key]
+            out.append(TrialResult(key, str(j.output), "failed", "interrupted before it finished", method=j.method))
+    return out
