@@ -174,10 +174,10 @@ def fill(
     for g in gaps:
         if not chosen[g.marker]:
             reasons[g] = "left: marker not selected"
-        elif g.length == n:
-            to_method.append(g)  # missing throughout: only training data can fill it
         elif max_gap is not None and g.length > max_gap:
             reasons[g] = f"left: longer than max_gap ({max_gap} frames)"
+        elif g.length == n:
+            to_method.append(g)  # missing throughout: only training data can fill it
         elif g.touches_edge(n) and edge == "leave":
             reasons[g] = "left: touches the trial's start or end (edge='leave')"
         elif g.touches_edge(n) and edge == "hold":
