@@ -1,0 +1,21 @@
+"""``markerfill bench``: the benchmark protocol (../shared/PROTOCOL.md), reproducible from seeds.
+
+Python API::
+
+    from markerfill import bench
+    rows = bench.run(["cmu/135_02.c3d"], scenarios="M3,M9", settings="within",
+                     methods=["lwpca", "pca-r2"], trials=10, seed=1)
+    result = bench.run_benchmark(...)      # rows + skipped cells + settings
+    table = bench.summarise(result.rows)   # one row per (file, scenario, setting, method)
+
+See :mod:`markerfill.bench.protocol` for how windows, gaps and seeds are drawn.
+"""
+
+from .metrics import METRICS, errors
+from .protocol import SCENARIOS, SETTINGS, make_case, seed_rule, trial_seed
+from .run import COLUMNS, QUICK, BenchResult, default_data_dir, discover, load_truth, run, run_benchmark
+
+__all__ = [
+    "METRICS", "errors", "SCENARIOS", "SETTINGS", "make_case", "seed_rule", "trial_seed",
+    "COLUMNS", "QUICK", "BenchResult", "default_data_dir", "discover", "load_truth", "run", "run_benchmark",
+]
