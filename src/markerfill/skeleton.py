@@ -1,0 +1,451 @@
+"""Marker graphs: presets matched by label, graphs inferred from the data, shortest paths.
+
+LWPCA (Kieu et al. 2022, Eq. 7) measures the spatial distance between two markers as the
+shortest path between them on a human skeleton graph, not as a straight line: the left toe is
+far from the left hand along the body even when the subject touches it.  A :class:`Skeleton`
+is that graph for one trial: nodes are the trial's marker columns, edges join markers on one
+body segment or across a joint, and each edge weighs the mean observed distance (mm) between
+its two markers in that trial.
+
+Two ways to get one, both through :func:`skeleton_for`:
+
+* **Presets** for the CMU / HDM05 41-marker set (``"cmu41"``) and a Plug-in-Gait-style set
+  (``"plugin-gait"``), matched by label ignoring the subject prefix (``meinard:LFHD``).  Preset
+  markers absent from the trial are simply left out; extra markers are attached by inference.
+* **Inference** (``"inferred"``) for any other marker set: markers on one rigid segment keep a
+  near-constant distance, so a minimum spanning tree on the standard deviation (over frames,
+  observed samples only) of every inter-marker distance, plus each marker's two most rigid
+  neighbours, recovers the segments and their joints.
+
+Unlabelled points (``*0``) and markers observed in fewer than 3 frames are never connected.
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass, field
+
+import numpy as np
+from scipy.sparse import csr_matrix
+from scipy.sparse.csgraph import connected_components, minimum_spanning_tree, shortest_path
+
+from .trial import Trial, is_unlabelled, strip_prefix
+
+__all__ = [
+    "Skeleton",
+    "skeleton_for",
+    "infer_skeleton",
+    "preset_skeleton",
+    "match_preset",
+    "distance_stats",
+    "PRESETS",
+    "TRUNK",
+    "DISCONNECTED_MM",
+]
+
+#: Path length (mm) given to pairs of markers with no path between them in :meth:`Skeleton.distances`.
+#: Far beyond any body (1 km), so a Gaussian of it is exactly 0; raised to 10x the longest real path
+#: if a graph were ever larger, so the triangle inequality still holds.
+DISCONNECTED_MM = 1.0e6
+
+#: Fewest frames in which two markers must both be observed for their distance statistics to count.
+MIN_COMMON_FRAMES = 3
+
+# -- presets ----------------------------------------------------------------------------------
+# Each preset is a list of marker groups; every pair inside a group becomes an edge.  Groups of
+# 3+ are body segments (markers on one bone), groups of 2 are links across a joint.
+
+
+def _sides(groups):
+    """Left groups as written plus their right-side mirror (L -> R on the first letter)."""
+    out = []
+    for group in groups:
+        out.append(tuple(group))
+        out.append(tuple("R" + m[1:] if m.startswith("L") else m for m in group))
+    return out
+
+
+_CMU41 = [
+    ("LFHD", "RFHD", "LBHD", "RBHD"),  # head
+    ("C7", "T10", "CLAV", "STRN", "RBAC"),  # thorax
+    ("LFWT", "RFWT", "LBWT", "RBWT"),  # pelvis
+    ("C7", "LBHD"), ("C7", "RBHD"), ("CLAV", "LFHD"), ("CLAV", "RFHD"),  # neck
+    ("T10", "LBWT"), ("T10", "RBWT"), ("STRN", "LFWT"), ("STRN", "RFWT"),  # spine
+    ("RBAC", "RSHO"),  # right scapula
+    *_sides([
+        ("LSHO", "C7", "CLAV"),  # shoulder girdle
+        ("LSHO", "LUPA", "LELB"),  # upper arm
+        ("LELB", "LFRM", "LWRA", "LWRB"),  # forearm
+        ("LWRA", "LWRB", "LFIN"),  # hand
+        ("LFWT", "LBWT", "LTHI", "LKNE"),  # hip + thigh
+        ("LKNE", "LSHN", "LANK"),  # shank
+        ("LANK", "LHEE", "LTOE", "LMT5"),  # foot
+    ]),
+]
+
+_PLUGIN_GAIT = [
+    ("LFHD", "RFHD", "LBHD", "RBHD"),  # head
+    ("C7", "T10", "CLAV", "STRN", "RBAK"),  # thorax
+    ("LASI", "RASI", "LPSI", "RPSI"),  # pelvis
+    ("C7", "LBHD"), ("C7", "RBHD"), ("CLAV", "LFHD"), ("CLAV", "RFHD"),  # neck
+    ("T10", "LPSI"), ("T10", "RPSI"), ("STRN", "LASI"), ("STRN", "RASI"),  # spine
+    ("RBAK", "RSHO"),  # right scapula
+    *_sides([
+        ("LSHO", "C7", "CLAV"),
+        ("LSHO", "LUPA", "LELB"),
+        ("LELB", "LFRM", "LWRA", "LWRB"),
+        ("LWRA", "LWRB", "LFIN"),
+        ("LASI", "LPSI", "LTHI", "LKNE"),
+        ("LKNE", "LTIB", "LANK"),
+        ("LANK", "LHEE", "LTOE"),
+    ]),
+]
+
+#: Preset name -> marker groups (each pair inside a group is an edge).
+PRESETS: dict[str, list[tuple[str, ...]]] = {"cmu41": _CMU41, "plugin-gait": _PLUGIN_GAIT}
+
+#: Preset name -> thorax and pelvis markers (what a body-fixed frame is fitted to).
+TRUNK: dict[str, tuple[str, ...]] = {
+    "cmu41": ("C7", "T10", "CLAV", "STRN", "RBAC", "LFWT", "RFWT", "LBWT", "RBWT"),
+    "plugin-gait": ("C7", "T10", "CLAV", "STRN", "RBAK", "LASI", "RASI", "LPSI", "RPSI"),
+}
+
+_ALIASES = {
+    "cmu": "cmu41", "cmu41": "cmu41", "hdm05": "cmu41",
+    "pig": "plugin-gait", "plugin-gait": "plugin-gait", "plugingait": "plugin-gait",
+    "inferred": "inferred", "infer": "inferred", "auto": None, "none": None,
+}
+
+#: A preset applies when at least this fraction of its markers is in the trial.
+PRESET_MIN_COVERAGE = 0.75
+
+
+def _preset_labels(name: str) -> list[str]:
+    seen: dict[str, None] = {}
+    for group in PRESETS[name]:
+        for m in group:
+            seen.setdefault(m, None)
+    return list(seen)
+
+
+def _key(label: str) -> str:
+    return strip_prefix(label).upper()
+
+
+def _label_keys(labels) -> list[str | None]:
+    """Upper-case label without prefix per column; None for unlabelled points."""
+    return [None if is_unlabelled(x) else _key(x) for x in labels]
+
+
+def match_preset(labels) -> str | None:
+    """Name of the preset that fits these labels best, or None.
+
+    A preset is a candidate when at least :data:`PRESET_MIN_COVERAGE` of its markers are present
+    (prefix and case ignored); among candidates the one with the highest overlap
+    ``|common| / |preset ∪ trial|`` wins, so the CMU and Plug-in-Gait sets (which share 32
+    labels) are told apart.
+    """
+    keys = {k for k in _label_keys(labels) if k is not None}
+    best, best_score = None, -1.0
+    for name in PRESETS:
+        wanted = set(_preset_labels(name))
+        common = len(wanted & keys)
+        if common < PRESET_MIN_COVERAGE * len(wanted):
+            continue
+        score = common / len(wanted | keys)
+        if score > best_score:
+            best, best_score = name, score
+    return best
+
+
+# -- statistics of inter-marker distances ----------------------------------------------------
+
+
+def distance_stats(positions: np.ndarray, *, chunk: int | None = None):
+    """Mean, standard deviation and count of every inter-marker distance over frames.
+
+    Parameters
+    ----------
+    positions : ndarray, shape (frames, markers, 3)
+        Positions in mm, NaN = missing.
+    chunk : int, optional
+        Frames per block (memory bound); chosen automatically.
+
+    Returns
+    -------
+    mean, std : ndarray, shape (markers, markers)
+        Over the frames where both markers are observed (mm); NaN where fewer than
+        :data:`MIN_COMMON_FRAMES` such frames exist (the diagonal is 0).
+    count : ndarray of int, shape (markers, markers)
+        Frames where both markers are observed.
+    """
+    pos = np.asarray(positions, dtype=np.float64)
+    n_frames, n_markers = pos.shape[:2]
+    observed = ~np.isnan(pos).any(axis=2)
+    filled = np.where(observed[..., None], pos, 0.0)
+    if chunk is None:  # blocks of ~1 MB per (frames, markers, markers) slab: cache friendly
+        chunk = max(1, 2**17 // max(1, n_markers * n_markers))
+    weight = observed.astype(np.float64)
+    count = np.rint(weight.T @ weight).astype(np.int64)
+    total = np.zeros((n_markers, n_markers))
+    total_sq = np.zeros((n_markers, n_markers))
+    # Blocks of frames, each vectorised over (frames, markers, markers); sums of d and d^2 are
+    # exact enough in float64 for mm-scale distances (d ~ 1e3, spread ~ 1: 1e-10 relative).
+    for start in range(0, n_frames, chunk):
+        p = filled[start:start + chunk]
+        o = weight[start:start + chunk]
+        d2 = np.zeros((p.shape[0], n_markers, n_markers))
+        for k in range(3):
+            diff = p[:, :, None, k] - p[:, None, :, k]
+            d2 += diff * diff
+        d2 *= o[:, :, None] * o[:, None, :]  # zero unless both markers are observed
+        total_sq += d2.sum(axis=0)
+        np.sqrt(d2, out=d2)
+        total += d2.sum(axis=0)
+    enough = count >= MIN_COMMON_FRAMES
+    n = np.where(enough, count, 1)
+    mean0 = total / n
+    var = np.maximum(total_sq / n - np.square(mean0), 0.0)
+    mean = np.where(enough, mean0, np.nan)
+    std = np.where(enough, np.sqrt(var), np.nan)
+    np.fill_diagonal(mean, 0.0)
+    np.fill_diagonal(std, 0.0)
+    return mean, std, count
+
+
+# -- the graph -------------------------------------------------------------------------------
+
+
+@dataclass
+class Skeleton:
+    """A marker graph for one trial.
+
+    Attributes
+    ----------
+    labels : list of str
+        The trial's labels, in its column order (node ``i`` is column ``i``).
+    edges : list of (int, int, float)
+        ``(i, j, length)`` with ``i < j``, marker column indices and the mean observed distance
+        between the two markers in mm.
+    name : str
+        ``"cmu41"``, ``"plugin-gait"`` or ``"inferred"``.
+    spread : list of float
+        Per edge, the standard deviation of its length over frames (mm): low = rigid.
+    inferred : list of bool
+        Per edge, True where the edge was inferred from the data rather than taken from a preset.
+    """
+
+    labels: list[str]
+    edges: list[tuple[int, int, float]]
+    name: str
+    spread: list[float] = field(default_factory=list)
+    inferred: list[bool] = field(default_factory=list)
+
+    @property
+    def n_markers(self) -> int:
+        return len(self.labels)
+
+    @property
+    def connected(self) -> np.ndarray:
+        """Boolean (markers,): markers with at least one edge."""
+        out = np.zeros(self.n_markers, dtype=bool)
+        for i, j, _ in self.edges:
+            out[i] = out[j] = True
+        return out
+
+    @property
+    def unconnected(self) -> list[str]:
+        """Labels of markers with no edge (unlabelled points, markers never observed)."""
+        return [self.labels[i] for i in np.flatnonzero(~self.connected)]
+
+    def adjacency(self):
+        """Sparse symmetric (markers, markers) matrix of edge lengths in mm."""
+        n = self.n_markers
+        if not self.edges:
+            return csr_matrix((n, n))
+        i, j, w = (np.array(x) for x in zip(*self.edges))
+        # lengths are > 0 for distinct markers; clip so that csgraph never reads an edge as absent
+        w = np.maximum(w.astype(np.float64), 1e-9)
+        return csr_matrix((np.concatenate([w, w]), (np.concatenate([i, j]), np.concatenate([j, i]))),
+                          shape=(n, n))
+
+    def distances(self) -> np.ndarray:
+        """Shortest-path distance (mm) between every pair of markers, shape (markers, markers).
+
+        Symmetric, 0 on the diagonal.  Pairs with no path between them (a marker never observed,
+        an unlabelled point, separate components) get :data:`DISCONNECTED_MM` (1e6 mm), or 10x
+        the longest real path if that were larger: large and finite, so ``exp(-d²/σ²)`` is 0.
+        """
+        d = shortest_path(self.adjacency(), method="D", directed=False)
+        d = np.minimum(d, d.T)  # exactly symmetric (Dijkstra sums the two ways in another order)
+        finite = np.isfinite(d)
+        big = max(DISCONNECTED_MM, 10.0 * float(d[finite].max(initial=0.0)))
+        d[~finite] = big
+        return d
+
+    def components(self) -> np.ndarray:
+        """Component number per marker (isolated markers are components of their own)."""
+        return connected_components(self.adjacency(), directed=False)[1]
+
+    def neighbours(self, marker: int) -> list[int]:
+        """Markers joined to ``marker`` by an edge, shortest edge first."""
+        out = [(w, j if i == marker else i) for i, j, w in self.edges if marker in (i, j)]
+        return [m for _, m in sorted(out)]
+
+    def as_dict(self) -> dict:
+        """Plain-data form (what ``markerfill skeleton --json`` prints)."""
+        spread = self.spread or [float("nan")] * len(self.edges)
+        inferred = self.inferred or [False] * len(self.edges)
+        return {
+            "name": self.name,
+            "markers": list(self.labels),
+            "edges": [
+                {"a": self.labels[i], "b": self.labels[j], "length_mm": round(float(w), 3),
+                 "spread_mm": None if not np.isfinite(s) else round(float(s), 3),
+                 "inferred": bool(k)}
+                for (i, j, w), s, k in zip(self.edges, spread, inferred)
+            ],
+            "unconnected": self.unconnected,
+            "components": int(len(set(self.components()[self.connected]))),
+        }
+
+    def to_json(self) -> str:
+        return json.dumps(self.as_dict(), indent=2)
+
+    def describe(self) -> str:
+        """Readable listing: one edge per line with its length (and spread) in mm."""
+        info = self.as_dict()
+        lines = [f"skeleton {self.name}: {self.n_markers} markers, {len(self.edges)} edges, "
+                 f"{info['components']} connected component(s)"]
+        width = max((len(strip_prefix(x)) for x in self.labels), default=4)
+        for e in info["edges"]:
+            a, b = strip_prefix(e["a"]), strip_prefix(e["b"])
+            spread = "" if e["spread_mm"] is None else f"  (sd {e['spread_mm']:.1f})"
+            tag = "  inferred" if e["inferred"] and self.name != "inferred" else ""
+            lines.append(f"  {a:<{width}} - {b:<{width}} {e['length_mm']:8.1f} mm{spread}{tag}")
+        if info["unconnected"]:
+            lines.append("not connected: " + " ".join(info["unconnected"]))
+        return "\n".join(lines)
+
+
+def _eligible(labels, count: np.ndarray) -> np.ndarray:
+    """Markers that may get edges: labelled and observed in at least MIN_COMMON_FRAMES frames."""
+    labelled = np.array([not is_unlabelled(x) for x in labels], dtype=bool)
+    return labelled & (np.diag(count) >= MIN_COMMON_FRAMES)
+
+
+def _rigidity(mean: np.ndarray, std: np.ndarray, ok: np.ndarray) -> np.ndarray:
+    """Edge cost for inference: std of distance (mm), ties to the nearer marker; inf = unusable."""
+    pair = ok[:, None] & ok[None, :] & np.isfinite(std)
+    np.fill_diagonal(pair, False)
+    # + 1e-6 * mean breaks ties between equally rigid pairs in favour of close ones, and keeps
+    # every usable cost > 0 (csgraph reads 0 as "no edge")
+    return np.where(pair, np.nan_to_num(std) + 1e-6 * np.nan_to_num(mean) + 1e-12, np.inf)
+
+
+def _build(labels, name, mean, std, fixed: np.ndarray, cost: np.ndarray, attach: np.ndarray,
+           n_extra: int) -> Skeleton:
+    """Edges = fixed (preset) pairs + a minimum spanning forest over ``cost`` joining them
+    + each ``attach`` marker's ``n_extra`` most rigid neighbours."""
+    n = len(labels)
+    usable = np.isfinite(cost)
+    fixed = fixed & np.isfinite(mean)  # a preset edge needs observed distances
+    # Fixed edges cost ~0 so the spanning forest keeps every preset component whole and adds
+    # only the cheapest links between components (and to extra markers).
+    tree_cost = np.where(fixed, 1e-300, np.where(usable, cost, 0.0))
+    tree = minimum_spanning_tree(csr_matrix(np.triu(tree_cost))).toarray() > 0
+    chosen = fixed | tree | tree.T
+    if n_extra > 0 and attach.any():
+        rank = np.argsort(np.where(usable, cost, np.inf), axis=1)[:, :n_extra]
+        rows = np.repeat(np.arange(n), n_extra)
+        cols = rank.ravel()
+        keep = attach[rows] & usable[rows, cols]
+        extra = np.zeros((n, n), dtype=bool)
+        extra[rows[keep], cols[keep]] = True
+        chosen |= extra | extra.T
+    chosen = np.triu(chosen, 1)
+    i, j = np.nonzero(chosen)
+    return Skeleton(
+        labels=list(labels),
+        edges=[(int(a), int(b), float(mean[a, b])) for a, b in zip(i, j)],
+        name=name,
+        spread=[float(std[a, b]) for a, b in zip(i, j)],
+        inferred=[not bool(fixed[a, b]) for a, b in zip(i, j)],
+    )
+
+
+def _positions_mm(trial) -> tuple[list[str], np.ndarray]:
+    if isinstance(trial, Trial):
+        return list(trial.labels), trial.in_mm().positions
+    raise TypeError(f"expected a Trial, got {type(trial).__name__}")
+
+
+def infer_skeleton(trial: Trial, *, n_extra: int = 2) -> Skeleton:
+    """A graph inferred from the data alone (any marker set).
+
+    Minimum spanning tree on the standard deviation over frames of each inter-marker distance
+    (observed samples only; markers on one rigid segment have a small one), plus, per marker, its
+    ``n_extra`` most rigid neighbours.  Edge lengths are mean observed distances (mm).  Markers
+    that are unlabelled or observed in fewer than 3 frames get no edge.
+    """
+    labels, pos = _positions_mm(trial)
+    mean, std, count = distance_stats(pos)
+    ok = _eligible(labels, count)
+    cost = _rigidity(mean, std, ok)
+    n = len(labels)
+    return _build(labels, "inferred", mean, std, np.zeros((n, n), dtype=bool), cost, ok, n_extra)
+
+
+def preset_skeleton(trial: Trial, preset: str, *, n_extra: int = 2) -> Skeleton:
+    """The graph of a named preset on this trial's markers.
+
+    Preset edges between markers present (and observed) in the trial, weighted by their mean
+    observed distance (mm).  Markers outside the preset get their ``n_extra`` most rigid
+    neighbours, and the cheapest inferred links join whatever the preset leaves apart (a
+    segment whose joint marker is absent), so the graph is connected where the data allow.
+    """
+    name = _ALIASES.get(preset.lower(), preset.lower())
+    if name not in PRESETS:
+        raise ValueError(f"unknown skeleton preset {preset!r} (known: {', '.join(PRESETS)}, inferred)")
+    labels, pos = _positions_mm(trial)
+    mean, std, count = distance_stats(pos)
+    ok = _eligible(labels, count)
+    keys = _label_keys(labels)
+    column = {k: i for i, k in enumerate(keys) if k is not None}
+    n = len(labels)
+    fixed = np.zeros((n, n), dtype=bool)
+    for group in PRESETS[name]:
+        idx = [column[m] for m in group if m in column]
+        for a in idx:
+            for b in idx:
+                fixed[a, b] = a != b
+    fixed &= ok[:, None] & ok[None, :]
+    in_preset = np.array([k in set(_preset_labels(name)) for k in keys], dtype=bool)
+    cost = _rigidity(mean, std, ok)
+    return _build(labels, name, mean, std, fixed, cost, ok & ~in_preset, n_extra)
+
+
+def skeleton_for(trial: Trial, preset: str | None = None) -> Skeleton:
+    """The marker graph LWPCA uses for a trial.
+
+    Parameters
+    ----------
+    trial : Trial
+        Any unit (converted to mm); gaps and markers missing throughout are fine.
+    preset : str, optional
+        ``"cmu41"`` (alias ``"cmu"``, ``"hdm05"``), ``"plugin-gait"`` (``"pig"``), or
+        ``"inferred"`` to force inference.  None (default): the preset matched by labels
+        (:func:`match_preset`), else inference.
+    """
+    if preset is not None:
+        key = preset.lower()
+        if key not in _ALIASES and key not in PRESETS:
+            raise ValueError(f"unknown skeleton preset {preset!r} (known: {', '.join(PRESETS)}, inferred)")
+        name = _ALIASES.get(key, key)
+    else:
+        name = None
+    if name is None:
+        name = match_preset(trial.labels) or "inferred"
+    if name == "inferred":
+        return infer_skeleton(trial)
+    return preset_skeleton(trial, name)
