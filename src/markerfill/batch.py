@@ -454,7 +454,7 @@ class DaskExecutor:
     def as_completed(self, futures) -> Iterator:
         from dask.distributed import as_completed
 
-        return iter(as_completed(futures))
+        return iter(as_completed(list(futures), loop=self.client.loop))  # our client, not a default one
 
     def cancel(self, futures) -> None:
         self.client.cancel(list(futures))

@@ -116,11 +116,11 @@ def run(args: argparse.Namespace, env: Environment) -> int:
         env.stderr.write(f"markerfill: note: method {method.name!r} does not use training data: "
                          "--train-from-session has no effect\n")
         train = False
+    executor = _executor(args)  # before anything is written: a bad --scheduler is a usage error
     outdir.mkdir(parents=True, exist_ok=True)
 
     started = _dt.datetime.now(_dt.timezone.utc)
     t0 = time.perf_counter()
-    executor = _executor(args)
     meta = {
         "markerfill": __version__,
         "started": started.isoformat(timespec="seconds"),
@@ -175,7 +175,7 @@ def run(args: argparse.Namespace, env: Environment) -> int:
         done = c["ok"] + c["failed"]
         rate = f" ({60.0 * done / elapsed:.1f} trials/min)" if done and elapsed > 0 else ""
         env.print(f"{plan.total} trials: {c['ok']} ok, {c['skipped']} skipped, {c['failed']} failed "
-                  f"in {elapsed:.1f} s on {executor.description}{rate}")
+                  f"in {elapsed:.1f} s on {meta['executor']}{rate}")
         env.print("summary: " + ", ".join(map(str, summaries)))
     return ExitStatus.FAILED if c["failed"] else ExitStatus.OK
 

@@ -1,0 +1,296 @@
+"""``markerfill batch``: local processes and Dask through one code path, robust runs, resume."""
+
+from __future__ import annotations
+
+import csv
+import io
+import json
+import os
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+import markerfill
+from markerfill import batch
+from markerfill.cli import Environment, program
+from markerfill.methods.base import FillMethod, Filled, _REGISTRY, register
+from markerfill.trial import Trial
+
+LABELS = [f"M{i}" for i in range(6)]
+N_FRAMES = 240
+
+
+def _trial(seed: int, labels=LABELS, prefix: str = "") -> Trial:
+    """A smooth seeded trial (mm, 100 Hz) with two interior gaps, on markers chosen by seed."""
+    rng = np.random.default_rng(seed)
+    t = np.arange(N_FRAMES)[:, None] / 100.0
+    freq = rng.uniform(0.3, 1.5, size=(1, len(labels) * 3))
+    phase = rng.uniform(0, 2 * np.pi, size=(1, len(labels) * 3))
+    pos = (200.0 * np.sin(2 * np.pi * freq * t + phase)).reshape(N_FRAMES, len(labels), 3)
+    pos[40:70, seed % len(labels)] = np.nan
+    pos[120:131, (seed + 2) % len(labels)] = np.nan
+    return Trial(pos, [prefix + x for x in labels], 100.0, "mm")
+
+
+def _env() -> Environment:
+    return Environment(stdout=io.StringIO(), stderr=io.StringIO())
+
+
+def _batch(*argv) -> tuple[int, Environment]:
+    env = _env()
+    rc = program(["batch", *map(str, argv)], env)
+    return rc, env
+
+
+def _rows(path: Path) -> dict[str, dict]:
+    with open(path, newline="") as fh:
+        return {Path(r["input"]).name: r for r in csv.DictReader(fh)}
+
+
+def _no_temp_files(folder: Path) -> list[Path]:
+    return [p for p in folder.rglob(".*")]
+
+
+@pytest.fixture
+def session(tmp_path) -> Path:
+    """in/s1: a, b (subject prefix), other (another marker set); in/s2: c, a corrupt C3D and a
+    duplicate-label NPZ."""
+    root = tmp_path / "in"
+    (root / "s1").mkdir(parents=True)
+    (root / "s2").mkdir()
+    markerfill.save(_trial(1), root / "s1" / "a.npz")
+    markerfill.save(_trial(2, prefix="subj:"), root / "s1" / "b.npz")
+    markerfill.save(_trial(3, labels=[f"X{i}" for i in range(5)]), root / "s1" / "other.npz")
+    markerfill.save(_trial(4), root / "s2" / "c.npz")
+    (root / "s2" / "bad.c3d").write_bytes(np.random.default_rng(5).bytes(700))
+    good = _trial(6)
+    np.savez(root / "s2" / "dup.npz", positions=good.positions,
+             labels=np.array(["M0", "M1", "M1", "M3", "M4", "M5"]), rate=np.float64(100.0))
+    return root
+
+
+GOOD = {"a.npz", "b.npz", "other.npz", "c.npz"}
+BAD = {"bad.c3d", "dup.npz"}
+
+
+def test_good_trials_filled_bad_ones_reported(session, tmp_path):
+    out = tmp_path / "out"
+    rc, env = _batch(session, "-o", out, "--method", "pchip", "--workers", 2)
+    assert rc == 1  # some trials failed
+    rows = _rows(out / "batch-summary.csv")
+    assert set(rows) == GOOD | BAD
+    for name in GOOD:
+        assert rows[name]["status"] == "ok", rows[name]
+        assert rows[name]["gaps"] == "2" and rows[name]["filled"] == "2" and rows[name]["left"] == "0"
+        assert rows[name]["frames_filled"] == str(30 + 11)
+        assert rows[name]["method"] == "pchip"
+        assert float(rows[name]["seconds"]) > 0
+    for name in BAD:
+        assert rows[name]["status"] == "failed"
+        assert rows[name]["reason"] and "\n" not in rows[name]["reason"]
+    assert "duplicate marker label" in rows["dup.npz"]["reason"]
+    # failures are reported on stderr (file, one-line reason)
+    err = env.stderr.getvalue()
+    for name in BAD:
+        assert f"failed: {session / 's2' / name}" in err
+    # outputs: filled copies for good trials, mirrored layout, nothing for bad ones, no temp files
+    written = sorted(str(p.relative_to(out)) for p in out.rglob("*") if p.is_file())
+    assert written == ["batch-summary.csv", "batch-summary.json", "s1/a.npz", "s1/b.npz", "s1/other.npz", "s2/c.npz"]
+    assert _no_temp_files(out) == []
+    for rel in ["s1/a.npz", "s2/c.npz"]:
+        src, dst = markerfill.load(session / rel), markerfill.load(out / rel)
+        assert not np.isnan(dst.positions).any()
+        observed = ~np.isnan(src.positions)
+        assert np.array_equal(dst.positions[observed], src.positions[observed])
+    doc = json.loads((out / "batch-summary.json").read_text())
+    assert doc["counts"] == {"ok": 4, "skipped": 0, "failed": 2}
+    assert doc["method"] == "pchip" and len(doc["trials"]) == 6
+    assert "4 ok, 0 skipped, 2 failed" in env.stdout.getvalue()
+
+
+def test_all_good_exit_zero_and_quiet_progress_when_piped(session, tmp_path):
+    out = tmp_path / "out"
+    rc, env = _batch(session / "s1", "-o", out, "--method", "linear", "--workers", 1)
+    assert rc == 0
+    assert env.stderr.getvalue() == ""  # no progress bar when stderr is not a terminal
+    assert sorted(p.name for p in out.glob("*.npz")) == ["a.npz", "b.npz", "other.npz"]
+
+
+def test_skip_resume_and_force(session, tmp_path):
+    out = tmp_path / "out"
+    good = [session / "s1" / "a.npz", session / "s1" / "b.npz", session / "s2" / "c.npz"]
+    rc, _ = _batch(*good, "-o", out, "--method", "pchip", "--workers", 2)
+    assert rc == 0
+    outputs = [out / "s1" / "a.npz", out / "s1" / "b.npz", out / "s2" / "c.npz"]
+    before = {p: p.stat().st_mtime_ns for p in outputs}
+
+    rc, _ = _batch(*good, "-o", out, "--method", "pchip")  # re-run: everything up to date
+    assert rc == 0
+    assert {r["status"] for r in _rows(out / "batch-summary.csv").values()} == {"skipped"}
+    assert {p: p.stat().st_mtime_ns for p in outputs} == before
+
+    outputs[1].unlink()  # an interrupted batch: one output missing -> only that one is redone
+    rc, _ = _batch(*good, "-o", out, "--method", "pchip")
+    rows = _rows(out / "batch-summary.csv")
+    assert [rows[n]["status"] for n in ("a.npz", "b.npz", "c.npz")] == ["skipped", "ok", "skipped"]
+    assert outputs[0].stat().st_mtime_ns == before[outputs[0]]
+
+    newer = outputs[2].stat().st_mtime_ns + 10**9  # input edited after its output was written
+    os.utime(good[2], ns=(newer, newer))
+    rc, _ = _batch(*good, "-o", out, "--method", "pchip")
+    rows = _rows(out / "batch-summary.csv")
+    assert [rows[n]["status"] for n in ("a.npz", "b.npz", "c.npz")] == ["skipped", "skipped", "ok"]
+
+    rc, _ = _batch(*good, "-o", out, "--method", "pchip", "--force")
+    assert {r["status"] for r in _rows(out / "batch-summary.csv").values()} == {"ok"}
+    assert outputs[0].stat().st_mtime_ns > before[outputs[0]]
+
+
+def test_inputs_files_folders_globs_and_layout(session, tmp_path):
+    files, root = batch.find_trials([session])
+    assert root == session.resolve()
+    assert {p.name for p in files} == GOOD | BAD
+    files, root = batch.find_trials([str(session / "**" / "*.npz")])
+    assert root == session.resolve() and {p.name for p in files} == GOOD | {"dup.npz"}
+    files, root = batch.find_trials([session / "s1" / "a.npz", session / "s2" / "c.npz"])
+    assert root == session.resolve()  # the deepest common folder of the inputs
+    files, root = batch.find_trials([session], extensions=["c3d"])
+    assert [p.name for p in files] == ["bad.c3d"]
+    with pytest.raises(FileNotFoundError):
+        batch.find_trials([session / "nothing-here"])
+    # an output folder inside the input folder is never searched
+    plan = batch.plan_batch([session], session / "filled", method="pchip")
+    assert all("filled" not in p.parts for p in map(Path, plan.order))
+    assert {j.output.relative_to((session / "filled").resolve()).as_posix() for j in plan.jobs} >= {"s1/a.npz", "s2/c.npz"}
+
+    out = tmp_path / "flat"
+    rc, _ = _batch(session / "s2" / "c.npz", "-o", out, "--method", "pchip")
+    assert rc == 0 and (out / "c.npz").is_file()
+
+
+def test_usage_errors(session, tmp_path, monkeypatch):
+    assert _batch(session, "-o", tmp_path / "o", "--method", "no-such-method")[0] == 2
+    assert _batch(session, "-o", tmp_path / "o", "--method", "pchip", "--option", "nope=1")[0] == 2
+    assert _batch(tmp_path / "missing", "-o", tmp_path / "o", "--method", "pchip")[0] == 2
+    assert _batch(session, "-o", tmp_path / "o", "--method", "pchip", "--workers", 0)[0] == 2
+    assert _batch(session, "-o", tmp_path / "o", "--method", "pchip", "--format", "xyz")[0] == 2
+    assert _batch(session, "-o", tmp_path / "o", "--method", "pchip", "--summary", tmp_path / "s.txt")[0] == 2
+    monkeypatch.setitem(sys.modules, "dask.distributed", None)  # the optional extra not installed
+    rc, env = _batch(session, "-o", tmp_path / "o", "--method", "pchip", "--scheduler", "tcp://127.0.0.1:1")
+    assert rc == 2 and "markerfill[dask]" in env.stderr.getvalue()
+    assert not (tmp_path / "o").exists()  # nothing written for a usage error
+
+
+# -- training partners ---------------------------------------------------------------------------
+class _MeanOfTraining(FillMethod):
+    """Test method: each gap sample = mean of the training trials at that frame and marker."""
+
+    name = "test-batch-mean"
+    uses_training = True
+
+    def __init__(self):  # no parameters
+        pass
+
+    def fill(self, trial, gaps, training=()):
+        out = Filled.empty(trial)
+        if not training:
+            return out
+        stack = np.stack([t.positions[: trial.n_frames] for t in training])
+        mean = stack.sum(axis=0) / len(training)
+        for g in gaps:
+            out.positions[g.first : g.stop, g.marker] = mean[g.first : g.stop, g.marker]
+        return out
+
+
+class _CrashOnLabel(FillMethod):
+    """Test method: kills its worker process on a 50 Hz trial, fills nothing elsewhere."""
+
+    name = "test-batch-crash"
+
+    def __init__(self):  # no parameters
+        pass
+
+    def fill(self, trial, gaps, training=()):
+        if trial.rate == 50.0:
+            os._exit(3)
+        return Filled.empty(trial)
+
+
+@pytest.fixture
+def test_methods():
+    for cls in (_MeanOfTraining, _CrashOnLabel):
+        register(cls)
+    yield
+    for cls in (_MeanOfTraining, _CrashOnLabel):
+        _REGISTRY.pop(cls.name, None)
+
+
+def test_train_from_session_partners(session, tmp_path, test_methods):
+    out = tmp_path / "out"
+    rc, env = _batch(session, "-o", out, "--method", "test-batch-mean", "--train-from-session", "--workers", 2)
+    assert rc == 1, env.stderr.getvalue()  # the bad trials still fail
+    rows = _rows(out / "batch-summary.csv")
+    # a and b (same marker set, prefix ignored) train each other; other has its own set;
+    # c is alone in s2 (the bad trials there train nobody)
+    assert {n: rows[n]["train"] for n in GOOD} == {"a.npz": "1", "b.npz": "1", "other.npz": "0", "c.npz": "0"}
+    a_in, b_in = markerfill.load(session / "s1" / "a.npz"), markerfill.load(session / "s1" / "b.npz")
+    a_out = markerfill.load(out / "s1" / "a.npz")
+    gap = np.isnan(a_in.positions)
+    assert gap.any() and np.array_equal(a_out.positions[gap], b_in.positions[gap])
+    # without partners the learning method fills nothing
+    assert rows["c.npz"]["status"] == "ok" and rows["c.npz"]["left"] == "2"
+
+    plan = batch.plan_batch([session / "s1"], tmp_path / "o2", method="test-batch-mean")
+    sets = {j.input: batch.session_key(markerfill.load(j.input)) for j in plan.jobs}
+    partners = {j.input.name: [p.name for p in j.train] for j in batch.assign_session_partners(plan.jobs, sets)}
+    assert partners == {"a.npz": ["b.npz"], "b.npz": ["a.npz"], "other.npz": []}
+
+
+def test_a_trial_that_kills_its_worker_is_isolated(tmp_path, test_methods):
+    folder = tmp_path / "in"
+    folder.mkdir()
+    for i in range(4):
+        markerfill.save(_trial(10 + i), folder / f"t{i}.npz")
+    killer = _trial(20)
+    killer.rate = 50.0
+    markerfill.save(killer, folder / "killer.npz")
+    rc, env = _batch(folder, "-o", tmp_path / "out", "--method", "test-batch-crash", "--workers", 2)
+    assert rc == 1
+    rows = _rows(tmp_path / "out" / "batch-summary.csv")
+    assert rows["killer.npz"]["status"] == "failed" and "worker process died" in rows["killer.npz"]["reason"]
+    assert {rows[f"t{i}.npz"]["status"] for i in range(4)} == {"ok"}
+
+
+# -- Dask -------------------------------------------------------------------------------------------
+@pytest.fixture
+def dask_client():
+    distributed = pytest.importorskip("dask.distributed")
+    cluster = distributed.LocalCluster(n_workers=1, threads_per_worker=2, processes=False,
+                                       dashboard_address=None, silence_logs=40)
+    client = distributed.Client(cluster, set_as_default=False)
+    yield client
+    client.close()
+    cluster.close()
+
+
+def test_dask_gives_the_same_outputs_as_local_processes(session, tmp_path, dask_client):
+    local, dask_out, api_out = tmp_path / "local", tmp_path / "dask", tmp_path / "api"
+    rc_local, _ = _batch(session, "-o", local, "--method", "pchip", "--workers", 2)
+    rc_dask, env = _batch(session, "-o", dask_out, "--method", "pchip", "--scheduler", dask_client.scheduler.address)
+    assert rc_local == rc_dask == 1, env.stderr.getvalue()
+    assert "Dask scheduler" in env.stdout.getvalue()
+    plan = batch.plan_batch([session], api_out, method="pchip")
+    with batch.DaskExecutor(dask_client) as ex:  # a client the caller owns stays open
+        results = batch.run_batch(plan, ex)
+    assert dask_client.status == "running"
+    assert {Path(r.input).name: r.status for r in results} == {**{n: "ok" for n in GOOD}, **{n: "failed" for n in BAD}}
+    for out in (dask_out, api_out):
+        for name in ["s1/a.npz", "s1/b.npz", "s1/other.npz", "s2/c.npz"]:
+            assert markerfill.load(out / name).equals(markerfill.load(local / name))
+        assert not (out / "s2" / "dup.npz").exists() and _no_temp_files(out) == []
+    a, b = _rows(local / "batch-summary.csv"), _rows(dask_out / "batch-summary.csv")
+    for name in GOOD | BAD:
+        for key in ("status", "reason", "gaps", "filled", "left", "frames_filled"):
+            assert a[name][key] == b[name][key]
