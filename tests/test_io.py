@@ -1,0 +1,152 @@
+"""Round trips through every format, on synthetic trials (seeded)."""
+
+from __future__ import annotations
+
+import warnings
+
+import numpy as np
+import pytest
+
+import markerfill
+from markerfill.io import c3d as c3d_format
+from markerfill.trial import Trial
+
+
+def make_trial(frames=60, markers=5, *, unit="mm", rate=100.0, first_frame=1, seed=0, residuals=True):
+    """A seeded trial with gaps (one at the start, one inside, one at the end) and a `*0` point."""
+    rng = np.random.default_rng(seed)
+    # float32-representable values: C3D stores float32, so only those round-trip bit for bit
+    pos = (rng.normal(size=(frames, markers, 3)) * 300.0).astype(np.float32).astype(np.float64)
+    pos[:4, 1] = np.nan
+    pos[20:31, 2] = np.nan
+    pos[-3:, 3] = np.nan
+    labels = [f"subj:M{i}" for i in range(markers - 1)] + ["*0"]
+    res = None
+    if residuals:
+        res = rng.integers(0, 200, size=(frames, markers)) * 0.01
+        res[np.isnan(pos).any(axis=2)] = np.nan
+    return Trial(pos, labels, rate, unit, first_frame, res)
+
+
+def same_trial(a: Trial, b: Trial) -> None:
+    assert b.labels == a.labels
+    assert b.rate == a.rate
+    assert b.unit == a.unit
+    assert b.first_frame == a.first_frame
+    assert b.positions.shape == a.positions.shape
+    assert np.array_equal(np.isnan(b.positions), np.isnan(a.positions))
+    assert np.array_equal(b.positions, a.positions, equal_nan=True)  # bit for bit where observed
+
+
+# -- C3D ------------------------------------------------------------------------------------------
+def test_c3d_fresh_round_trip(tmp_path):
+    trial = make_trial(unit="m", rate=120.0, first_frame=7)
+    out = markerfill.save(trial, tmp_path / "t.c3d")
+    back = markerfill.load(out)
+    same_trial(trial, back)
+    # fresh files store residuals in steps of max/255: equal to within half a step
+    step = np.nanmax(trial.residuals) / 255
+    obs = ~trial.missing
+    assert np.isnan(back.residuals[~obs]).all()
+    assert np.max(np.abs(back.residuals[obs] - trial.residuals[obs])) <= step / 2 + 1e-6
+    assert back.fillable.tolist() == [True] * 4 + [False]
+
+
+def test_c3d_reread_write_is_exact_including_residuals(tmp_path):
+    first = markerfill.load(markerfill.save(make_trial(), tmp_path / "a.c3d"))
+    second = markerfill.load(markerfill.save(first, tmp_path / "b.c3d"))
+    same_trial(first, second)
+    assert np.array_equal(first.residuals, second.residuals, equal_nan=True)
+    assert (tmp_path / "a.c3d").read_bytes() == (tmp_path / "b.c3d").read_bytes()
+
+
+def test_c3d_without_residuals_and_uppercase_suffix(tmp_path):
+    trial = make_trial(residuals=False)
+    back = markerfill.load(markerfill.save(trial, tmp_path / "T.C3D"))
+    same_trial(trial, back)
+    assert (back.residuals[~back.missing] == 0).all()
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["T.C3D"]
+
+
+def test_c3d_filled_samples_get_residual_zero_and_observed_keep_theirs(tmp_path):
+    trial = markerfill.load(markerfill.save(make_trial(), tmp_path / "a.c3d"))
+    filled = trial.copy()
+    gap = filled.missing.copy()
+    filled.positions[gap] = np.float32(12.5)
+    filled.residuals[gap] = 0.0
+    filled.positions[40, 0] = np.nan  # a sample deleted by the user is written as missing
+    filled.residuals[40, 0] = np.nan
+    back = markerfill.load(markerfill.save(filled, tmp_path / "b.c3d"))
+    same_trial(filled, back)
+    assert (back.residuals[gap] == 0).all()
+    keep = ~gap & ~filled.missing
+    assert np.array_equal(back.residuals[keep], trial.residuals[keep])
+
+
+def test_c3d_zero_rule(tmp_path):
+    trial = make_trial(residuals=False)
+    trial.positions[10, 0] = 0.0  # all three exactly zero: missing by default
+    trial.positions[11, 0, 1] = 0.0  # one zero coordinate: an observed marker crossing an axis
+    path = tmp_path / "z.c3d"
+    c3d_format.write(trial, path)  # straight to the format, so the zeros are written as observed
+    default = markerfill.load(path)
+    assert default.missing[10, 0] and np.isnan(default.residuals[10, 0])
+    assert not default.missing[11, 0] and default.positions[11, 0, 1] == 0.0
+    kept = markerfill.load(path, zero_is_missing=False)
+    assert not kept.missing[10, 0]
+    assert np.array_equal(kept.positions[10, 0], [0.0, 0.0, 0.0])
+    assert kept.missing.sum() == default.missing.sum() - 1
+
+
+def test_c3d_more_than_255_labels(tmp_path):
+    trial = make_trial(frames=8, markers=300, residuals=False)
+    back = markerfill.load(markerfill.save(trial, tmp_path / "many.c3d"))
+    same_trial(trial, back)
+    assert len(back.labels) == 300 and back.labels[299] == "*0"
+
+
+def test_c3d_second_reader_agrees(tmp_path):
+    c3d = pytest.importorskip("c3d")
+    trial = make_trial(first_frame=3)
+    path = markerfill.save(trial, tmp_path / "t.c3d")
+    with open(path, "rb") as fh, warnings.catch_warnings():
+        warnings.simplefilter("ignore")  # the c3d package warns about optional parameters
+        reader = c3d.Reader(fh)
+        assert reader.header.first_frame == 3
+        assert [x.strip() for x in reader.point_labels] == trial.labels
+        frames = np.array([p for _, p, _ in reader.read_frames()])
+    missing = frames[..., 3] < 0
+    assert np.array_equal(missing, trial.missing)
+    assert np.array_equal(frames[..., :3][~missing].astype(np.float64), trial.positions[~trial.missing])
+
+
+def test_c3d_relabelled_trial_keeps_original_parameters(tmp_path):
+    trial = markerfill.load(markerfill.save(make_trial(), tmp_path / "a.c3d"))
+    renamed = trial.copy()
+    renamed.labels[0] = "subj:NEW"
+    back = markerfill.load(markerfill.save(renamed, tmp_path / "b.c3d"))
+    same_trial(renamed, back)
+    assert np.array_equal(back.residuals, trial.residuals, equal_nan=True)
+
+
+def test_c3d_frame_count_change_warns_and_writes_fresh(tmp_path):
+    trial = markerfill.load(markerfill.save(make_trial(), tmp_path / "a.c3d"))
+    short = trial.select_frames(0, 30)
+    short.extras = trial.extras  # keep the original's bytes on purpose
+    with pytest.warns(UserWarning, match="frame count changed"):
+        back = markerfill.load(markerfill.save(short, tmp_path / "b.c3d"))
+    same_trial(short, back)
+
+
+def test_copy_shares_c3d_bytes():
+    trial = markerfill.Trial(np.zeros((2, 1, 3)), ["A"], 100.0, extras={"c3d": b"x" * 1000})
+    assert trial.copy().extras["c3d"] is trial.extras["c3d"]
+
+
+# -- NPZ ------------------------------------------------------------------------------------------
+def test_npz_round_trip_exact(tmp_path):
+    trial = make_trial(unit="cm", rate=59.94, first_frame=101)
+    trial.positions[5, 0] = np.float64(1 / 3)  # not float32-representable: npz keeps float64
+    back = markerfill.load(markerfill.save(trial, tmp_path / "t.npz"))
+    same_trial(trial, back)
+    assert np.array_equal(back.residuals, trial.residuals, equal_nan=True)
