@@ -1,0 +1,178 @@
+"""Batch throughput: trials per minute, local processes versus a Dask LocalCluster, 1 and 2 workers.
+
+The shared trials ($MARKERFILL_DATA, default ../shared/data) get scenario-R gaps (PROTOCOL.md:
+8 gaps on random markers, lengths log-uniform in [10, 600] frames, about 1 in 10 touching an
+edge; seeds from :func:`markerfill.bench.protocol.trial_seed`), ``--copies`` gappy copies per
+trial, written to a temporary folder first.  Each configuration then fills that folder into a
+fresh output folder through :func:`markerfill.batch.run_batch` (the code path of
+``markerfill batch``); the time is wall-clock from submitting the first trial to the last
+result, loading and saving included.  A Dask cluster's start-up is timed apart, a local
+process pool's start-up is part of its run (as it is for a user).
+
+    python benchmarks/batch_throughput.py                 # pchip (+ lwpca, pca-r2 if registered)
+    python benchmarks/batch_throughput.py --methods pchip --copies 2 --repeats 3 --json out.json
+"""
+
+from __future__ import annotations
+
+import argparse
+import datetime as _dt
+import json
+import os
+import platform
+import statistics
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import markerfill
+from markerfill import batch
+from markerfill.bench.protocol import make_case, trial_seed
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def data_dir() -> Path:
+    return Path(os.environ.get("MARKERFILL_DATA", ROOT.parent / "shared" / "data"))
+
+
+def make_gappy_copies(data: Path, folder: Path, copies: int, seed: int, fmt: str) -> list[Path]:
+    """Write ``copies`` R-gapped copies of every shared trial under ``folder`` (mm, labelled
+    markers only); returns the written paths."""
+    written = []
+    for src in sorted(data.rglob("*.c3d")):
+        key = src.relative_to(data).as_posix()
+        truth = markerfill.load(src).in_mm()
+        truth = truth.select_markers(list(truth.fillable.nonzero()[0]))
+        for k in range(copies):
+            case = make_case(truth, key, "R", "self", k, trial_seed(seed, key, "R", "self", k))
+            out = folder / src.parent.relative_to(data) / f"{src.stem}_R{k}{fmt}"
+            out.parent.mkdir(parents=True, exist_ok=True)
+            markerfill.save(case.gappy, out)
+            written.append(out)
+    return written
+
+
+def _time_batch(inputs: Path, outdir: Path, method: str, executor) -> tuple[float, dict]:
+    plan = batch.plan_batch([inputs], outdir, method=method, force=True)
+    t0 = time.perf_counter()
+    results = batch.run_batch(plan, executor)
+    wall = time.perf_counter() - t0
+    return wall, batch.counts(results)
+
+
+def run(args) -> dict:
+    from dask.distributed import Client, LocalCluster
+
+    data = Path(args.data)
+    if not data.is_dir():
+        sys.exit(f"no shared data at {data} (set MARKERFILL_DATA)")
+    methods = args.methods or ["pchip"] + [m for m in ("lwpca", "pca-r2") if m in markerfill.available_methods()]
+    work = Path(tempfile.mkdtemp(prefix="markerfill-batch-bench-"))
+    gappy = work / "gappy"
+    try:
+        fmt = ".c3d"
+        try:
+            files = make_gappy_copies(data, gappy, args.copies, args.seed, fmt)
+        except markerfill.io.FormatError:  # no C3D writer yet
+            fmt = ".npz"
+            files = make_gappy_copies(data, gappy, args.copies, args.seed, fmt)
+        n = len(files)
+        print(f"{n} gappy trials ({args.copies} per shared trial, {fmt}) in {gappy}", file=sys.stderr)
+        rows = []
+        configs = []
+        for workers in (1, 2):
+            configs.append(("local processes", workers))
+        for workers in (1, 2):
+            configs.append(("dask LocalCluster", workers))
+        for kind, workers in configs:
+            startup = None
+            if kind == "local processes":
+                make = lambda w=workers: batch.LocalExecutor(w)  # noqa: E731
+                cluster = client = None
+            else:
+                t0 = time.perf_counter()
+                cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True,
+                                       dashboard_address=None, silence_logs=40)
+                client = Client(cluster, set_as_default=False)
+                startup = time.perf_counter() - t0
+                make = lambda c=client: batch.DaskExecutor(c)  # noqa: E731
+            try:
+                for method in methods:
+                    walls = []
+                    for rep in range(args.repeats):
+                        with make() as ex:
+                            wall, c = _time_batch(gappy, work / f"out-{len(rows)}-{rep}", method, ex)
+                        if c["failed"]:
+                            print(f"warning: {c['failed']} trials failed ({kind}, {workers}, {method})", file=sys.stderr)
+                        walls.append(wall)
+                    wall = statistics.median(walls)
+                    row = {"executor": kind, "workers": workers, "method": method, "trials": n,
+                           "ok": c["ok"], "failed": c["failed"], "seconds": [round(w, 3) for w in walls],
+                           "median_s": round(wall, 3), "trials_per_min": round(60.0 * n / wall, 1),
+                           "cluster_startup_s": None if startup is None else round(startup, 2)}
+                    rows.append(row)
+                    print(f"{kind:18s} {workers} worker(s)  {method:8s} {row['trials_per_min']:8.1f} trials/min "
+                          f"(median of {args.repeats}: {wall:.2f} s)", file=sys.stderr)
+            finally:
+                if client is not None:
+                    client.close()
+                    cluster.close()
+    finally:
+        if not args.keep:
+            import shutil
+
+            shutil.rmtree(work, ignore_errors=True)
+    return {
+        "date_utc": _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds"),
+        "command": " ".join([Path(sys.argv[0]).name, *sys.argv[1:]]),
+        "machine": {"cores": batch.default_workers(), "python": platform.python_version(),
+                    "platform": platform.platform(), "markerfill": markerfill.__version__},
+        "data": str(data),
+        "copies": args.copies,
+        "seed": args.seed,
+        "format": fmt,
+        "rows": rows,
+    }
+
+
+def markdown(doc: dict) -> str:
+    lines = [
+        f"Measured {doc['date_utc']} on {doc['machine']['cores']} cores ({doc['machine']['platform']}), "
+        f"{doc['rows'][0]['trials']} trials ({doc['copies']} R-gapped copies of each shared trial, {doc['format']}), "
+        f"`{doc['command']}`.",
+        "",
+        "| executor | workers | method | trials/min | median s | runs (s) | cluster start s |",
+        "|---|---:|---|---:|---:|---|---:|",
+    ]
+    for r in doc["rows"]:
+        start = "" if r["cluster_startup_s"] is None else f"{r['cluster_startup_s']:.2f}"
+        lines.append(f"| {r['executor']} | {r['workers']} | {r['method']} | {r['trials_per_min']:.1f} | "
+                     f"{r['median_s']:.2f} | {', '.join(f'{s:.2f}' for s in r['seconds'])} | {start} |")
+    by = {(r["executor"], r["workers"], r["method"]): r for r in doc["rows"]}
+    lines.append("")
+    for (kind, w, m), r in by.items():
+        if w == 2 and (kind, 1, m) in by:
+            lines.append(f"- {kind}, {m}: 1 -> 2 workers = x{r['trials_per_min'] / by[(kind, 1, m)]['trials_per_min']:.2f}")
+    return "\n".join(lines)
+
+
+def main() -> None:
+    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    p.add_argument("--data", default=str(data_dir()), help="shared trials folder (default: $MARKERFILL_DATA or ../shared/data)")
+    p.add_argument("--methods", nargs="+", help="fill methods (default: pchip, plus lwpca and pca-r2 if registered)")
+    p.add_argument("--copies", type=int, default=2, help="R-gapped copies of each shared trial (default 2)")
+    p.add_argument("--repeats", type=int, default=3, help="runs per configuration; the median is reported (default 3)")
+    p.add_argument("--seed", type=int, default=0, help="base seed of the gaps (default 0)")
+    p.add_argument("--json", metavar="PATH", help="also write the results as JSON")
+    p.add_argument("--keep", action="store_true", help="keep the temporary folder of gappy trials and outputs")
+    args = p.parse_args()
+    doc = run(args)
+    if args.json:
+        Path(args.json).write_text(json.dumps(doc, indent=2) + "\n")
+    print(markdown(doc))
+
+
+if __name__ == "__main__":
+    main()
