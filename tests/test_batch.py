@@ -18,6 +18,8 @@ from markerfill.cli import Environment, program
 from markerfill.methods.base import FillMethod, Filled, _REGISTRY, register
 from markerfill.trial import Trial
 
+from conftest import shared_file
+
 LABELS = [f"M{i}" for i in range(6)]
 N_FRAMES = 240
 
@@ -126,9 +128,13 @@ def test_skip_resume_and_force(session, tmp_path):
     outputs = [out / "s1" / "a.npz", out / "s1" / "b.npz", out / "s2" / "c.npz"]
     before = {p: p.stat().st_mtime_ns for p in outputs}
 
+    first = _rows(out / "batch-summary.csv")
     rc, _ = _batch(*good, "-o", out, "--method", "pchip")  # re-run: everything up to date
     assert rc == 0
-    assert {r["status"] for r in _rows(out / "batch-summary.csv").values()} == {"skipped"}
+    rows = _rows(out / "batch-summary.csv")
+    assert {r["status"] for r in rows.values()} == {"skipped"}
+    for name, row in rows.items():  # the numbers of the run that wrote each output are kept
+        assert (row["gaps"], row["filled"], row["left"]) == (first[name]["gaps"], first[name]["filled"], "0")
     assert {p: p.stat().st_mtime_ns for p in outputs} == before
 
     outputs[1].unlink()  # an interrupted batch: one output missing -> only that one is redone
@@ -146,6 +152,60 @@ def test_skip_resume_and_force(session, tmp_path):
     rc, _ = _batch(*good, "-o", out, "--method", "pchip", "--force")
     assert {r["status"] for r in _rows(out / "batch-summary.csv").values()} == {"ok"}
     assert outputs[0].stat().st_mtime_ns > before[outputs[0]]
+
+
+def test_interrupted_batch_resumes(session, tmp_path, monkeypatch):
+    folder = tmp_path / "many"
+    folder.mkdir()
+    for i in range(6):
+        markerfill.save(_trial(30 + i), folder / f"t{i}.npz")
+    out = tmp_path / "out"
+    plan = batch.plan_batch([folder], out, method="pchip")
+    seen = []
+
+    def stop_after_two(result):
+        seen.append(result)
+        if len(seen) == 2:
+            raise KeyboardInterrupt
+
+    with pytest.raises(KeyboardInterrupt) as info:
+        with batch.LocalExecutor(1) as ex:
+            batch.run_batch(plan, ex, on_result=stop_after_two)
+    assert [r.status for r in info.value.results] == ["ok", "ok"]
+    assert _no_temp_files(out) == []
+    done = {p.name for p in out.glob("*.npz")}
+    assert 2 <= len(done) < 6  # the queue was dropped; trials already running may finish
+    for name in done:  # whatever was written is whole
+        assert not np.isnan(markerfill.load(out / name).positions).any()
+    again = batch.plan_batch([folder], out, method="pchip")
+    assert {j.input.name for j in again.jobs} == {f"t{i}.npz" for i in range(6)} - done
+    assert len(again.skipped) == len(done)
+
+    # the command line: Ctrl-C gives exit code 130 and a summary of every trial
+    real = batch.run_batch
+
+    def interrupted(plan, executor, **kw):  # Ctrl-C right after the first result
+        report = kw["on_result"]
+
+        def on_result(result):
+            report(result)
+            raise KeyboardInterrupt
+
+        return real(plan, executor, **{**kw, "on_result": on_result})
+
+    monkeypatch.setattr(batch, "run_batch", interrupted)
+    for p in out.glob("*.npz"):
+        p.unlink()
+    rc, env = _batch(folder, "-o", out, "--method", "pchip", "--workers", 1)
+    assert rc == 130
+    rows = _rows(out / "batch-summary.csv")
+    assert len(rows) == 6 and sum(r["status"] == "ok" for r in rows.values()) == 1
+    assert sum(r["reason"] == "interrupted before it finished" for r in rows.values()) == 5
+    monkeypatch.setattr(batch, "run_batch", real)
+    rc, _ = _batch(folder, "-o", out, "--method", "pchip", "--workers", 1)
+    rows = _rows(out / "batch-summary.csv")
+    assert rc == 0 and {r["status"] for r in rows.values()} <= {"ok", "skipped"}
+    assert sum(r["status"] == "skipped" for r in rows.values()) >= 1
 
 
 def test_inputs_files_folders_globs_and_layout(session, tmp_path):
@@ -294,3 +354,41 @@ def test_dask_gives_the_same_outputs_as_local_processes(session, tmp_path, dask_
     for name in GOOD | BAD:
         for key in ("status", "reason", "gaps", "filled", "left", "frames_filled"):
             assert a[name][key] == b[name][key]
+
+
+# -- C3D -----------------------------------------------------------------------------------------
+def _c3d_writable(tmp_path) -> bool:
+    try:
+        markerfill.save(_trial(0), tmp_path / "probe.c3d")
+    except Exception:  # noqa: BLE001 - the writer has not landed
+        return False
+    (tmp_path / "probe.c3d").unlink()
+    return True
+
+
+def test_c3d_trials_and_output_format(session, tmp_path):
+    if not _c3d_writable(tmp_path):
+        pytest.skip("C3D writing is not available")
+    markerfill.save(_trial(7), session / "s2" / "d.c3d")
+    out = tmp_path / "out"
+    rc, _ = _batch(session, "-o", out, "--method", "pchip", "--format", "c3d", "--ext", "npz,c3d")
+    assert rc == 1
+    rows = _rows(out / "batch-summary.csv")
+    assert rows["d.c3d"]["status"] == "ok" and rows["d.c3d"]["filled"] == "2"
+    assert rows["bad.c3d"]["status"] == "failed"
+    assert sorted(p.relative_to(out).as_posix() for p in out.rglob("*.c3d")) == [
+        "s1/a.c3d", "s1/b.c3d", "s1/other.c3d", "s2/c.c3d", "s2/d.c3d"]
+    filled = markerfill.load(out / "s1" / "a.c3d")
+    assert filled.labels == LABELS and not np.isnan(filled.positions).any()
+
+
+def test_real_trial_with_real_gaps(tmp_path):
+    src = shared_file("gait/Eb015pr.c3d")
+    folder = tmp_path / "gait"
+    folder.mkdir()
+    (folder / src.name).write_bytes(src.read_bytes())
+    rc, _ = _batch(folder, "-o", tmp_path / "out", "--method", "pchip", "--workers", 1)
+    assert rc == 0
+    row = _rows(tmp_path / "out" / "batch-summary.csv")[src.name]
+    assert row["status"] == "ok" and int(row["gaps"]) >= 1 and int(row["frames_filled"]) > 0
+    assert (tmp_path / "out" / src.name).is_file()

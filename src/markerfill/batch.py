@@ -48,6 +48,7 @@ __all__ = [
     "run_batch",
     "fill_one",
     "write_summary",
+    "carry_forward",
     "SUMMARY_FIELDS",
 ]
 
@@ -596,6 +597,27 @@ def counts(results: Iterable[TrialResult]) -> dict[str, int]:
     out = {"ok": 0, "skipped": 0, "failed": 0}
     for r in results:
         out[r.status] = out.get(r.status, 0) + 1
+    return out
+
+
+def carry_forward(results: Sequence[TrialResult], previous: str | os.PathLike) -> list[TrialResult]:
+    """Skipped trials take their numbers (gaps, filled, left, seconds...) from a previous JSON
+    summary, when it lists the same output as ``ok``; so a resumed batch's summary is complete.
+    An unreadable previous summary is ignored."""
+    try:
+        doc = json.loads(Path(previous).read_text(encoding="utf-8"))
+        before = {t["output"]: t for t in doc.get("trials", [])
+                  if t.get("status") == "ok" or (t.get("status") == "skipped" and t.get("gaps") is not None)}
+    except (OSError, ValueError, TypeError, KeyError, AttributeError):
+        return list(results)
+    out = []
+    keep = ("gaps", "filled", "left", "frames_filled", "method", "seconds", "fill_seconds", "train", "notes")
+    for r in results:
+        old = before.get(r.output)
+        if r.status == "skipped" and old is not None:
+            r = replace(r, **{k: old[k] for k in keep if k in old},
+                        reason="output is up to date (--force to redo); numbers from the run that wrote it")
+        out.append(r)
     return out
 
 

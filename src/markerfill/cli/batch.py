@@ -78,7 +78,8 @@ def _summary_paths(args, outdir: Path) -> list[Path]:
 
 def run(args: argparse.Namespace, env: Environment) -> int:
     from .. import __version__
-    from ..batch import TrialResult, counts, normalise_format, plan_batch, run_batch, write_summary
+    from .. import batch as _batch
+    from ..batch import TrialResult, carry_forward, counts, normalise_format, plan_batch, write_summary
     from .fill import default_method, make_method, parse_options
 
     method = make_method(args.method or default_method(), parse_options(args.option))
@@ -154,7 +155,7 @@ def run(args: argparse.Namespace, env: Environment) -> int:
     interrupted = False
     try:
         with executor:
-            results = run_batch(plan, executor, train_from_session=train, on_result=on_result, on_scan=on_scan)
+            results = _batch.run_batch(plan, executor, train_from_session=train, on_result=on_result, on_scan=on_scan)
     except KeyboardInterrupt as exc:
         interrupted = True
         results = _with_unfinished(plan, getattr(exc, "results", []))
@@ -166,6 +167,9 @@ def run(args: argparse.Namespace, env: Environment) -> int:
     meta["finished"] = _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds")
     meta["seconds"] = round(elapsed, 3)
     meta["interrupted"] = interrupted
+    for path in summaries:  # numbers of skipped trials come from the previous summary
+        if path.suffix.lower() == ".json" and path.is_file():
+            results = carry_forward(results, path)
     for path in summaries:
         write_summary(results, path, meta=meta)
     if interrupted:
