@@ -1,0 +1,385 @@
+"""Per-frame body-fixed frames: remove global rotation and translation before a linear model.
+
+A linear model of global marker coordinates (PCA, regression) spends most of its capacity on
+where the subject stands and which way it faces; a turn of 90° changes every coordinate and
+looks nothing like the training frames.  Fitting, per frame, the rigid transform that carries a
+reference shape of the trunk onto the observed trunk markers, and expressing every marker in
+that moving frame, leaves only the posture for the model to explain.
+
+All positions in millimetres, frames along axis 0::
+
+    frames = fit_body_frames(positions[:, trunk_markers(trial)])
+    local = frames.to_local(positions)      # (frames, markers, 3) in the body frame
+    ...                                     # model, fill in body coordinates
+    global_ = frames.to_global(local)       # exact inverse
+
+The transform of frame ``f`` maps body coordinates ``x`` to global ``R_f x + t_f``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.cluster.hierarchy import linkage
+from scipy.spatial.distance import squareform
+from scipy.spatial.transform import Rotation, Slerp
+
+from .skeleton import MIN_COMMON_FRAMES, TRUNK, _label_keys, distance_stats, match_preset
+from .trial import Trial, is_unlabelled
+
+__all__ = ["BodyFrames", "fit_body_frames", "body_frames_for", "trunk_markers", "kabsch"]
+
+#: A frame's fit is degenerate when the second singular value of its cross-covariance is below
+#: this fraction of the first (markers collinear or coincident): the rotation about the line
+#: is then undetermined.
+COLLINEAR_TOL = 1e-6
+
+#: Complete-linkage height (mm of distance standard deviation) under which markers count as one
+#: rigid cluster in :func:`trunk_markers` inference.
+RIGID_SPREAD_MM = 10.0
+
+
+@dataclass
+class BodyFrames:
+    """One rigid transform per frame: body coordinates ``x`` -> global ``R_f x + t_f`` (mm).
+
+    Attributes
+    ----------
+    rotations : ndarray, shape (frames, 3, 3)
+        Proper rotations (det +1).
+    translations : ndarray, shape (frames, 3)
+        mm.
+    reference : ndarray, shape (markers, 3)
+        The shape fitted to each frame, in body coordinates (mm), centred on its weighted
+        centroid; NaN for markers never usable.
+    fitted : ndarray of bool, shape (frames,)
+        True where the transform was fitted to the frame's own markers; False where the frame had
+        fewer than 3 usable non-collinear markers and the transform was interpolated from the
+        nearest fitted frames (slerp of rotations, linear translations; held constant before the
+        first and after the last fitted frame).
+    rms : ndarray, shape (frames,)
+        Weighted RMS distance (mm) between the transformed reference and the observed markers;
+        NaN where not fitted.  Large values mean the markers were not moving rigidly.
+    n_used : ndarray of int, shape (frames,)
+        Markers used by each frame's fit.
+    """
+
+    rotations: np.ndarray
+    translations: np.ndarray
+    reference: np.ndarray
+    fitted: np.ndarray
+    rms: np.ndarray
+    n_used: np.ndarray
+
+    @property
+    def n_frames(self) -> int:
+        return self.rotations.shape[0]
+
+    @property
+    def interpolated(self) -> np.ndarray:
+        """Boolean (frames,): frames whose transform was interpolated, not fitted."""
+        return ~self.fitted
+
+    def _check(self, x: np.ndarray) -> np.ndarray:
+        x = np.asarray(x, dtype=np.float64)
+        if x.ndim < 2 or x.shape[0] != self.n_frames or x.shape[-1] != 3:
+            raise ValueError(
+                f"positions must have shape ({self.n_frames}, ..., 3) to match the body frames, got {x.shape}"
+            )
+        return x
+
+    def to_local(self, positions: np.ndarray) -> np.ndarray:
+        """Global positions (frames, ..., 3) mm -> body coordinates ``R_fᵀ (p - t_f)``; NaN stays NaN."""
+        x = self._check(positions)
+        flat = x.reshape(self.n_frames, -1, 3)
+        return _apply_inverse(self.rotations, self.translations, flat).reshape(x.shape)
+
+    def to_global(self, local: np.ndarray) -> np.ndarray:
+        """Body coordinates (frames, ..., 3) -> global mm ``R_f x + t_f``; exact inverse of :meth:`to_local`."""
+        x = self._check(local)
+        flat = x.reshape(self.n_frames, -1, 3)
+        out = np.matmul(flat, self.rotations.transpose(0, 2, 1)) + self.translations[:, None, :]
+        return out.reshape(x.shape)
+
+    def select(self, start: int, stop: int) -> "BodyFrames":
+        """Frames ``start:stop`` (0-based rows), e.g. to match a window of the trial."""
+        sl = slice(start, stop)
+        return BodyFrames(self.rotations[sl].copy(), self.translations[sl].copy(), self.reference.copy(),
+                          self.fitted[sl].copy(), self.rms[sl].copy(), self.n_used[sl].copy())
+
+
+def kabsch(positions: np.ndarray, reference: np.ndarray, weights: np.ndarray):
+    """Weighted least-squares rigid fit of ``reference`` onto each frame, batched over frames.
+
+    Parameters
+    ----------
+    positions : ndarray (frames, markers, 3), mm; entries with zero weight are ignored (any value
+        but NaN/inf-free is not required: they are masked).
+    reference : ndarray (markers, 3), mm.
+    weights : ndarray (frames, markers), >= 0; zero = marker not used in that frame.
+
+    Returns
+    -------
+    rotations (frames, 3, 3), translations (frames, 3), ok (frames,) bool, rms (frames,) mm.
+    Frames that are not ``ok`` (fewer than 3 weighted markers, or collinear) hold the identity.
+    """
+    w = np.asarray(weights, dtype=np.float64)
+    use = w > 0
+    p = np.where(use[..., None], positions, 0.0)
+    r = np.where(use[..., None], reference[None, :, :], 0.0)
+    total = w.sum(axis=1)
+    safe = np.where(total > 0, total, 1.0)[:, None]
+    c_p = (w[..., None] * p).sum(axis=1) / safe
+    c_r = (w[..., None] * r).sum(axis=1) / safe
+    pc = p - c_p[:, None, :]
+    rc = r - c_r[:, None, :]
+    h = np.matmul((w[..., None] * rc).transpose(0, 2, 1), pc)  # H = Σ w r pᵀ, (frames, 3, 3)
+    # SVD of each 3x3 H (batched): R = V diag(1, 1, sign det(V Uᵀ)) Uᵀ is the proper rotation
+    # maximising tr(R H), stable even when H is rank 2 (three markers)
+    u, s, vt = np.linalg.svd(h)
+    sign = np.sign(np.linalg.det(u) * np.linalg.det(vt))
+    sign[sign == 0] = 1.0
+    vt[:, 2, :] *= sign[:, None]
+    rot = np.matmul(vt.transpose(0, 2, 1), u.transpose(0, 2, 1))  # V D Uᵀ, D folded into V
+    ok = (use.sum(axis=1) >= 3) & (s[:, 0] > 0) & (s[:, 1] > COLLINEAR_TOL * s[:, 0])
+    rot[~ok] = np.eye(3)
+    trans = c_p - np.matmul(rot, c_r[..., None])[..., 0]
+    resid = np.matmul(rc, rot.transpose(0, 2, 1)) - pc
+    rms = np.sqrt((w * np.square(resid).sum(axis=2)).sum(axis=1) / safe[:, 0])
+    rms[~ok] = np.nan
+    return rot, trans, ok, rms
+
+
+def _apply_inverse(rot, trans, x):
+    """R_fᵀ (x - t_f) for x of shape (frames, markers, 3) (row vectors: (x - t) R)."""
+    return np.matmul(x - trans[:, None, :], rot)
+
+
+def _interpolate_missing(rot, trans, ok):
+    """Fill non-fitted frames: slerp between fitted neighbours, hold at the ends (vectorised)."""
+    good = np.flatnonzero(ok)
+    bad = np.flatnonzero(~ok)
+    if bad.size == 0:
+        return rot, trans
+    rot, trans = rot.copy(), trans.copy()
+    if good.size == 1:
+        rot[bad] = rot[good[0]]
+        trans[bad] = trans[good[0]]
+        return rot, trans
+    times = np.clip(bad, good[0], good[-1]).astype(np.float64)
+    rot[bad] = Slerp(good.astype(np.float64), Rotation.from_matrix(rot[good]))(times).as_matrix()
+    for k in range(3):  # three coordinates, each interpolated over all frames at once
+        trans[bad, k] = np.interp(times, good, trans[good, k])
+    return rot, trans
+
+
+def _location(local: np.ndarray, usable: np.ndarray) -> np.ndarray:
+    """Coordinate-wise median over frames of each marker's body coordinates (robust to outliers)."""
+    out = np.full(local.shape[1:], np.nan)
+    has = usable.any(axis=0)
+    if has.any():
+        vals = np.where(usable[:, has, None], local[:, has], np.nan)
+        out[has] = np.nanmedian(vals, axis=0)
+    return out
+
+
+def fit_body_frames(positions: np.ndarray, reference: np.ndarray | None = None,
+                    weights: np.ndarray | None = None, *, n_iter: int = 10,
+                    tol_mm: float = 1e-3, max_frames: int = 1000) -> BodyFrames:
+    """Fit one rigid transform per frame carrying a reference shape onto the observed markers.
+
+    Parameters
+    ----------
+    positions : ndarray, shape (frames, markers, 3)
+        mm, NaN = missing; usually the trunk markers (:func:`trunk_markers`).
+    reference : ndarray, shape (markers, 3), optional
+        The shape in body coordinates (mm); NaN rows are not used.  Default: a robust mean
+        shape of the data (generalised Procrustes): start from the frame with most markers, then
+        repeatedly align every frame to the current shape and take the coordinate-wise median
+        of the aligned markers, at most ``n_iter`` times or until it moves less than ``tol_mm``.
+        The result is centred on its weighted centroid, oriented like that starting frame.
+        The iterations use at most ``max_frames`` evenly spaced frames (the shape is a median:
+        more frames change it little and cost time); markers seen only elsewhere are placed by
+        one pass over all frames.
+    weights : ndarray, shape (markers,), optional
+        Relative weight of each marker in the fit (e.g. more on pelvis markers); default 1.
+
+    Returns
+    -------
+    BodyFrames
+        Frames with fewer than 3 usable non-collinear markers are interpolated from their
+        neighbours (``fitted`` False).  Raises ValueError when no frame can be fitted.
+    """
+    pos = np.asarray(positions, dtype=np.float64)
+    if pos.ndim != 3 or pos.shape[2] != 3:
+        raise ValueError(f"positions must have shape (frames, markers, 3), got {pos.shape}")
+    n_frames, n_markers = pos.shape[:2]
+    if weights is None:
+        w = np.ones(n_markers)
+    else:
+        w = np.asarray(weights, dtype=np.float64)
+        if w.shape != (n_markers,) or not np.all(np.isfinite(w)) or np.any(w < 0):
+            raise ValueError(f"weights must be {n_markers} finite non-negative numbers, got shape {w.shape}")
+    observed = ~np.isnan(pos).any(axis=2) & (w > 0)[None, :]
+    if n_frames == 0:
+        raise ValueError("no frames to fit body frames to")
+
+    if reference is not None:
+        ref = np.asarray(reference, dtype=np.float64)
+        if ref.shape != (n_markers, 3):
+            raise ValueError(f"reference must have shape ({n_markers}, 3), got {ref.shape}")
+    else:
+        ref = _mean_shape(pos, observed, w, n_iter=n_iter, tol_mm=tol_mm, max_frames=max_frames)
+    ref = ref - _centroid(ref, w)
+
+    usable = observed & ~np.isnan(ref).any(axis=1)[None, :]
+    rot, trans, ok, rms = kabsch(pos, np.nan_to_num(ref), usable * w)
+    if not ok.any():
+        raise ValueError("no frame has 3 observed, non-collinear markers: body frames cannot be fitted")
+    rot, trans = _interpolate_missing(rot, trans, ok)
+    return BodyFrames(rotations=rot, translations=trans, reference=ref, fitted=ok, rms=rms,
+                      n_used=np.where(ok, usable.sum(axis=1), 0))
+
+
+def _mean_shape(pos, observed, w, *, n_iter, tol_mm, max_frames):
+    """Generalised Procrustes mean shape (coordinate-wise median), see :func:`fit_body_frames`."""
+    n_frames = pos.shape[0]
+    start = int(np.argmax((observed * w).sum(axis=1)))
+    rows = np.arange(n_frames)
+    if n_frames > max_frames:
+        rows = np.union1d(np.linspace(0, n_frames - 1, max_frames).round().astype(int), [start])
+    sub_pos, sub_obs = pos[rows], observed[rows]
+    zeros = np.nan_to_num(sub_pos)
+    ref = np.where(observed[start, :, None], pos[start], np.nan)
+    for _ in range(n_iter):
+        known = ~np.isnan(ref).any(axis=1)
+        rot, trans, ok, _ = kabsch(sub_pos, np.nan_to_num(ref), (sub_obs & known) * w)
+        if not ok.any():
+            break
+        new = _location(_apply_inverse(rot, trans, zeros), sub_obs & ok[:, None])
+        both = ~np.isnan(new).any(axis=1) & known
+        # pin the gauge: rigidly align the new shape to the previous one, or a non-rigid trunk
+        # lets the shape's orientation drift a little with every iteration
+        r1, t1, ok1, _ = kabsch(np.nan_to_num(ref)[None], np.nan_to_num(new), (both * w)[None])
+        if ok1[0]:
+            new = new @ r1[0].T + t1[0]
+        new = new - _centroid(new, w)
+        old = ref - _centroid(ref, w)
+        moved = np.abs(new[both] - old[both]).max(initial=0.0)
+        grew = (~np.isnan(new).any(axis=1)).sum() > known.sum()
+        ref = new
+        if moved < tol_mm and not grew:
+            break
+    unknown = np.isnan(ref).any(axis=1) & observed.any(axis=0)
+    if unknown.any():  # markers never seen in the subsample (or never with the others)
+        known = ~np.isnan(ref).any(axis=1)
+        rot, trans, ok, _ = kabsch(pos, np.nan_to_num(ref), (observed & known) * w)
+        if ok.any():
+            extra = _location(_apply_inverse(rot, trans, np.nan_to_num(pos)), observed & ok[:, None])
+            ref[unknown] = extra[unknown]
+    return ref
+
+
+def _centroid(shape: np.ndarray, w: np.ndarray) -> np.ndarray:
+    keep = ~np.isnan(shape).any(axis=1) & (w > 0)
+    if not keep.any():
+        return np.zeros(3)
+    return (shape[keep] * w[keep, None]).sum(axis=0) / w[keep].sum()
+
+
+# -- which markers carry the body frame ------------------------------------------------------
+
+
+def trunk_markers(trial_or_labels) -> list[int]:
+    """Marker columns to fit body frames to: the trunk (thorax + pelvis) when labels allow.
+
+    For the CMU/HDM05 and Plug-in-Gait presets (matched by label): the preset's thorax and
+    pelvis markers present in the trial (and, given a Trial, observed in at least 3 frames).
+    Otherwise a Trial is needed and the choice is made from the data: candidate rigid clusters
+    come from complete-linkage clustering of the standard deviation of inter-marker distances
+    (clusters of 3+ markers whose distances vary by less than 10 mm, relaxed when none does);
+    the chosen one is the cluster whose body frame leaves the least motion (variance of body
+    coordinates, on up to 400 evenly spaced frames) in all the other markers — typically the
+    pelvis or thorax rather than a head or a foot.
+
+    Returns column indices in the trial's order.
+    """
+    trial = trial_or_labels if isinstance(trial_or_labels, Trial) else None
+    labels = list(trial.labels if trial is not None else trial_or_labels)
+    if trial is not None:
+        observed = (~trial.missing).sum(axis=0) >= MIN_COMMON_FRAMES
+    else:
+        observed = np.ones(len(labels), dtype=bool)
+    preset = match_preset(labels)
+    if preset is not None:
+        wanted = set(TRUNK[preset])
+        chosen = [i for i, k in enumerate(_label_keys(labels)) if k in wanted and observed[i]]
+        if len(chosen) >= 3:
+            return chosen
+    if trial is None:
+        raise ValueError("these labels match no preset with a trunk: pass the Trial so that the "
+                         "trunk can be inferred from the data")
+    return _best_frame_cluster(trial, observed)
+
+
+def _rigid_clusters(labels, std, observed) -> list[list[int]]:
+    """Clusters of 3+ markers from complete linkage on distance variability (columns)."""
+    cand = np.flatnonzero(observed & np.array([not is_unlabelled(x) for x in labels]))
+    if cand.size < 3:
+        raise ValueError("fewer than 3 observed markers: no body frame can be fitted")
+    sub = std[np.ix_(cand, cand)]
+    ok = np.isfinite(sub)
+    big = 10.0 * np.max(np.where(ok, sub, 0.0)) + 1.0
+    sub = np.where(ok, sub, big)  # never seen together: as far apart as anything
+    sub = (sub + sub.T) / 2
+    np.fill_diagonal(sub, 0.0)
+    tree = linkage(squareform(sub, checks=False), method="complete")
+    members: list[list[int]] = [[int(i)] for i in cand]
+    heights, groups = [], []
+    for a, b, h, _ in tree:  # n - 1 merges of the tree, not a loop over data
+        merged = members[int(a)] + members[int(b)]
+        members.append(merged)
+        if len(merged) >= 3:
+            heights.append(h)
+            groups.append(sorted(merged))
+    heights = np.array(heights)
+    limit = RIGID_SPREAD_MM if (heights <= RIGID_SPREAD_MM).any() else 1.5 * heights.min()
+    return [g for g, h in zip(groups, heights) if h <= limit]
+
+
+def _leftover_motion(pos: np.ndarray, cluster: list[int], others: np.ndarray) -> float:
+    """Mean variance (mm²) over frames of the other markers' body coordinates in the cluster's frame."""
+    frames = fit_body_frames(pos[:, cluster], n_iter=3, max_frames=pos.shape[0])
+    local = frames.to_local(pos[:, others])
+    use = ~np.isnan(local).any(axis=2) & frames.fitted[:, None]
+    n = use.sum(axis=0)
+    keep = n >= MIN_COMMON_FRAMES
+    if not keep.any():
+        return np.inf
+    x = np.where(use[..., None], local, 0.0)[:, keep]
+    nk = n[keep][:, None]
+    mean = x.sum(axis=0) / nk
+    var = (np.where(use[:, keep, None], x - mean, 0.0) ** 2).sum(axis=0) / nk
+    return float(var.sum(axis=1).mean())
+
+
+def _best_frame_cluster(trial: Trial, observed: np.ndarray) -> list[int]:
+    """The rigid cluster whose body frame leaves the least motion in all the other markers."""
+    pos = trial.in_mm().positions
+    # statistics on up to 1000 evenly spaced frames: enough to rank rigidity, 5x cheaper on long trials
+    rows = np.unique(np.linspace(0, pos.shape[0] - 1, min(pos.shape[0], 1000)).round().astype(int))
+    _, std, _ = distance_stats(pos[rows])
+    clusters = _rigid_clusters(trial.labels, std, observed)
+    if len(clusters) == 1:
+        return clusters[0]
+    sample = pos[rows[:: max(1, rows.size // 400)]]
+    everyone = np.flatnonzero(observed & trial.fillable)
+    scores = [_leftover_motion(sample, c, everyone) for c in clusters]
+    return clusters[int(np.argmin(scores))]
+
+
+def body_frames_for(trial: Trial, markers: list[int] | None = None, **options) -> BodyFrames:
+    """Body frames of a trial (any unit; fitted in mm) on ``markers`` (default: :func:`trunk_markers`)."""
+    markers = trunk_markers(trial) if markers is None else list(markers)
+    return fit_body_frames(trial.in_mm().positions[:, markers], **options)
