@@ -2,7 +2,9 @@
 
 Builds a walking trial from :mod:`markerfill.synthetic`, punches gaps into it, fills them with
 each registered method that needs no training data, and prints each method's error against the
-known truth: the mean and the largest 3-D distance (mm) over the samples it filled.
+known truth: the mean and the largest 3-D distance (mm) over the samples it filled.  Methods
+that learn from training trials run without any (on the gappy trial itself); a method that
+cannot work that way is reported as failed.
 """
 
 from __future__ import annotations
@@ -24,8 +26,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("-o", "--output", metavar="OUT", default=DEFAULT_OUTPUT,
                         help=f"where to write the best method's filled trial (default: {DEFAULT_OUTPUT})")
     parser.add_argument("--seed", type=int, default=0, help="seed of the motion and of the gaps (default: 0)")
-    parser.add_argument("--frames", type=int, default=600, help="trial length in frames at 120 Hz (default: 600)")
-    parser.add_argument("--gaps", type=int, default=10, help="number of gaps to punch (default: 10)")
+    parser.add_argument("--frames", type=int, default=400, help="trial length in frames at 120 Hz (default: 400)")
+    parser.add_argument("--gaps", type=int, default=8, help="number of gaps to punch (default: 8)")
 
 
 def run(args: argparse.Namespace, env: Environment) -> int:
@@ -48,7 +50,7 @@ def run(args: argparse.Namespace, env: Environment) -> int:
     env.print(f"synthetic trial (seed {args.seed}): {truth.n_frames} frames x {truth.n_markers} markers "
               f"at {truth.rate:g} Hz; {args.gaps} gaps, {int(mask.sum())} missing samples")
 
-    methods = {n: c for n, c in available_methods().items() if not c.uses_training}
+    methods = available_methods()
     width = max(6, *(len(n) for n in methods))
     env.print(f"  {'method':<{width}}  {'filled':>7}  {'mean mm':>8}  {'max mm':>8}  {'seconds':>7}")
     results = {}

@@ -1,0 +1,354 @@
+"""The command line: in-process through ``program(argv, env)``, plus real subprocess runs."""
+
+import json
+import os
+import shutil
+import subprocess
+import sys
+from io import StringIO
+
+import numpy as np
+import pytest
+
+import markerfill
+from markerfill.cli import Environment, program
+from markerfill.cli import _commands
+from markerfill.cli.fill import parse_value
+from markerfill.synthetic import make_trial, punch_gaps
+
+
+def run(*argv):
+    """(exit code, stdout, stderr) of one in-process run."""
+    env = Environment(stdout=StringIO(), stderr=StringIO())
+    code = program([str(a) for a in argv], env)
+    return code, env.stdout.getvalue(), env.stderr.getvalue()
+
+
+def _c3d_writes(tmp_path_factory) -> bool:
+    try:
+        markerfill.save(make_trial(n_frames=3), tmp_path_factory.mktemp("probe") / "probe.c3d")
+        return True
+    except markerfill.io.FormatError:
+        return False
+
+
+@pytest.fixture(params=["npz", "c3d"])
+def ext(request, tmp_path_factory):
+    """File formats to run the happy paths in (C3D once its writer exists)."""
+    if request.param == "c3d" and not _c3d_writes(tmp_path_factory):
+        pytest.skip("C3D writing is not available yet")
+    return request.param
+
+
+@pytest.fixture
+def gappy_file(tmp_path, ext):
+    truth = make_trial(n_frames=240, seed=3)
+    gappy, mask = punch_gaps(truth, 6, 5, 30, rng=3)
+    path = tmp_path / f"trial.{ext}"
+    markerfill.save(gappy, path)
+    return path, truth, mask
+
+
+def assert_one_line_error(err):
+    lines = err.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith("markerfill: error:"), err
+    assert "Traceback" not in err
+
+
+# -- help and version ---------------------------------------------------------------------------
+@pytest.mark.parametrize("command", sorted(_commands()))
+def test_help_of_every_subcommand(command, capsys):
+    code, _, _ = run(command, "--help")
+    assert code == 0
+    assert f"usage: markerfill {command}" in capsys.readouterr().out
+
+
+def test_top_level_help_lists_my_commands(capsys):
+    assert run("--help")[0] == 0
+    out = capsys.readouterr().out
+    assert all(c in out for c in ("fill", "inspect", "demo", "methods"))
+
+
+def test_version(capsys):
+    assert run("--version")[0] == 0
+    assert capsys.readouterr().out.strip() == f"markerfill {markerfill.__version__}"
+
+
+def test_no_command_is_a_usage_error():
+    assert run()[0] == 2
+
+
+# -- fill ---------------------------------------------------------------------------------------
+def test_fill_happy_path(gappy_file, tmp_path, ext):
+    src, truth, mask = gappy_file
+    before = src.read_bytes()
+    out = tmp_path / f"filled.{ext}"
+    code, stdout, stderr = run("fill", src, "-o", out, "--method", "pchip", "--report")
+    assert code == 0, stderr
+    assert src.read_bytes() == before
+    filled = markerfill.load(out)
+    gappy = markerfill.load(src)
+    assert not filled.missing.any()
+    assert np.array_equal(filled.positions[~mask], gappy.positions[~mask])
+    assert "6 found, 6 filled, 0 left" in stdout and f"wrote {out}" in stdout
+    report = json.loads((tmp_path / "filled.fill.json").read_text())
+    assert report["method"] == "pchip" and report["gaps_filled"] == 6
+    assert report["frames_filled"] == int(mask.sum())
+    assert set(report["per_marker"]) == {gappy.labels[c] for c in np.flatnonzero(mask.any(axis=0))}
+
+
+def test_fill_default_method(tmp_path):
+    trial, _ = punch_gaps(make_trial(n_frames=100), 2, 5, 10, rng=0)
+    markerfill.save(trial, tmp_path / "t.npz")
+    # --max-gap 1 leaves these gaps alone, so the (possibly slow) default method is not run
+    code, stdout, stderr = run("fill", tmp_path / "t.npz", "-o", tmp_path / "f.npz", "--max-gap", "1",
+                               "--report", tmp_path / "r.json")
+    assert code == 0, stderr
+    expected = "lwpca" if "lwpca" in markerfill.available_methods() else "pchip"
+    assert json.loads((tmp_path / "r.json").read_text())["method"] == expected
+    assert f"method {expected}" in stdout
+
+
+def test_fill_options_max_gap_edge_markers_quiet(tmp_path):
+    trial = make_trial(n_frames=200)
+    k, r, w = trial.index("LKNE"), trial.index("RKNE"), trial.index("LWRA")
+    trial.positions[50:60, k] = np.nan
+    trial.positions[100:150, r] = np.nan
+    trial.positions[:15, w] = np.nan
+    src = tmp_path / "t.npz"
+    markerfill.save(trial, src)
+    code, stdout, _ = run("fill", src, "-o", tmp_path / "a.npz", "--method", "linear",
+                          "--max-gap", "20", "--edge", "leave")
+    assert code == 0
+    a = markerfill.load(tmp_path / "a.npz")
+    assert not a.missing[:, k].any() and a.missing[100:150, r].all() and a.missing[:15, w].all()
+    assert "1 filled, 2 left" in stdout
+    code, stdout, _ = run("fill", src, "-o", tmp_path / "b.npz", "--method", "linear",
+                          "--markers", "RKNE,LWRA", "--edge", "hold", "--quiet")
+    assert code == 0 and stdout == ""
+    b = markerfill.load(tmp_path / "b.npz")
+    assert b.missing[50:60, k].all() and not b.missing[:, r].any() and not b.missing[:, w].any()
+    assert np.array_equal(b.positions[:15, w], np.repeat(trial.positions[15:16, w], 15, axis=0))
+
+
+def test_fill_options_are_typed_and_checked(gappy_file, tmp_path):
+    assert parse_value("3") == 3 and isinstance(parse_value("3"), int)
+    assert parse_value("0.5") == 0.5 and parse_value("1e-3") == 1e-3
+    assert parse_value("true") is True and parse_value("False") is False
+    assert parse_value("none") is None and parse_value("skeleton") == "skeleton"
+    src, _, _ = gappy_file
+    out = tmp_path / "x.npz"
+    code, _, err = run("fill", src, "-o", out, "--method", "pchip", "--option", "bogus=1")
+    assert code == 2 and "bogus" in err and not out.exists()
+    assert_one_line_error(err)
+    code, _, err = run("fill", src, "-o", out, "--option", "novalue")
+    assert code == 2 and not out.exists()
+
+
+def test_fill_passes_options_to_the_method(tmp_path):
+    """A registered method's int and float parameters arrive typed through --option."""
+    found = None
+    for name, cls in markerfill.available_methods().items():
+        params = cls().get_params()
+        ints = [k for k, v in params.items() if isinstance(v, int) and not isinstance(v, bool)]
+        floats = [k for k, v in params.items() if isinstance(v, float)]
+        if ints and floats:
+            found = name, ints[0], floats[0], params
+            break
+    if found is None:
+        pytest.skip("no registered method with both an int and a float parameter")
+    name, i, f, params = found
+    trial, _ = punch_gaps(make_trial(n_frames=100), 2, 5, 10, rng=0)
+    markerfill.save(trial, tmp_path / "t.npz")
+    code, _, err = run("fill", tmp_path / "t.npz", "-o", tmp_path / "o.npz", "--method", name, "--max-gap", "1",
+                       "--option", f"{i}={params[i]}", "--option", f"{f}={params[f]!r}", "--report")
+    assert code == 0, err
+    got = json.loads((tmp_path / "o.fill.json").read_text())["params"]
+    assert got[i] == params[i] and isinstance(got[i], int)
+    assert got[f] == params[f] and isinstance(got[f], float)
+
+
+def test_fill_without_gaps_writes_a_copy(tmp_path):
+    trial = make_trial(n_frames=50)
+    markerfill.save(trial, tmp_path / "t.npz")
+    code, stdout, _ = run("fill", tmp_path / "t.npz", "-o", tmp_path / "o.npz")
+    assert code == 0 and "no gaps" in stdout
+    assert markerfill.load(tmp_path / "o.npz").equals(trial)
+
+
+def test_fill_marker_missing_throughout_is_reported(tmp_path):
+    trial = make_trial(n_frames=80)
+    trial.positions[:, trial.index("RBAC")] = np.nan
+    markerfill.save(trial, tmp_path / "t.npz")
+    code, stdout, _ = run("fill", tmp_path / "t.npz", "-o", tmp_path / "o.npz", "--method", "pchip")
+    assert code == 0
+    assert "RBAC is missing throughout: left missing" in stdout
+    assert markerfill.load(tmp_path / "o.npz").missing[:, trial.index("RBAC")].all()
+
+
+def test_fill_never_overwrites_the_input_without_in_place(gappy_file):
+    src, _, _ = gappy_file
+    before = src.read_bytes()
+    code, _, err = run("fill", src, "-o", src)
+    assert code == 2 and "--in-place" in err
+    assert src.read_bytes() == before
+    code, _, err = run("fill", src)
+    assert code == 2 and src.read_bytes() == before
+    code, _, err = run("fill", src, "--in-place", "--method", "pchip")
+    assert code == 0, err
+    assert not markerfill.load(src).missing.any()
+
+
+@pytest.mark.parametrize("case", ["missing file", "empty file", "text as c3d", "missing folder",
+                                  "unknown method", "unknown extension", "unknown input extension",
+                                  "bad max-gap", "bad training file", "unknown marker"])
+def test_fill_bad_input(case, tmp_path):
+    good = tmp_path / "good.npz"
+    markerfill.save(punch_gaps(make_trial(n_frames=60), 2, 3, 8, rng=0)[0], good)
+    src, out, extra, expected = good, tmp_path / "out.npz", [], 3
+    if case == "missing file":
+        src = tmp_path / "nope.c3d"
+    elif case == "empty file":
+        src = tmp_path / "empty.c3d"
+        src.write_bytes(b"")
+    elif case == "text as c3d":
+        src = tmp_path / "text.c3d"
+        src.write_text("this is not a C3D file\n" * 20)
+    elif case == "missing folder":
+        out = tmp_path / "no" / "such" / "out.npz"
+    elif case == "unknown method":
+        extra, expected = ["--method", "nonesuch"], 2
+    elif case == "unknown extension":
+        out = tmp_path / "out.xyz"
+    elif case == "unknown input extension":
+        src = tmp_path / "trial.abc"
+        src.write_bytes(good.read_bytes())
+    elif case == "bad max-gap":
+        extra, expected = ["--max-gap", "0"], 2
+    elif case == "bad training file":
+        bad = tmp_path / "train.c3d"
+        bad.write_text("junk")
+        extra = ["--train", bad]
+    elif case == "unknown marker":
+        extra = ["--markers", "NOPE"]
+    listing = sorted(p.name for p in tmp_path.iterdir())
+    code, stdout, err = run("fill", src, "-o", out, *extra)
+    assert code == expected, err
+    assert_one_line_error(err)
+    assert not out.exists()
+    assert sorted(p.name for p in tmp_path.iterdir()) == listing  # nothing written, no temp file
+
+
+# -- inspect ------------------------------------------------------------------------------------
+def test_inspect_table_and_json(tmp_path, ext):
+    trial = make_trial(n_frames=120)
+    trial.positions[10:30, trial.index("LELB")] = np.nan
+    trial.positions[50:55, trial.index("LELB")] = np.nan
+    trial.positions[:, trial.index("RFIN")] = np.nan
+    trial.positions[100:103] = np.nan  # three whole frames
+    path = tmp_path / f"t.{ext}"
+    markerfill.save(trial, path)
+    code, stdout, _ = run("inspect", path)
+    assert code == 0
+    lines = {line.split()[0]: line.split() for line in stdout.splitlines() if line.startswith("  ")}
+    assert lines["LELB"][1:] == ["3", "20", f"{100 * 28 / 120:.2f}%"]
+    assert lines["RFIN"][1:] == ["1", "120", "100.00%"]
+    assert "missing throughout: 1 (RFIN)" in stdout and "whole-frame gaps:   1 (3 frames)" in stdout
+    assert "duration:           1.000 s" in stdout
+
+    code, stdout, _ = run("inspect", path, "--json")
+    assert code == 0
+    info = json.loads(stdout)
+    s = info["summary"]
+    assert (s["frames"], s["markers"], s["rate_hz"], s["unit"]) == (120, 41, 120.0, "mm")
+    assert s["missing_throughout"] == ["RFIN"] and s["whole_frame_gaps"] == 1
+    assert s["gaps"] == 3 + 1 + 39  # LELB 3, RFIN 1, the other 39 markers 1 each
+    assert s["duration_s"] == 1.0 and s["unlabelled_points"] == []
+    row = next(r for r in info["markers"] if r["label"] == "LELB")
+    assert row == {"label": "LELB", "gaps": 3, "longest_gap": 20, "missing_pct": round(100 * 28 / 120, 2)}
+
+
+def test_inspect_counts_unlabelled_points(tmp_path):
+    trial = make_trial(n_frames=30)
+    extra = markerfill.Trial(np.concatenate([trial.positions, trial.positions[:, :1]], axis=1),
+                             trial.labels + ["*0"], trial.rate)
+    markerfill.save(extra, tmp_path / "t.npz")
+    info = json.loads(run("inspect", tmp_path / "t.npz", "--json")[1])
+    assert info["summary"]["unlabelled_points"] == ["*0"] and info["summary"]["markers"] == 41
+    assert len(info["markers"]) == 41
+
+
+def test_inspect_bad_input(tmp_path):
+    (tmp_path / "x.c3d").write_text("hello")
+    for path in (tmp_path / "missing.npz", tmp_path / "x.c3d", tmp_path / "x.zzz"):
+        code, _, err = run("inspect", path)
+        assert code == 3
+        assert_one_line_error(err)
+
+
+# -- demo ---------------------------------------------------------------------------------------
+def test_demo(tmp_path):
+    out = tmp_path / "demo.npz"
+    small = ["--frames", "120", "--gaps", "3"]  # every method runs: keep it small
+    code, stdout, err = run("demo", "-o", out, "--seed", "2", *small)
+    assert code == 0, err
+    assert out.exists() and f"wrote its fill to {out}" in stdout
+    for name in markerfill.available_methods():
+        assert f"  {name} " in stdout
+    filled = markerfill.load(out)
+    assert filled.positions.shape == (120, 41, 3)
+    assert not filled.missing.any()
+    # the same seed gives the same figures
+    again = run("demo", "-o", tmp_path / "again.npz", "--seed", "2", *small)[1]
+    assert _figures(again) == _figures(stdout) and _figures(stdout)
+
+
+def _figures(text):
+    """method, share filled, mean and max error of each row of the demo's table (not the time)."""
+    return [line.split()[:4] for line in text.splitlines() if line.startswith("  ") and "method" not in line]
+
+
+def test_demo_default_output_in_current_folder(tmp_path, monkeypatch):
+    if not _c3d_writes(_Probe(tmp_path)):
+        pytest.skip("C3D writing is not available yet")
+    monkeypatch.chdir(tmp_path)
+    code, stdout, err = run("demo", "--frames", "60", "--gaps", "2")
+    assert code == 0, err
+    assert (tmp_path / "markerfill-demo.c3d").exists()
+
+
+class _Probe:
+    def __init__(self, folder):
+        self.folder = folder
+
+    def mktemp(self, name):
+        path = self.folder / f".{name}"
+        path.mkdir(exist_ok=True)
+        return path
+
+
+def test_demo_bad_output_folder(tmp_path):
+    code, _, err = run("demo", "-o", tmp_path / "nowhere" / "d.npz")
+    assert code == 3
+    assert_one_line_error(err)
+
+
+# -- the installed command ----------------------------------------------------------------------
+def _command():
+    exe = shutil.which("markerfill")
+    return [exe] if exe else [sys.executable, "-m", "markerfill"]
+
+
+def test_installed_command_fill_and_errors(tmp_path):
+    trial, _ = punch_gaps(make_trial(n_frames=100), 3, 5, 15, rng=1)
+    markerfill.save(trial, tmp_path / "t.npz")
+    env = dict(os.environ, PYTHONWARNINGS="error::RuntimeWarning")
+    done = subprocess.run(_command() + ["fill", str(tmp_path / "t.npz"), "-o", str(tmp_path / "o.npz"),
+                                        "--method", "linear"], capture_output=True, text=True, env=env, timeout=120)
+    assert done.returncode == 0, done.stderr
+    assert "3 found, 3 filled" in done.stdout
+    bad = subprocess.run(_command() + ["inspect", str(tmp_path / "missing.c3d")],
+                         capture_output=True, text=True, env=env, timeout=120)
+    assert bad.returncode == 3 and bad.stderr.count("\n") == 1 and "Traceback" not in bad.stderr
+    version = subprocess.run(_command() + ["--version"], capture_output=True, text=True, timeout=120)
+    assert version.returncode == 0 and version.stdout.strip() == f"markerfill {markerfill.__version__}"
