@@ -183,25 +183,31 @@ def distance_stats(positions: np.ndarray, *, chunk: int | None = None):
     n_frames, n_markers = pos.shape[:2]
     observed = ~np.isnan(pos).any(axis=2)
     filled = np.where(observed[..., None], pos, 0.0)
-    if chunk is None:  # blocks of ~1 MB per (frames, markers, markers) slab: cache friendly
-        chunk = max(1, 2**17 // max(1, n_markers * n_markers))
+    a, b = np.triu_indices(n_markers, 1)  # each pair once
+    if chunk is None:  # blocks of ~0.5 MB per (frames, pairs) slab: cache friendly
+        chunk = max(1, 2**16 // max(1, a.size))
     weight = observed.astype(np.float64)
-    count = np.rint(weight.T @ weight).astype(np.int64)
-    total = np.zeros((n_markers, n_markers))
-    total_sq = np.zeros((n_markers, n_markers))
-    # Blocks of frames, each vectorised over (frames, markers, markers); sums of d and d^2 are
-    # exact enough in float64 for mm-scale distances (d ~ 1e3, spread ~ 1: 1e-10 relative).
+    pairs = np.zeros(a.size)
+    total = np.zeros(a.size)
+    total_sq = np.zeros(a.size)
+    # Blocks of frames, each vectorised over (frames, pairs); sums of d and d^2 are exact enough
+    # in float64 for mm-scale distances (d ~ 1e3, spread ~ 1: 1e-10 relative).
     for start in range(0, n_frames, chunk):
         p = filled[start:start + chunk]
         o = weight[start:start + chunk]
-        d2 = np.zeros((p.shape[0], n_markers, n_markers))
+        d2 = np.zeros((p.shape[0], a.size))
         for k in range(3):
-            diff = p[:, :, None, k] - p[:, None, :, k]
+            diff = p[:, a, k] - p[:, b, k]
             d2 += diff * diff
-        d2 *= o[:, :, None] * o[:, None, :]  # zero unless both markers are observed
+        both = o[:, a] * o[:, b]
+        d2 *= both  # zero unless both markers are observed
+        pairs += both.sum(axis=0)
         total_sq += d2.sum(axis=0)
-        np.sqrt(d2, out=d2)
-        total += d2.sum(axis=0)
+        total += np.sqrt(d2).sum(axis=0)
+    total = _symmetric(total, a, b, n_markers)
+    total_sq = _symmetric(total_sq, a, b, n_markers)
+    count = np.rint(_symmetric(pairs, a, b, n_markers)).astype(np.int64)
+    np.fill_diagonal(count, observed.sum(axis=0))
     enough = count >= MIN_COMMON_FRAMES
     n = np.where(enough, count, 1)
     mean0 = total / n
@@ -211,6 +217,13 @@ def distance_stats(positions: np.ndarray, *, chunk: int | None = None):
     np.fill_diagonal(mean, 0.0)
     np.fill_diagonal(std, 0.0)
     return mean, std, count
+
+
+def _symmetric(values: np.ndarray, a: np.ndarray, b: np.ndarray, n: int) -> np.ndarray:
+    out = np.zeros((n, n))
+    out[a, b] = values
+    out[b, a] = values
+    return out
 
 
 # -- the graph -------------------------------------------------------------------------------
