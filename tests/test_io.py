@@ -17,9 +17,9 @@ def make_trial(frames=60, markers=5, *, unit="mm", rate=100.0, first_frame=1, se
     rng = np.random.default_rng(seed)
     # float32-representable values: C3D stores float32, so only those round-trip bit for bit
     pos = (rng.normal(size=(frames, markers, 3)) * 300.0).astype(np.float32).astype(np.float64)
-    pos[:4, 1] = np.nan
-    pos[20:31, 2] = np.nan
-    pos[-3:, 3] = np.nan
+    for column, rows in ((1, slice(0, 4)), (2, slice(20, 31)), (3, slice(-3, None))):
+        if column < markers - 1:
+            pos[rows, column] = np.nan
     labels = [f"subj:M{i}" for i in range(markers - 1)] + ["*0"]
     res = None
     if residuals:
@@ -150,3 +150,107 @@ def test_npz_round_trip_exact(tmp_path):
     back = markerfill.load(markerfill.save(trial, tmp_path / "t.npz"))
     same_trial(trial, back)
     assert np.array_equal(back.residuals, trial.residuals, equal_nan=True)
+
+
+def test_npz_keeps_c3d_bytes_for_a_later_c3d_save(tmp_path):
+    source = markerfill.save(make_trial(), tmp_path / "a.c3d")
+    trial = markerfill.load(markerfill.save(markerfill.load(source), tmp_path / "t.npz"))
+    assert trial.extras["c3d"] == source.read_bytes()
+    assert markerfill.save(trial, tmp_path / "b.c3d").read_bytes() == source.read_bytes()
+
+
+# -- TRC ------------------------------------------------------------------------------------------
+def test_trc_round_trip_exact(tmp_path):
+    trial = make_trial(unit="m", rate=59.94, first_frame=12, residuals=False)
+    trial.positions[5, 0] = np.float64(1 / 3)  # any float64 survives the text
+    back = markerfill.load(markerfill.save(trial, tmp_path / "t.trc"))
+    same_trial(trial, back)
+    assert back.residuals is None
+
+
+def test_trc_layout_is_what_opensim_reads(tmp_path):
+    trial = make_trial(frames=3, markers=2, rate=120.0, first_frame=5, residuals=False)
+    lines = markerfill.save(trial, tmp_path / "t.trc").read_text().splitlines()
+    assert lines[0].split("\t")[:3] == ["PathFileType", "4", "(X/Y/Z)"]
+    header = dict(zip(lines[1].split("\t"), lines[2].split("\t")))
+    assert header == {
+        "DataRate": "120", "CameraRate": "120", "NumFrames": "3", "NumMarkers": "2", "Units": "mm",
+        "OrigDataRate": "120", "OrigDataStartFrame": "5", "OrigNumFrames": "3",
+    }
+    assert lines[3].split("\t") == ["Frame#", "Time", "subj:M0", "", "", "*0", "", ""]
+    assert lines[4].split("\t") == ["", "", "X1", "Y1", "Z1", "X2", "Y2", "Z2"]
+    assert lines[5] == ""
+    row = lines[6].split("\t")
+    assert row[0] == "5" and float(row[1]) == pytest.approx(4 / 120)
+    assert len(row) == 8
+
+
+TRC_TEXT = (
+    "PathFileType\t4\t(X/Y/Z)\twalk.trc\n"
+    "DataRate\tCameraRate\tNumFrames\tNumMarkers\tUnits\tOrigDataRate\tOrigDataStartFrame\tOrigNumFrames\n"
+    "60\t120\t3\t2\tmm\t120\t7\t900\n"
+    "Frame#\tTime\tA\t\t\tB\t\t\t\n"
+    "\t\tX1\tY1\tZ1\tX2\tY2\tZ2\t\n"
+    "\n"
+    "7\t0.0\t1\t2\t3\t4\t5\t6\t\n"
+    "8\t0.123\t\t\t\tnan\tNaN\tNAN\n"
+    "9\t0.2\t1.5\t2.5\t3.5\t\t\t\n"
+)
+
+
+def test_trc_reads_rate_from_header_not_time_and_keeps_fields(tmp_path):
+    path = tmp_path / "walk.trc"
+    path.write_text(TRC_TEXT)
+    trial = markerfill.load(path)
+    assert trial.rate == 60.0  # DataRate, although the Time column says otherwise
+    assert trial.first_frame == 7 and trial.labels == ["A", "B"]
+    assert trial.missing.tolist() == [[False, False], [True, True], [False, True]]
+    assert np.array_equal(trial.positions[2, 0], [1.5, 2.5, 3.5])
+    lines = markerfill.save(trial, tmp_path / "out.trc").read_text().splitlines()
+    assert lines[0] == "PathFileType\t4\t(X/Y/Z)\twalk.trc"
+    assert lines[2] == "60\t120\t3\t2\tmm\t120\t7\t900"  # CameraRate and Orig* written back unchanged
+
+
+# -- CSV ------------------------------------------------------------------------------------------
+def test_csv_round_trip_exact(tmp_path):
+    trial = make_trial(unit="cm", rate=100.0, first_frame=3, residuals=False)
+    trial.positions[5, 0] = np.float64(1 / 3)
+    path = markerfill.save(trial, tmp_path / "t.csv")
+    assert path.read_text().splitlines()[0] == "# rate=100 unit=cm first_frame=3"
+    back = markerfill.load(path)
+    same_trial(trial, back)
+
+
+def test_csv_label_with_comma_and_underscore(tmp_path):
+    trial = Trial(np.arange(12.0).reshape(2, 2, 3), ["a,b", "L_ASI"], 50.0, "mm")
+    back = markerfill.load(markerfill.save(trial, tmp_path / "t.csv"))
+    same_trial(trial, back)
+
+
+def test_csv_options_and_minimal_layout(tmp_path):
+    path = tmp_path / "plain.csv"
+    path.write_text("A_X,A_Y,A_Z\n1,2,3\n,,\nnan,NaN,5\n")
+    trial = markerfill.load(path, rate=200, unit="m")
+    assert (trial.rate, trial.unit, trial.first_frame) == (200.0, "m", 1)
+    assert trial.missing.tolist() == [[False], [True], [True]]
+    with pytest.raises(markerfill.io.FormatError, match="no frame rate"):
+        markerfill.load(path, unit="mm")
+    with pytest.raises(markerfill.io.FormatError, match="no length unit"):
+        markerfill.load(path, rate=100)
+
+
+def test_csv_frame_column_gives_first_frame_and_option_conflicts_are_errors(tmp_path):
+    path = tmp_path / "f.csv"
+    path.write_text("# rate=120 unit=mm\nframe,time,A_X,A_Y,A_Z\n41,0,1,2,3\n42,0,4,5,6\n")
+    assert markerfill.load(path).first_frame == 41
+    assert markerfill.load(path, rate=120).rate == 120.0
+    with pytest.raises(markerfill.io.FormatError, match="rate=100.0 given, but the file says rate=120.0"):
+        markerfill.load(path, rate=100)
+
+
+@pytest.mark.parametrize("ext", [".c3d", ".trc", ".csv", ".npz"])
+def test_every_format_round_trips_positions(tmp_path, ext):
+    trial = make_trial(seed=3, residuals=ext in (".c3d", ".npz"))
+    back = markerfill.load(markerfill.save(trial, tmp_path / f"t{ext}"))
+    same_trial(trial, back)
+    assert markerfill.find_gaps(back).gaps == markerfill.find_gaps(trial).gaps
