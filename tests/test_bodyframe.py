@@ -8,7 +8,14 @@ from conftest import shared_file
 from scipy.spatial.transform import Rotation
 
 import markerfill
-from markerfill.bodyframe import BodyFrames, body_frames_for, fit_body_frames, kabsch, trunk_markers
+from markerfill.bodyframe import (
+    BodyFrames,
+    body_frames_for,
+    fit_body_frames,
+    kabsch,
+    trunk_markers,
+    vertical_axis,
+)
 from markerfill.skeleton import TRUNK
 from markerfill.synthetic import make_trial
 from markerfill.trial import Trial
@@ -180,6 +187,37 @@ def test_select_matches_a_window():
     np.testing.assert_array_equal(part.to_local(pos[10:30]), frames.to_local(pos)[10:30])
     with pytest.raises(ValueError, match="shape"):
         frames.to_local(pos[:10])
+
+
+def test_upright_frames_turn_only_about_the_vertical():
+    rng = np.random.default_rng(21)
+    shape = rng.uniform(-150, 150, (5, 3))
+    yaw = rng.uniform(-np.pi, np.pi, 80)
+    tilt = Rotation.from_rotvec(np.outer(rng.normal(0, 0.1, 80), [1.0, 0, 0]))  # some lean too
+    turn = Rotation.from_euler("z", yaw[:, None])
+    pos = np.einsum("fij,mj->fmi", (turn * tilt).as_matrix(), shape) + rng.uniform(-1e3, 1e3, (80, 1, 3))
+    frames = fit_body_frames(pos, reference=shape, upright="z")
+    assert frames.axis == 2 and frames.fitted.all()
+    assert_rotations(frames.rotations)
+    np.testing.assert_allclose(frames.rotations[:, 2], np.broadcast_to([0, 0, 1.0], (80, 3)), atol=1e-12)
+    # pure turns about z are recovered exactly ...
+    exact = fit_body_frames(np.einsum("fij,mj->fmi", turn.as_matrix(), shape), reference=shape, upright=2)
+    np.testing.assert_allclose(exact.rotations, turn.as_matrix(), atol=1e-10)
+    # ... and with the lean, the heading still matches within the lean's effect
+    heading = np.arctan2(frames.rotations[:, 1, 0], frames.rotations[:, 0, 0])
+    assert np.abs(np.angle(np.exp(1j * (heading - yaw)))).max() < 0.2
+    local = frames.to_local(pos)
+    np.testing.assert_allclose(frames.to_global(local), pos, atol=1e-9, rtol=0)
+    with pytest.raises(ValueError, match="upright"):
+        fit_body_frames(pos, upright="w")
+
+
+def test_vertical_axis_of_a_standing_body():
+    trial = make_trial(n_frames=50)  # z up
+    assert vertical_axis(trial.positions) == 2
+    frames = body_frames_for(trial, upright="auto")
+    assert frames.axis == 2
+    np.testing.assert_allclose(frames.rotations[:, 2, 2], 1.0, atol=1e-12)
 
 
 # -- trunk markers ---------------------------------------------------------------------------

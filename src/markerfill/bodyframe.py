@@ -28,7 +28,7 @@ from scipy.spatial.transform import Rotation, Slerp
 from .skeleton import MIN_COMMON_FRAMES, TRUNK, _label_keys, distance_stats, match_preset
 from .trial import Trial, is_unlabelled
 
-__all__ = ["BodyFrames", "fit_body_frames", "body_frames_for", "trunk_markers", "kabsch"]
+__all__ = ["BodyFrames", "fit_body_frames", "body_frames_for", "trunk_markers", "kabsch", "vertical_axis"]
 
 #: A frame's fit is degenerate when the second singular value of its cross-covariance is below
 #: this fraction of the first (markers collinear or coincident): the rotation about the line
@@ -63,6 +63,8 @@ class BodyFrames:
         NaN where not fitted.  Large values mean the markers were not moving rigidly.
     n_used : ndarray of int, shape (frames,)
         Markers used by each frame's fit.
+    axis : int or None
+        The vertical axis the rotations are restricted to (heading frames), or None.
     """
 
     rotations: np.ndarray
@@ -71,6 +73,7 @@ class BodyFrames:
     fitted: np.ndarray
     rms: np.ndarray
     n_used: np.ndarray
+    axis: int | None = None
 
     @property
     def n_frames(self) -> int:
@@ -106,23 +109,27 @@ class BodyFrames:
         """Frames ``start:stop`` (0-based rows), e.g. to match a window of the trial."""
         sl = slice(start, stop)
         return BodyFrames(self.rotations[sl].copy(), self.translations[sl].copy(), self.reference.copy(),
-                          self.fitted[sl].copy(), self.rms[sl].copy(), self.n_used[sl].copy())
+                          self.fitted[sl].copy(), self.rms[sl].copy(), self.n_used[sl].copy(), self.axis)
 
 
-def kabsch(positions: np.ndarray, reference: np.ndarray, weights: np.ndarray):
+def kabsch(positions: np.ndarray, reference: np.ndarray, weights: np.ndarray, axis: int | None = None):
     """Weighted least-squares rigid fit of ``reference`` onto each frame, batched over frames.
 
     Parameters
     ----------
-    positions : ndarray (frames, markers, 3), mm; entries with zero weight are ignored (any value
-        but NaN/inf-free is not required: they are masked).
+    positions : ndarray (frames, markers, 3), mm; entries with zero weight are ignored (and
+        may be NaN).
     reference : ndarray (markers, 3), mm.
     weights : ndarray (frames, markers), >= 0; zero = marker not used in that frame.
+    axis : int, optional
+        0, 1 or 2: rotations only about this coordinate axis (a heading frame that keeps the
+        vertical); None (default): any rotation.
 
     Returns
     -------
     rotations (frames, 3, 3), translations (frames, 3), ok (frames,) bool, rms (frames,) mm.
-    Frames that are not ``ok`` (fewer than 3 weighted markers, or collinear) hold the identity.
+    Frames that are not ``ok`` (fewer than 3 weighted markers, or collinear; with ``axis``:
+    fewer than 2, or all on one line along the axis) hold the identity.
     """
     w = np.asarray(weights, dtype=np.float64)
     use = w > 0
@@ -135,6 +142,20 @@ def kabsch(positions: np.ndarray, reference: np.ndarray, weights: np.ndarray):
     pc = p - c_p[:, None, :]
     rc = r - c_r[:, None, :]
     h = np.matmul((w[..., None] * rc).transpose(0, 2, 1), pc)  # H = Σ w r pᵀ, (frames, 3, 3)
+    if axis is not None:
+        rot, ok = _heading(h, rc, pc, w, use, axis)
+    else:
+        rot, ok = _proper_rotation(h, use)
+    rot[~ok] = np.eye(3)
+    trans = c_p - np.matmul(rot, c_r[..., None])[..., 0]
+    resid = np.matmul(rc, rot.transpose(0, 2, 1)) - pc
+    rms = np.sqrt((w * np.square(resid).sum(axis=2)).sum(axis=1) / safe[:, 0])
+    rms[~ok] = np.nan
+    return rot, trans, ok, rms
+
+
+def _proper_rotation(h, use):
+    """Rotation maximising tr(R H) per frame, and whether it is determined."""
     # SVD of each 3x3 H (batched): R = V diag(1, 1, sign det(V Uᵀ)) Uᵀ is the proper rotation
     # maximising tr(R H), stable even when H is rank 2 (three markers)
     u, s, vt = np.linalg.svd(h)
@@ -143,12 +164,28 @@ def kabsch(positions: np.ndarray, reference: np.ndarray, weights: np.ndarray):
     vt[:, 2, :] *= sign[:, None]
     rot = np.matmul(vt.transpose(0, 2, 1), u.transpose(0, 2, 1))  # V D Uᵀ, D folded into V
     ok = (use.sum(axis=1) >= 3) & (s[:, 0] > 0) & (s[:, 1] > COLLINEAR_TOL * s[:, 0])
-    rot[~ok] = np.eye(3)
-    trans = c_p - np.matmul(rot, c_r[..., None])[..., 0]
-    resid = np.matmul(rc, rot.transpose(0, 2, 1)) - pc
-    rms = np.sqrt((w * np.square(resid).sum(axis=2)).sum(axis=1) / safe[:, 0])
-    rms[~ok] = np.nan
-    return rot, trans, ok, rms
+    return rot, ok
+
+
+def _heading(h, rc, pc, w, use, axis):
+    """Rotation about one coordinate axis maximising tr(R H): closed form, one angle per frame."""
+    i, j = (axis + 1) % 3, (axis + 2) % 3  # cyclic, so the block rotation is proper
+    cos_part = h[:, i, i] + h[:, j, j]
+    sin_part = h[:, i, j] - h[:, j, i]
+    theta = np.arctan2(sin_part, cos_part)
+    c, s = np.cos(theta), np.sin(theta)
+    rot = np.zeros(h.shape)
+    rot[:, axis, axis] = 1.0
+    rot[:, i, i] = c
+    rot[:, j, j] = c
+    rot[:, i, j] = -s
+    rot[:, j, i] = s
+    # |(cos_part, sin_part)| reaches sqrt(Σw|r_h|² Σw|p_h|²) (Cauchy-Schwarz) for a clear heading
+    spread_r = (w * (rc[..., i] ** 2 + rc[..., j] ** 2)).sum(axis=1)
+    spread_p = (w * (pc[..., i] ** 2 + pc[..., j] ** 2)).sum(axis=1)
+    scale = np.sqrt(spread_r * spread_p)
+    ok = (use.sum(axis=1) >= 2) & (scale > 0) & (np.hypot(cos_part, sin_part) > COLLINEAR_TOL * scale)
+    return rot, ok
 
 
 def _apply_inverse(rot, trans, x):
@@ -185,8 +222,8 @@ def _location(local: np.ndarray, usable: np.ndarray) -> np.ndarray:
 
 
 def fit_body_frames(positions: np.ndarray, reference: np.ndarray | None = None,
-                    weights: np.ndarray | None = None, *, n_iter: int = 10,
-                    tol_mm: float = 1e-3, max_frames: int = 1000) -> BodyFrames:
+                    weights: np.ndarray | None = None, *, upright: int | str | None = None,
+                    n_iter: int = 10, tol_mm: float = 1e-3, max_frames: int = 1000) -> BodyFrames:
     """Fit one rigid transform per frame carrying a reference shape onto the observed markers.
 
     Parameters
@@ -204,6 +241,11 @@ def fit_body_frames(positions: np.ndarray, reference: np.ndarray | None = None,
         one pass over all frames.
     weights : ndarray, shape (markers,), optional
         Relative weight of each marker in the fit (e.g. more on pelvis markers); default 1.
+    upright : {None, "auto", 0, 1, 2, "x", "y", "z"}
+        None (default): full 3-D rotations.  An axis: rotations only about that (vertical)
+        axis, a heading frame that removes which way the subject faces but keeps gravity's
+        direction; "auto" takes the axis along which the markers spread most
+        (:func:`vertical_axis`).
 
     Returns
     -------
@@ -224,25 +266,26 @@ def fit_body_frames(positions: np.ndarray, reference: np.ndarray | None = None,
     observed = ~np.isnan(pos).any(axis=2) & (w > 0)[None, :]
     if n_frames == 0:
         raise ValueError("no frames to fit body frames to")
+    axis = _axis(upright, pos)
 
     if reference is not None:
         ref = np.asarray(reference, dtype=np.float64)
         if ref.shape != (n_markers, 3):
             raise ValueError(f"reference must have shape ({n_markers}, 3), got {ref.shape}")
     else:
-        ref = _mean_shape(pos, observed, w, n_iter=n_iter, tol_mm=tol_mm, max_frames=max_frames)
+        ref = _mean_shape(pos, observed, w, axis, n_iter=n_iter, tol_mm=tol_mm, max_frames=max_frames)
     ref = ref - _centroid(ref, w)
 
     usable = observed & ~np.isnan(ref).any(axis=1)[None, :]
-    rot, trans, ok, rms = kabsch(pos, np.nan_to_num(ref), usable * w)
+    rot, trans, ok, rms = kabsch(pos, np.nan_to_num(ref), usable * w, axis)
     if not ok.any():
         raise ValueError("no frame has 3 observed, non-collinear markers: body frames cannot be fitted")
     rot, trans = _interpolate_missing(rot, trans, ok)
     return BodyFrames(rotations=rot, translations=trans, reference=ref, fitted=ok, rms=rms,
-                      n_used=np.where(ok, usable.sum(axis=1), 0))
+                      n_used=np.where(ok, usable.sum(axis=1), 0), axis=axis)
 
 
-def _mean_shape(pos, observed, w, *, n_iter, tol_mm, max_frames):
+def _mean_shape(pos, observed, w, axis, *, n_iter, tol_mm, max_frames):
     """Generalised Procrustes mean shape (coordinate-wise median), see :func:`fit_body_frames`."""
     n_frames = pos.shape[0]
     start = int(np.argmax((observed * w).sum(axis=1)))
@@ -254,14 +297,14 @@ def _mean_shape(pos, observed, w, *, n_iter, tol_mm, max_frames):
     ref = np.where(observed[start, :, None], pos[start], np.nan)
     for _ in range(n_iter):
         known = ~np.isnan(ref).any(axis=1)
-        rot, trans, ok, _ = kabsch(sub_pos, np.nan_to_num(ref), (sub_obs & known) * w)
+        rot, trans, ok, _ = kabsch(sub_pos, np.nan_to_num(ref), (sub_obs & known) * w, axis)
         if not ok.any():
             break
         new = _location(_apply_inverse(rot, trans, zeros), sub_obs & ok[:, None])
         both = ~np.isnan(new).any(axis=1) & known
         # pin the gauge: rigidly align the new shape to the previous one, or a non-rigid trunk
         # lets the shape's orientation drift a little with every iteration
-        r1, t1, ok1, _ = kabsch(np.nan_to_num(ref)[None], np.nan_to_num(new), (both * w)[None])
+        r1, t1, ok1, _ = kabsch(np.nan_to_num(ref)[None], np.nan_to_num(new), (both * w)[None], axis)
         if ok1[0]:
             new = new @ r1[0].T + t1[0]
         new = new - _centroid(new, w)
@@ -274,11 +317,42 @@ def _mean_shape(pos, observed, w, *, n_iter, tol_mm, max_frames):
     unknown = np.isnan(ref).any(axis=1) & observed.any(axis=0)
     if unknown.any():  # markers never seen in the subsample (or never with the others)
         known = ~np.isnan(ref).any(axis=1)
-        rot, trans, ok, _ = kabsch(pos, np.nan_to_num(ref), (observed & known) * w)
+        rot, trans, ok, _ = kabsch(pos, np.nan_to_num(ref), (observed & known) * w, axis)
         if ok.any():
             extra = _location(_apply_inverse(rot, trans, np.nan_to_num(pos)), observed & ok[:, None])
             ref[unknown] = extra[unknown]
     return ref
+
+
+def vertical_axis(positions: np.ndarray) -> int:
+    """The coordinate axis (0, 1, 2) along which the markers spread most, median over frames.
+
+    A standing or walking person is taller than wide, so this is the vertical in most captures
+    (not for a subject lying down most of the trial: pass the axis then).
+    """
+    pos = np.asarray(positions, dtype=np.float64)
+    observed = ~np.isnan(pos).any(axis=2)
+    frames = observed.sum(axis=1) >= 2
+    if not frames.any():
+        raise ValueError("no frame with 2 observed markers: cannot tell the vertical axis")
+    p = pos[frames]
+    o = observed[frames][..., None]
+    extent = np.where(o, p, -np.inf).max(axis=1) - np.where(o, p, np.inf).min(axis=1)
+    return int(np.argmax(np.median(extent, axis=0)))
+
+
+def _axis(upright, pos) -> int | None:
+    if upright is None:
+        return None
+    if isinstance(upright, str):
+        key = upright.lower()
+        if key == "auto":
+            return vertical_axis(pos)
+        if key in ("x", "y", "z"):
+            return "xyz".index(key)
+    elif isinstance(upright, (int, np.integer)) and not isinstance(upright, bool) and 0 <= upright <= 2:
+        return int(upright)
+    raise ValueError(f"upright must be None, 'auto', 0, 1, 2, 'x', 'y' or 'z', got {upright!r}")
 
 
 def _centroid(shape: np.ndarray, w: np.ndarray) -> np.ndarray:
@@ -380,6 +454,13 @@ def _best_frame_cluster(trial: Trial, observed: np.ndarray) -> list[int]:
 
 
 def body_frames_for(trial: Trial, markers: list[int] | None = None, **options) -> BodyFrames:
-    """Body frames of a trial (any unit; fitted in mm) on ``markers`` (default: :func:`trunk_markers`)."""
+    """Body frames of a trial (any unit; fitted in mm) on ``markers`` (default: :func:`trunk_markers`).
+
+    ``options`` go to :func:`fit_body_frames`; ``upright="auto"`` finds the vertical from all
+    of the trial's markers, not only the trunk.
+    """
     markers = trunk_markers(trial) if markers is None else list(markers)
-    return fit_body_frames(trial.in_mm().positions[:, markers], **options)
+    pos = trial.in_mm().positions
+    if isinstance(options.get("upright"), str) and options["upright"].lower() == "auto":
+        options["upright"] = vertical_axis(pos[:, trial.fillable])
+    return fit_body_frames(pos[:, markers], **options)
