@@ -42,9 +42,9 @@ METHODS = sorted(markerfill.available_methods())
 
 @pytest.mark.parametrize("name", METHODS)
 def test_observed_samples_and_input_untouched_by_every_method(name):
-    truth, gappy, mask = gappy_trial()
+    truth, gappy, mask = gappy_trial(n_frames=150, n_gaps=5)
     cls = markerfill.available_methods()[name]
-    train = [make_trial(n_frames=300, seed=9)] if cls.uses_training else []
+    train = [make_trial(n_frames=150, seed=9)] if cls.uses_training else []
     snap = snapshot(gappy)
     filled, report = fill(gappy, name, train)
     assert unchanged(gappy, snap)
@@ -55,7 +55,7 @@ def test_observed_samples_and_input_untouched_by_every_method(name):
     now = mask & ~filled.missing
     assert np.all(filled.residuals[now] == 0.0)
     assert np.isnan(filled.residuals[mask & filled.missing]).all()
-    assert report.n_gaps == len(find_gaps(gappy))
+    assert report.n_gaps == len(find_gaps(gappy)) == 5
 
 
 def test_fills_interior_gaps_close_to_truth():
@@ -191,16 +191,16 @@ def test_unknown_option_is_an_error():
 
 
 def test_unlabelled_points_are_never_filled():
-    truth, gappy, mask = gappy_trial(n_frames=200)
+    truth, gappy, mask = gappy_trial(n_frames=120, n_gaps=3)
     extra = np.repeat(truth.positions[:, :1], 2, axis=1).copy()
     extra[50:60, 0] = np.nan
-    extra[150:170, 1] = np.nan
+    extra[90:110, 1] = np.nan
     trial = Trial(np.concatenate([gappy.positions, extra], axis=1), gappy.labels + ["*0", ""], gappy.rate)
     for name, cls in markerfill.available_methods().items():
-        train = [make_trial(n_frames=200, seed=5)] if cls.uses_training else []
+        train = [make_trial(n_frames=120, seed=5)] if cls.uses_training else []
         filled, report = fill(trial, name, train)
         assert np.isnan(filled.positions[50:60, 41]).all(), name
-        assert np.isnan(filled.positions[150:170, 42]).all(), name
+        assert np.isnan(filled.positions[90:110, 42]).all(), name
         assert np.array_equal(filled.positions[:, 41:], trial.positions[:, 41:], equal_nan=True), name
         assert all(o.gap.marker < 41 for o in report.outcomes)
 
@@ -242,8 +242,8 @@ def test_training_given_to_a_method_that_ignores_it_warns():
 
 @pytest.mark.parametrize("name", [n for n, c in markerfill.available_methods().items() if c.uses_training])
 def test_training_trials_in_another_column_order_give_the_same_fill(name):
-    truth, gappy, mask = gappy_trial(n_frames=300, n_gaps=4)
-    train = make_trial(n_frames=300, seed=11)
+    truth, gappy, mask = gappy_trial(n_frames=150, n_gaps=3)
+    train = make_trial(n_frames=150, seed=11)
     order = np.random.default_rng(1).permutation(41)
     shuffled = Trial(train.positions[:, order], [train.labels[i] for i in order], train.rate)
     a, _ = fill(gappy, name, [train])

@@ -1,7 +1,7 @@
 """One contract, every registered method (methods added later are covered automatically).
 
-Each case is a 300-frame synthetic trial with interior gaps on a few markers, small enough
-that the whole file runs in seconds.
+Each case is a 240-frame synthetic trial with five interior gaps, small enough that the file
+runs in seconds; the fill through ``markerfill.fill`` is computed once per method and shared.
 """
 
 import numpy as np
@@ -18,9 +18,9 @@ NAMES = sorted(METHODS)
 
 @pytest.fixture(scope="module")
 def case():
-    truth = make_trial(n_frames=300, seed=21, noise_mm=0.2)
-    gappy, mask = punch_gaps(truth, 6, 10, 40, rng=21)
-    train = make_trial(n_frames=300, seed=22, noise_mm=0.2)
+    truth = make_trial(n_frames=240, seed=21, noise_mm=0.2)
+    gappy, mask = punch_gaps(truth, 5, 10, 40, rng=21)
+    train = make_trial(n_frames=240, seed=22, noise_mm=0.2)
     return truth, gappy, mask, train
 
 
