@@ -218,6 +218,27 @@ def test_marker_missing_throughout_is_attached_nowhere():
     check_metric(np.delete(np.delete(d, 6, 0), 6, 1))
 
 
+def test_training_trials_give_edges_to_a_marker_missing_throughout():
+    trial = make_trial(n_frames=200, seed=5)
+    knee = trial.index("LKNE")
+    trial.positions[:, knee] = np.nan
+    alone = skeleton_for(trial)
+    assert alone.unconnected == ["LKNE"]
+    donor = make_trial(n_frames=150, seed=6)
+    order = list(reversed(range(donor.n_markers)))  # other column order, prefixed labels
+    donor = Trial(donor.positions[:, order], [f"x:{donor.labels[i]}" for i in order], rate=donor.rate)
+    helped = skeleton_for(trial, training=[donor])
+    assert helped.unconnected == []
+    assert len(set(helped.components())) == 1
+    thigh = trial.index("LTHI")
+    length = {(i, j): w for i, j, w in helped.edges}[tuple(sorted((knee, thigh)))]
+    d = np.linalg.norm(donor.positions[:, donor.index("LKNE")] - donor.positions[:, donor.index("LTHI")], axis=1)
+    assert length == pytest.approx(d.mean(), rel=1e-9)
+    # pairs the trial has keep the trial's own lengths
+    own = {(i, j): w for i, j, w in alone.edges}
+    assert all(own[(i, j)] == w for i, j, w in helped.edges if (i, j) in own)
+
+
 def test_distance_stats_with_gaps_matches_direct_computation():
     trial, _ = rigid_segments_trial(n_frames=120, gaps=True)
     mean, std, count = distance_stats(trial.positions, chunk=7)

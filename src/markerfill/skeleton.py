@@ -393,23 +393,55 @@ def _positions_mm(trial) -> tuple[list[str], np.ndarray]:
     raise TypeError(f"expected a Trial, got {type(trial).__name__}")
 
 
-def infer_skeleton(trial: Trial, *, n_extra: int = 2) -> Skeleton:
+def _aligned(trial: Trial, other: Trial) -> np.ndarray:
+    """``other``'s positions in mm, columns matched to ``trial``'s labels (NaN where it lacks one)."""
+    keys = _label_keys(other.labels)
+    column = {k: i for i, k in enumerate(keys) if k is not None}
+    src = other.in_mm().positions
+    out = np.full((src.shape[0], trial.n_markers, 3), np.nan)
+    for i, k in enumerate(_label_keys(trial.labels)):  # one copy per marker column
+        if k is not None and k in column:
+            out[:, i] = src[:, column[k]]
+    return out
+
+
+def _trial_stats(trial: Trial, training=()):
+    """Distance statistics of the trial; pairs it never shows together are taken from training.
+
+    The trial's own statistics come first (its subject, its marker placement); training trials
+    (matched by label) only fill the pairs with fewer than MIN_COMMON_FRAMES common frames, e.g.
+    a marker missing throughout the trial.
+    """
+    labels, pos = _positions_mm(trial)
+    mean, std, count = distance_stats(pos)
+    lacking = count < MIN_COMMON_FRAMES
+    if training and lacking.any():
+        stacked = np.concatenate([_aligned(trial, t) for t in training], axis=0)
+        t_mean, t_std, t_count = distance_stats(stacked)
+        fill = lacking & (t_count >= MIN_COMMON_FRAMES)
+        mean = np.where(fill, t_mean, mean)
+        std = np.where(fill, t_std, std)
+        count = np.where(fill, t_count, count)
+    return labels, mean, std, count
+
+
+def infer_skeleton(trial: Trial, *, training=(), n_extra: int = 2) -> Skeleton:
     """A graph inferred from the data alone (any marker set).
 
     Minimum spanning tree on the standard deviation over frames of each inter-marker distance
     (observed samples only; markers on one rigid segment have a small one), plus, per marker, its
     ``n_extra`` most rigid neighbours.  Edge lengths are mean observed distances (mm).  Markers
-    that are unlabelled or observed in fewer than 3 frames get no edge.
+    that are unlabelled or observed in fewer than 3 frames (of the trial or, for pairs the trial
+    lacks, of the ``training`` trials) get no edge.
     """
-    labels, pos = _positions_mm(trial)
-    mean, std, count = distance_stats(pos)
+    labels, mean, std, count = _trial_stats(trial, training)
     ok = _eligible(labels, count)
     cost = _rigidity(mean, std, ok)
     n = len(labels)
     return _build(labels, "inferred", mean, std, np.zeros((n, n), dtype=bool), cost, ok, n_extra)
 
 
-def preset_skeleton(trial: Trial, preset: str, *, n_extra: int = 2) -> Skeleton:
+def preset_skeleton(trial: Trial, preset: str, *, training=(), n_extra: int = 2) -> Skeleton:
     """The graph of a named preset on this trial's markers.
 
     Preset edges between markers present (and observed) in the trial, weighted by their mean
@@ -420,8 +452,7 @@ def preset_skeleton(trial: Trial, preset: str, *, n_extra: int = 2) -> Skeleton:
     name = _ALIASES.get(preset.lower(), preset.lower())
     if name not in PRESETS:
         raise ValueError(f"unknown skeleton preset {preset!r} (known: {', '.join(PRESETS)}, inferred)")
-    labels, pos = _positions_mm(trial)
-    mean, std, count = distance_stats(pos)
+    labels, mean, std, count = _trial_stats(trial, training)
     ok = _eligible(labels, count)
     keys = _label_keys(labels)
     column = {k: i for i, k in enumerate(keys) if k is not None}
@@ -438,7 +469,7 @@ def preset_skeleton(trial: Trial, preset: str, *, n_extra: int = 2) -> Skeleton:
     return _build(labels, name, mean, std, fixed, cost, ok & ~in_preset, n_extra)
 
 
-def skeleton_for(trial: Trial, preset: str | None = None) -> Skeleton:
+def skeleton_for(trial: Trial, preset: str | None = None, *, training=()) -> Skeleton:
     """The marker graph LWPCA uses for a trial.
 
     Parameters
@@ -449,6 +480,10 @@ def skeleton_for(trial: Trial, preset: str | None = None) -> Skeleton:
         ``"cmu41"`` (alias ``"cmu"``, ``"hdm05"``), ``"plugin-gait"`` (``"pig"``), or
         ``"inferred"`` to force inference.  None (default): the preset matched by labels
         (:func:`match_preset`), else inference.
+    training : sequence of Trial, optional
+        Other trials of the marker set (matched by label).  Used only for marker pairs the
+        trial never shows together, so that a marker missing throughout the trial still gets
+        its edges (and finite path lengths) when training data have it.
     """
     if preset is not None:
         key = preset.lower()
@@ -460,5 +495,5 @@ def skeleton_for(trial: Trial, preset: str | None = None) -> Skeleton:
     if name is None:
         name = match_preset(trial.labels) or "inferred"
     if name == "inferred":
-        return infer_skeleton(trial)
-    return preset_skeleton(trial, name)
+        return infer_skeleton(trial, training=training)
+    return preset_skeleton(trial, name, training=training)
