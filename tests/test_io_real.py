@@ -131,3 +131,18 @@ def test_gait_filled_file_second_reader(tmp_path):
     assert observed.all()
     assert np.array_equal(frames[..., :3].astype(np.float64), filled.positions)
     assert np.allclose(frames[..., 3], filled.residuals, atol=1e-6)  # spec residual byte x |POINT:SCALE|
+
+
+@pytest.mark.parametrize("ext", [".trc", ".csv", ".npz"])
+@pytest.mark.parametrize("name", IDS)
+def test_text_and_npz_round_trip_positions(name, ext, tmp_path):
+    trial = load(name)
+    if ext != ".npz" and trial.n_frames > 1000:
+        # printing floats exactly costs ~1 us a number: text formats get the first 1000 frames
+        # of the long files (every marker, label and unit; the code path is the same per row)
+        trial = trial.select_frames(0, 1000)
+    back = markerfill.load(markerfill.save(trial, tmp_path / f"out{ext}"))
+    assert back.equals(trial)  # labels, rate, unit, first frame, positions bit for bit, NaN in place
+    assert back.fillable.tolist() == trial.fillable.tolist()
+    if ext == ".npz":
+        assert np.array_equal(back.residuals, trial.residuals, equal_nan=True)

@@ -22,6 +22,7 @@ Writing
 
 from __future__ import annotations
 
+import re
 import warnings
 from pathlib import Path
 
@@ -103,7 +104,9 @@ def _parse(path: Path):
     try:
         return _ezc3d().c3d(str(path))
     except (OSError, RuntimeError, ValueError) as exc:
-        raise ValueError(f"not a readable C3D file ({' '.join(str(exc).split())})") from exc
+        reason = " ".join(str(exc).split())
+        reason = re.sub(r"\s*If you want to ignore this error.*?:", "", reason)  # ezc3d's hint about its own option
+        raise ValueError(f"not a readable C3D file ({reason})") from exc
 
 
 def _trial_from(c, raw: bytes, *, zero_is_missing: bool = True, unit: str | None = None) -> Trial:
