@@ -254,3 +254,42 @@ def test_every_format_round_trips_positions(tmp_path, ext):
     back = markerfill.load(markerfill.save(trial, tmp_path / f"t{ext}"))
     same_trial(trial, back)
     assert markerfill.find_gaps(back).gaps == markerfill.find_gaps(trial).gaps
+
+
+def test_c3d_integer_format_written_by_another_library(tmp_path):
+    """Integer C3D (POINT:SCALE > 0, made by the c3d package): read, fill, patch, re-read."""
+    c3d = pytest.importorskip("c3d")
+    rng = np.random.default_rng(5)
+    writer = c3d.Writer(point_rate=100.0, point_scale=0.1, point_units="mm  ")
+    frames = []
+    for i in range(20):
+        points = np.zeros((3, 5))
+        points[:, :3] = np.round(rng.normal(size=(3, 3)) * 1000) / 10  # 0.1 mm steps
+        points[:, 3], points[:, 4] = 0.5, 3  # residual 0.5 mm, camera mask 0b11
+        if 5 <= i < 9:
+            points[1, 3] = -1  # a 4-frame gap
+        frames.append((points, np.zeros((0, 0))))
+    writer.add_frames(frames)
+    writer.set_point_labels(["A", "B", "C"])
+    path = tmp_path / "int.c3d"
+    with open(path, "wb") as fh, warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        writer.write(fh)
+
+    trial = markerfill.load(path)
+    assert trial.missing.sum() == 4 and trial.missing[5:9, 1].all()
+    assert np.allclose(trial.residuals[~trial.missing], 0.5, atol=1e-6)
+    filled = trial.copy()
+    filled.positions[5:9, 1] = [12.3, -4.5, 600.0]
+    filled.residuals[5:9, 1] = 0.0
+    out = markerfill.save(filled, tmp_path / "filled.c3d")
+    back = markerfill.load(out)
+    assert not back.missing.any()
+    assert np.allclose(back.positions, filled.positions, atol=0.05 + 1e-6)  # integer steps of 0.1 mm
+    assert np.array_equal(back.positions[~trial.missing], trial.positions[~trial.missing])
+    assert (back.residuals[5:9, 1] == 0).all()
+    with open(out, "rb") as fh, warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        again = np.array([p for _, p, _ in c3d.Reader(fh).read_frames()])
+    assert np.array_equal(again[~trial.missing][:, 4], np.full((~trial.missing).sum(), 3.0))  # masks kept
+    assert np.allclose(again[5:9, 1, :3], filled.positions[5:9, 1], atol=0.05 + 1e-6)

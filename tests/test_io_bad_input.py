@@ -248,3 +248,10 @@ def test_failed_write_keeps_the_existing_file(tmp_path):
         markerfill.save(broken, target)
     assert target.read_bytes() == before
     assert only_files(tmp_path) == ["keep.c3d"]
+
+
+def test_unknown_read_option(tmp_path):
+    path = markerfill.save(small_trial(), tmp_path / "t.npz")
+    load_error(path, "option zero_is_missing is not understood by the .npz reader \\(takes no options\\)", zero_is_missing=False)
+    path = markerfill.save(small_trial(), tmp_path / "t.trc")
+    load_error(path, "option rate is not understood by the .trc reader", rate=100)

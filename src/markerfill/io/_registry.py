@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import importlib
+import inspect
 import os
 import tempfile
 from pathlib import Path
@@ -38,6 +39,7 @@ def load(path: str | os.PathLike, **options) -> Trial:
         raise FormatError(f"{path}: is a folder, not a trial file")
     if path.stat().st_size == 0:
         raise FormatError(f"{path}: file is empty")
+    _check_options(module, path, options)
     try:
         trial = module.read(path, **options)
     except FormatError:
@@ -73,6 +75,16 @@ def save(trial: Trial, path: str | os.PathLike, *, overwrite: bool = True) -> Pa
             raise FormatError(f"{path}: cannot write: {_one_line(exc)}") from exc
         raise
     return path
+
+
+def _check_options(module, path: Path, options: dict) -> None:
+    """A read option the format does not take is a FormatError (not a TypeError deep inside)."""
+    params = inspect.signature(module.read).parameters
+    known = [n for n, p in params.items() if p.kind is inspect.Parameter.KEYWORD_ONLY]
+    unknown = sorted(set(options) - set(known))
+    if unknown:
+        takes = ", ".join(known) if known else "no options"
+        raise FormatError(f"{path}: option {', '.join(unknown)} is not understood by the {path.suffix.lower()} reader (takes {takes})")
 
 
 def _one_line(exc: BaseException) -> str:
