@@ -220,6 +220,34 @@ def test_vertical_axis_of_a_standing_body():
     np.testing.assert_allclose(frames.rotations[:, 2, 2], 1.0, atol=1e-12)
 
 
+def test_anatomical_axes_forward_left_up():
+    trial = make_trial(n_frames=120, seed=8)
+    frames = body_frames_for(trial)
+    assert frames.orientation == "anatomical"
+    names = [trial.labels[i] for i in trunk_markers(trial)]
+    ref = dict(zip(names, frames.reference))
+    assert ref["CLAV"][0] > ref["C7"][0] and ref["STRN"][0] > ref["T10"][0]  # x forward
+    assert ref["LFWT"][1] > ref["RFWT"][1] and ref["LBWT"][1] > ref["RBWT"][1]  # y left
+    assert ref["C7"][2] > ref["LFWT"][2] + 300  # z up
+    assert_rotations(frames.rotations)
+
+
+@pytest.mark.parametrize("upright", [None, "auto"])
+def test_anatomical_body_coordinates_do_not_depend_on_the_room(upright):
+    """A trial captured in a turned and shifted room gives the same body coordinates."""
+    trial = make_trial(n_frames=120, seed=9)
+    turn = Rotation.from_euler("z", 2.0).as_matrix()  # about the vertical, so upright frames agree too
+    moved = Trial(trial.positions @ turn.T + [500.0, -2000.0, 30.0], trial.labels, rate=trial.rate)
+    a = body_frames_for(trial, upright=upright)
+    b = body_frames_for(moved, upright=upright)
+    np.testing.assert_allclose(b.to_local(moved.positions), a.to_local(trial.positions), atol=1e-6)
+    # oriented like a frame of the data instead, they differ by the room's turn
+    a = body_frames_for(trial, anatomical=False, upright=upright)
+    b = body_frames_for(moved, anatomical=False, upright=upright)
+    assert a.orientation == "data"
+    assert np.abs(b.to_local(moved.positions) - a.to_local(trial.positions)).max() > 10.0
+
+
 # -- trunk markers ---------------------------------------------------------------------------
 
 

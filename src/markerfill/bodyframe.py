@@ -28,7 +28,15 @@ from scipy.spatial.transform import Rotation, Slerp
 from .skeleton import MIN_COMMON_FRAMES, TRUNK, _label_keys, distance_stats, match_preset
 from .trial import Trial, is_unlabelled
 
-__all__ = ["BodyFrames", "fit_body_frames", "body_frames_for", "trunk_markers", "kabsch", "vertical_axis"]
+__all__ = [
+    "BodyFrames",
+    "fit_body_frames",
+    "body_frames_for",
+    "trunk_markers",
+    "anatomical_axes",
+    "kabsch",
+    "vertical_axis",
+]
 
 #: A frame's fit is degenerate when the second singular value of its cross-covariance is below
 #: this fraction of the first (markers collinear or coincident): the rotation about the line
@@ -65,6 +73,10 @@ class BodyFrames:
         Markers used by each frame's fit.
     axis : int or None
         The vertical axis the rotations are restricted to (heading frames), or None.
+    orientation : str
+        How the body axes are oriented: ``"data"`` (like the frame the mean shape started from:
+        arbitrary, differs between trials), ``"anatomical"`` (x forward, y left, z up, from
+        labelled trunk markers: the same for every trial of a marker set) or ``"given"``.
     """
 
     rotations: np.ndarray
@@ -74,6 +86,7 @@ class BodyFrames:
     rms: np.ndarray
     n_used: np.ndarray
     axis: int | None = None
+    orientation: str = "data"
 
     @property
     def n_frames(self) -> int:
@@ -105,11 +118,20 @@ class BodyFrames:
         out = np.matmul(flat, self.rotations.transpose(0, 2, 1)) + self.translations[:, None, :]
         return out.reshape(x.shape)
 
+    def reoriented(self, axes: np.ndarray, orientation: str = "given") -> "BodyFrames":
+        """The same frames with body axes turned: ``axes`` (3, 3) rotation whose columns are the
+        new body axes in the current body coordinates.  Global positions are unchanged; body
+        coordinates become ``local @ axes``."""
+        a = np.asarray(axes, dtype=np.float64)
+        return BodyFrames(np.matmul(self.rotations, a), self.translations.copy(), self.reference @ a,
+                          self.fitted.copy(), self.rms.copy(), self.n_used.copy(), self.axis, orientation)
+
     def select(self, start: int, stop: int) -> "BodyFrames":
         """Frames ``start:stop`` (0-based rows), e.g. to match a window of the trial."""
         sl = slice(start, stop)
         return BodyFrames(self.rotations[sl].copy(), self.translations[sl].copy(), self.reference.copy(),
-                          self.fitted[sl].copy(), self.rms[sl].copy(), self.n_used[sl].copy(), self.axis)
+                          self.fitted[sl].copy(), self.rms[sl].copy(), self.n_used[sl].copy(), self.axis,
+                          self.orientation)
 
 
 def kabsch(positions: np.ndarray, reference: np.ndarray, weights: np.ndarray, axis: int | None = None):
@@ -211,14 +233,24 @@ def _interpolate_missing(rot, trans, ok):
     return rot, trans
 
 
-def _location(local: np.ndarray, usable: np.ndarray) -> np.ndarray:
-    """Coordinate-wise median over frames of each marker's body coordinates (robust to outliers)."""
-    out = np.full(local.shape[1:], np.nan)
-    has = usable.any(axis=0)
-    if has.any():
-        vals = np.where(usable[:, has, None], local[:, has], np.nan)
-        out[has] = np.nanmedian(vals, axis=0)
-    return out
+def _location(local: np.ndarray, usable: np.ndarray, n_iter: int = 30) -> np.ndarray:
+    """Geometric median over frames of each marker's body coordinates (mm).
+
+    Robust to outlying frames like a median, but, unlike a coordinate-wise median, it turns
+    with the coordinates, so the mean shape does not depend on how the room's axes lie.
+    Weiszfeld iterations from the mean, vectorised over markers and frames.
+    """
+    w = usable.astype(np.float64)[..., None]  # (frames, markers, 1)
+    n = w.sum(axis=0)
+    has = n[:, 0] > 0
+    x = np.where(usable[..., None], local, 0.0)
+    y = (w * x).sum(axis=0) / np.where(n > 0, n, 1.0)
+    for _ in range(n_iter):
+        dist = np.sqrt(np.square(x - y).sum(axis=2, keepdims=True))
+        inv = w / np.maximum(dist, 1e-6)  # 1 µm floor: a frame exactly at y keeps a finite weight
+        y = (inv * x).sum(axis=0) / np.where(n > 0, inv.sum(axis=0), 1.0)
+    y[~has] = np.nan
+    return y
 
 
 def fit_body_frames(positions: np.ndarray, reference: np.ndarray | None = None,
@@ -233,8 +265,8 @@ def fit_body_frames(positions: np.ndarray, reference: np.ndarray | None = None,
     reference : ndarray, shape (markers, 3), optional
         The shape in body coordinates (mm); NaN rows are not used.  Default: a robust mean
         shape of the data (generalised Procrustes): start from the frame with most markers, then
-        repeatedly align every frame to the current shape and take the coordinate-wise median
-        of the aligned markers, at most ``n_iter`` times or until it moves less than ``tol_mm``.
+        repeatedly align every frame to the current shape and take the geometric median of
+        each aligned marker, at most ``n_iter`` times or until it moves less than ``tol_mm``.
         The result is centred on its weighted centroid, oriented like that starting frame.
         The iterations use at most ``max_frames`` evenly spaced frames (the shape is a median:
         more frames change it little and cost time); markers seen only elsewhere are placed by
@@ -282,11 +314,12 @@ def fit_body_frames(positions: np.ndarray, reference: np.ndarray | None = None,
         raise ValueError("no frame has 3 observed, non-collinear markers: body frames cannot be fitted")
     rot, trans = _interpolate_missing(rot, trans, ok)
     return BodyFrames(rotations=rot, translations=trans, reference=ref, fitted=ok, rms=rms,
-                      n_used=np.where(ok, usable.sum(axis=1), 0), axis=axis)
+                      n_used=np.where(ok, usable.sum(axis=1), 0), axis=axis,
+                      orientation="given" if reference is not None else "data")
 
 
 def _mean_shape(pos, observed, w, axis, *, n_iter, tol_mm, max_frames):
-    """Generalised Procrustes mean shape (coordinate-wise median), see :func:`fit_body_frames`."""
+    """Generalised Procrustes mean shape (geometric median per marker), see :func:`fit_body_frames`."""
     n_frames = pos.shape[0]
     start = int(np.argmax((observed * w).sum(axis=1)))
     rows = np.arange(n_frames)
@@ -453,14 +486,83 @@ def _best_frame_cluster(trial: Trial, observed: np.ndarray) -> list[int]:
     return clusters[int(np.argmin(scores))]
 
 
-def body_frames_for(trial: Trial, markers: list[int] | None = None, **options) -> BodyFrames:
+def body_frames_for(trial: Trial, markers: list[int] | None = None, *, anatomical: bool = True,
+                    **options) -> BodyFrames:
     """Body frames of a trial (any unit; fitted in mm) on ``markers`` (default: :func:`trunk_markers`).
 
     ``options`` go to :func:`fit_body_frames`; ``upright="auto"`` finds the vertical from all
-    of the trial's markers, not only the trunk.
+    of the trial's markers, not only the trunk.  With ``anatomical`` (default) and labels that
+    match a preset, the body axes are turned to x forward, y left, z up (:func:`anatomical_axes`),
+    so that body coordinates of different trials and subjects are comparable (a model trained
+    on one trial applies to another); otherwise they are oriented like one frame of the trial.
     """
     markers = trunk_markers(trial) if markers is None else list(markers)
     pos = trial.in_mm().positions
     if isinstance(options.get("upright"), str) and options["upright"].lower() == "auto":
         options["upright"] = vertical_axis(pos[:, trial.fillable])
-    return fit_body_frames(pos[:, markers], **options)
+    frames = fit_body_frames(pos[:, markers], **options)
+    if anatomical and options.get("reference") is None:
+        axes = anatomical_axes(frames.reference, [trial.labels[i] for i in markers], frames.axis,
+                               preset=match_preset(trial.labels))
+        if axes is not None:
+            frames = frames.reoriented(axes, "anatomical")
+    return frames
+
+
+#: Per preset, trunk markers that point the anatomical axes (group means are subtracted).
+_DIRECTIONS = {
+    "cmu41": {"up": ("C7", "T10", "CLAV", "STRN"), "down": ("LFWT", "RFWT", "LBWT", "RBWT"),
+              "left": ("LFWT", "LBWT"), "right": ("RFWT", "RBWT"),
+              "front": ("CLAV", "STRN", "LFWT", "RFWT"), "back": ("C7", "T10", "LBWT", "RBWT")},
+    "plugin-gait": {"up": ("C7", "T10", "CLAV", "STRN"), "down": ("LASI", "RASI", "LPSI", "RPSI"),
+                    "left": ("LASI", "LPSI"), "right": ("RASI", "RPSI"),
+                    "front": ("CLAV", "STRN", "LASI", "RASI"), "back": ("C7", "T10", "LPSI", "RPSI")},
+}
+
+
+def anatomical_axes(reference: np.ndarray, labels, axis: int | None = None,
+                    preset: str | None = None) -> np.ndarray | None:
+    """Rotation (3, 3) whose columns are forward, left, up in the reference's coordinates.
+
+    Up: thorax markers minus pelvis markers; left: left minus right pelvis markers, made
+    orthogonal to up; forward = left x up.  With ``axis`` (heading frames) only the turn about
+    that axis is chosen: the forward direction, projected on the horizontal plane, becomes the
+    first horizontal axis.  ``labels`` name the reference's rows; ``preset`` is the trial's
+    marker set (default: the preset whose direction markers ``labels`` hold best).  None when no
+    preset fits or the markers needed are absent.
+    """
+    keys = _label_keys(labels)
+    if preset is None:
+        have = {k for k in keys if k is not None}
+        score = {name: len(have & {m for g in dirs.values() for m in g}) for name, dirs in _DIRECTIONS.items()}
+        preset = max(score, key=score.get)
+    if preset not in _DIRECTIONS:
+        return None
+    ref = np.asarray(reference, dtype=np.float64)
+
+    def centre(group):
+        rows = [i for i, k in enumerate(keys) if k in group and not np.isnan(ref[i]).any()]
+        return ref[rows].mean(axis=0) if rows else None
+
+    d = {name: centre(set(group)) for name, group in _DIRECTIONS[preset].items()}
+    if any(d[n] is None for n in ("up", "down", "left", "right")):
+        return None
+    up = d["up"] - d["down"]
+    left = d["left"] - d["right"]
+    if np.linalg.norm(up) == 0:
+        return None
+    z = up / np.linalg.norm(up)
+    y = left - (left @ z) * z
+    if np.linalg.norm(y) < 1e-6 * np.linalg.norm(left) or np.linalg.norm(y) == 0:
+        return None
+    y /= np.linalg.norm(y)
+    x = np.cross(y, z)
+    full = np.column_stack([x, y, z])
+    if axis is None:
+        return full
+    i, j = (axis + 1) % 3, (axis + 2) % 3
+    phi = np.arctan2(x[j], x[i])  # heading of forward in the horizontal plane
+    c, s = np.cos(phi), np.sin(phi)
+    turn = np.eye(3)
+    turn[i, i], turn[i, j], turn[j, i], turn[j, j] = c, -s, s, c
+    return turn
