@@ -293,3 +293,17 @@ def test_c3d_integer_format_written_by_another_library(tmp_path):
         again = np.array([p for _, p, _ in c3d.Reader(fh).read_frames()])
     assert np.array_equal(again[~trial.missing][:, 4], np.full((~trial.missing).sum(), 3.0))  # masks kept
     assert np.allclose(again[5:9, 1, :3], filled.positions[5:9, 1], atol=0.05 + 1e-6)
+
+
+@pytest.mark.parametrize("ext", [".trc", ".csv", ".npz"])
+def test_zero_frames_round_trip(tmp_path, ext):
+    trial = Trial(np.zeros((0, 2, 3)), ["A", "B"], 100.0, "mm", first_frame=5)
+    back = markerfill.load(markerfill.save(trial, tmp_path / f"t{ext}"))
+    same_trial(trial, back)
+
+
+def test_zero_frames_c3d_is_a_clear_error(tmp_path):
+    trial = Trial(np.zeros((0, 2, 3)), ["A", "B"], 100.0, "mm")
+    with pytest.raises(markerfill.io.FormatError, match="needs at least one frame"):
+        markerfill.save(trial, tmp_path / "t.c3d")
+    assert list(tmp_path.iterdir()) == []

@@ -181,6 +181,8 @@ def write(trial: Trial, path: Path) -> None:
     residuals that came from a C3D, rounded to 1/255 of the largest residual otherwise.
     """
     path = Path(path)
+    if trial.n_frames == 0 or trial.n_markers == 0:
+        raise ValueError(f"a C3D needs at least one frame and one marker ({trial.n_frames} x {trial.n_markers} given)")
     raw = trial.extras.get(EXTRAS_KEY)
     if isinstance(raw, (bytes, bytearray)):
         raw = bytes(raw)

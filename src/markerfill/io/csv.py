@@ -151,7 +151,7 @@ def write(trial: Trial, path: Path) -> None:
     writer = _csv.writer(buffer, lineterminator="\n")
     writer.writerow(["frame", "time"] + [f"{label}_{a}" for label in trial.labels for a in _AXES])
     frames = (np.arange(trial.n_frames) + trial.first_frame).tolist()
-    flat = trial.positions.reshape(trial.n_frames, -1).tolist()
+    flat = trial.positions.reshape(trial.n_frames, 3 * trial.n_markers).tolist()
     for frame, time, row in zip(frames, trial.times.tolist(), flat):
         buffer.write(",".join([str(frame), format_number(time), *(format_number(v, "") for v in row)]) + "\n")
     Path(path).write_text(buffer.getvalue(), encoding="utf-8")

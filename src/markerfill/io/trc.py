@@ -164,7 +164,7 @@ def write(trial: Trial, path: Path) -> None:
     out.append("")
     frames = np.arange(trial.n_frames) + trial.first_frame
     times = trial.times
-    flat = trial.positions.reshape(trial.n_frames, -1).tolist()
+    flat = trial.positions.reshape(trial.n_frames, 3 * trial.n_markers).tolist()
     for frame, time, row in zip(frames.tolist(), times.tolist(), flat):
         out.append("\t".join([str(frame), _num(time), *map(_num, row)]))
     path.write_text("\n".join(out) + "\n", encoding="utf-8")
