@@ -7,7 +7,10 @@ trial, written to a temporary folder first.  Each configuration then fills that 
 fresh output folder through :func:`markerfill.batch.run_batch` (the code path of
 ``markerfill batch``); the time is wall-clock from submitting the first trial to the last
 result, loading and saving included.  A Dask cluster's start-up is timed apart, a local
-process pool's start-up is part of its run (as it is for a user).
+process pool's start-up is part of its run (as it is for a user).  "CPU s/trial" is the CPU
+time of the worker thread per trial, and "cores used" the CPU seconds of all trials over the
+wall time: on a shared machine they tell a lack of CPU (cores used < workers) from a lack of
+parallelism.
 
     python benchmarks/batch_throughput.py                 # pchip (+ lwpca, pca-r2 if registered)
     python benchmarks/batch_throughput.py --methods pchip --copies 2 --repeats 3 --json out.json
@@ -54,12 +57,14 @@ def make_gappy_copies(data: Path, folder: Path, copies: int, seed: int, fmt: str
     return written
 
 
-def _time_batch(inputs: Path, outdir: Path, method: str, executor) -> tuple[float, dict]:
+def _time_batch(inputs: Path, outdir: Path, method: str, executor) -> tuple[float, float, dict]:
+    """Wall seconds of the batch, CPU seconds summed over its trials, and the status counts."""
     plan = batch.plan_batch([inputs], outdir, method=method, force=True)
     t0 = time.perf_counter()
     results = batch.run_batch(plan, executor)
     wall = time.perf_counter() - t0
-    return wall, batch.counts(results)
+    cpu = sum(r.cpu_seconds or 0.0 for r in results)
+    return wall, cpu, batch.counts(results)
 
 
 def run(args) -> dict:
@@ -94,27 +99,32 @@ def run(args) -> dict:
             else:
                 t0 = time.perf_counter()
                 cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True,
-                                       dashboard_address=None, silence_logs=40)
+                                       dashboard_address=":0", silence_logs=40)
                 client = Client(cluster, set_as_default=False)
                 startup = time.perf_counter() - t0
                 make = lambda c=client: batch.DaskExecutor(c)  # noqa: E731
             try:
                 for method in methods:
-                    walls = []
+                    walls, cpus = [], []
                     for rep in range(args.repeats):
                         with make() as ex:
-                            wall, c = _time_batch(gappy, work / f"out-{len(rows)}-{rep}", method, ex)
+                            wall, cpu, c = _time_batch(gappy, work / f"out-{len(rows)}-{rep}", method, ex)
                         if c["failed"]:
                             print(f"warning: {c['failed']} trials failed ({kind}, {workers}, {method})", file=sys.stderr)
                         walls.append(wall)
+                        cpus.append(cpu)
                     wall = statistics.median(walls)
+                    cpu = statistics.median(cpus)
                     row = {"executor": kind, "workers": workers, "method": method, "trials": n,
                            "ok": c["ok"], "failed": c["failed"], "seconds": [round(w, 3) for w in walls],
                            "median_s": round(wall, 3), "trials_per_min": round(60.0 * n / wall, 1),
+                           "cpu_s": round(cpu, 3), "cpu_per_trial_s": round(cpu / n, 3),
+                           "cores_used": round(cpu / wall, 2),
                            "cluster_startup_s": None if startup is None else round(startup, 2)}
                     rows.append(row)
                     print(f"{kind:18s} {workers} worker(s)  {method:8s} {row['trials_per_min']:8.1f} trials/min "
-                          f"(median of {args.repeats}: {wall:.2f} s)", file=sys.stderr)
+                          f"(median of {args.repeats}: {wall:.2f} s; {cpu / n:.2f} CPU s/trial, {cpu / wall:.2f} cores used)",
+                          file=sys.stderr)
             finally:
                 if client is not None:
                     client.close()
@@ -143,13 +153,14 @@ def markdown(doc: dict) -> str:
         f"{doc['rows'][0]['trials']} trials ({doc['copies']} R-gapped copies of each shared trial, {doc['format']}), "
         f"`{doc['command']}`.",
         "",
-        "| executor | workers | method | trials/min | median s | runs (s) | cluster start s |",
-        "|---|---:|---|---:|---:|---|---:|",
+        "| executor | workers | method | trials/min | median s | runs (s) | CPU s/trial | cores used | cluster start s |",
+        "|---|---:|---|---:|---:|---|---:|---:|---:|",
     ]
     for r in doc["rows"]:
         start = "" if r["cluster_startup_s"] is None else f"{r['cluster_startup_s']:.2f}"
         lines.append(f"| {r['executor']} | {r['workers']} | {r['method']} | {r['trials_per_min']:.1f} | "
-                     f"{r['median_s']:.2f} | {', '.join(f'{s:.2f}' for s in r['seconds'])} | {start} |")
+                     f"{r['median_s']:.2f} | {', '.join(f'{s:.2f}' for s in r['seconds'])} | "
+                     f"{r['cpu_per_trial_s']:.2f} | {r['cores_used']:.2f} | {start} |")
     by = {(r["executor"], r["workers"], r["method"]): r for r in doc["rows"]}
     lines.append("")
     for (kind, w, m), r in by.items():

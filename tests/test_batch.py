@@ -69,7 +69,8 @@ def session(tmp_path) -> Path:
     (root / "s2" / "bad.c3d").write_bytes(np.random.default_rng(5).bytes(700))
     good = _trial(6)
     np.savez(root / "s2" / "dup.npz", positions=good.positions,
-             labels=np.array(["M0", "M1", "M1", "M3", "M4", "M5"]), rate=np.float64(100.0))
+             labels=np.array(["M0", "M1", "M1", "M3", "M4", "M5"]), rate=np.float64(100.0),
+             unit=np.array("mm"), first_frame=np.int64(1))
     return root
 
 
@@ -214,6 +215,8 @@ def test_inputs_files_folders_globs_and_layout(session, tmp_path):
     assert {p.name for p in files} == GOOD | BAD
     files, root = batch.find_trials([str(session / "**" / "*.npz")])
     assert root == session.resolve() and {p.name for p in files} == GOOD | {"dup.npz"}
+    files, root = batch.find_trials([str(session / "s*")])  # a pattern matching folders
+    assert root == session.resolve() and {p.name for p in files} == GOOD | BAD
     files, root = batch.find_trials([session / "s1" / "a.npz", session / "s2" / "c.npz"])
     assert root == session.resolve()  # the deepest common folder of the inputs
     files, root = batch.find_trials([session], extensions=["c3d"])
@@ -328,7 +331,7 @@ def test_a_trial_that_kills_its_worker_is_isolated(tmp_path, test_methods):
 def dask_client():
     distributed = pytest.importorskip("dask.distributed")
     cluster = distributed.LocalCluster(n_workers=1, threads_per_worker=2, processes=False,
-                                       dashboard_address=None, silence_logs=40)
+                                       dashboard_address=":0", silence_logs=40)
     client = distributed.Client(cluster, set_as_default=False)
     yield client
     client.close()

@@ -23,6 +23,7 @@ import io
 import json
 import os
 import tempfile
+import threading
 import time
 import traceback
 import warnings
@@ -77,7 +78,8 @@ class Job:
 @dataclass
 class TrialResult:
     """What happened to one trial (one row of the summary).  ``seconds`` is wall time in the
-    worker for load + fill + save; ``fill_seconds`` the method's own time."""
+    worker for load + fill + save; ``cpu_seconds`` the CPU time of the worker thread over the
+    same span (helper threads, e.g. BLAS, not counted); ``fill_seconds`` the method's own time."""
 
     input: str
     output: str
@@ -89,6 +91,7 @@ class TrialResult:
     frames_filled: int | None = None
     method: str = ""
     seconds: float | None = None
+    cpu_seconds: float | None = None
     fill_seconds: float | None = None
     train: int = 0
     notes: list[str] = field(default_factory=list)
@@ -102,7 +105,7 @@ class TrialResult:
 #: columns of the CSV summary, in order
 SUMMARY_FIELDS = [
     "input", "output", "status", "reason", "gaps", "filled", "left", "frames_filled",
-    "method", "seconds", "fill_seconds", "train", "notes",
+    "method", "seconds", "cpu_seconds", "fill_seconds", "train", "notes",
 ]
 
 
@@ -173,13 +176,15 @@ def find_trials(
         path = Path(text)
         if path.is_dir():
             roots.append(path)
-            hits = sorted(p for p in path.rglob("*") if _is_trial_file(p, exts) and not _hidden_below(p, path))
+            hits = _search(path, exts)
         elif path.is_file():
             roots.append(path.parent)
             hits = [path]
         elif _has_glob(text):
             roots.append(_glob_base(text))
-            hits = sorted(Path(p) for p in glob.glob(text, recursive=True) if _is_trial_file(Path(p), exts))
+            hits = []
+            for match in sorted(Path(p) for p in glob.glob(text, recursive=True)):
+                hits.extend(_search(match, exts) if match.is_dir() else [match] if _is_trial_file(match, exts) else [])
         else:
             raise FileNotFoundError(f"{text}: no such file or folder")
         if not path.is_file():  # a file named explicitly is taken whatever its folder
@@ -191,6 +196,11 @@ def find_trials(
     else:
         root = Path(".").resolve()
     return unique, root
+
+
+def _search(folder: Path, exts: set[str]) -> list[Path]:
+    """Trial files below ``folder`` (recursively), hidden files and folders left out."""
+    return sorted(p for p in folder.rglob("*") if _is_trial_file(p, exts) and not _hidden_below(p, folder))
 
 
 def _hidden_below(path: Path, folder: Path) -> bool:
@@ -302,20 +312,25 @@ def assign_session_partners(jobs: Sequence[Job], marker_sets: dict[Path, frozens
 # -- the task ---------------------------------------------------------------------------------
 _CACHE: "OrderedDict[tuple[str, int], object]" = OrderedDict()
 _CACHE_SIZE = 32  # trials kept per worker process (training partners are read many times)
+_CACHE_LOCK = threading.Lock()  # Dask workers run tasks in threads
 
 
 def _load_cached(path: Path):
-    """``markerfill.load`` with a small per-process cache keyed by path and mtime."""
+    """``markerfill.load`` with a small per-process cache keyed by path and mtime.
+
+    Callers never modify the trial (``fill`` works on a copy), so sharing it is safe."""
     from .io import load
 
     key = (str(path), path.stat().st_mtime_ns)
-    if key in _CACHE:
-        _CACHE.move_to_end(key)
-        return _CACHE[key]
+    with _CACHE_LOCK:
+        if key in _CACHE:
+            _CACHE.move_to_end(key)
+            return _CACHE[key]
     trial = load(path)
-    _CACHE[key] = trial
-    while len(_CACHE) > _CACHE_SIZE:
-        _CACHE.popitem(last=False)
+    with _CACHE_LOCK:
+        _CACHE[key] = trial
+        while len(_CACHE) > _CACHE_SIZE:
+            _CACHE.popitem(last=False)
     return trial
 
 
@@ -344,7 +359,7 @@ def fill_one(job: Job) -> TrialResult:
     from .filling import fill
     from .io import save
 
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.thread_time()
     result = TrialResult(str(job.input), str(job.output), "failed", method=job.method, train=len(job.train))
     try:
         with warnings.catch_warnings(record=True) as caught:
@@ -369,6 +384,7 @@ def fill_one(job: Job) -> TrialResult:
         if os.environ.get("MARKERFILL_BATCH_TRACEBACK"):
             result.notes.append(traceback.format_exc())
     result.seconds = round(time.perf_counter() - t0, 4)
+    result.cpu_seconds = round(time.thread_time() - c0, 4)
     return result
 
 
@@ -611,7 +627,8 @@ def carry_forward(results: Sequence[TrialResult], previous: str | os.PathLike) -
     except (OSError, ValueError, TypeError, KeyError, AttributeError):
         return list(results)
     out = []
-    keep = ("gaps", "filled", "left", "frames_filled", "method", "seconds", "fill_seconds", "train", "notes")
+    keep = ("gaps", "filled", "left", "frames_filled", "method", "seconds", "cpu_seconds", "fill_seconds",
+            "train", "notes")
     for r in results:
         old = before.get(r.output)
         if r.status == "skipped" and old is not None:
