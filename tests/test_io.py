@@ -307,3 +307,10 @@ def test_zero_frames_c3d_is_a_clear_error(tmp_path):
     with pytest.raises(markerfill.io.FormatError, match="needs at least one frame"):
         markerfill.save(trial, tmp_path / "t.c3d")
     assert list(tmp_path.iterdir()) == []
+
+
+def test_csv_with_byte_order_mark(tmp_path):
+    path = tmp_path / "excel.csv"
+    path.write_bytes("\ufeff# rate=30 unit=mm\nframe,A_X,A_Y,A_Z\n1,1,2,3\n".encode("utf-8"))
+    trial = markerfill.load(path)
+    assert trial.labels == ["A"] and trial.rate == 30.0

@@ -255,3 +255,10 @@ def test_unknown_read_option(tmp_path):
     load_error(path, "option zero_is_missing is not understood by the .npz reader \\(takes no options\\)", zero_is_missing=False)
     path = markerfill.save(small_trial(), tmp_path / "t.trc")
     load_error(path, "option rate is not understood by the .trc reader", rate=100)
+
+
+@pytest.mark.parametrize("ext,kind", [(".trc", "TRC"), (".csv", "CSV")])
+def test_binary_file_with_a_text_name(tmp_path, good_c3d, ext, kind):
+    path = tmp_path / f"binary{ext}"
+    path.write_bytes(good_c3d)
+    load_error(path, f"not a {kind} text file")

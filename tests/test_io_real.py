@@ -33,6 +33,11 @@ def load(name: str) -> markerfill.Trial:
     return _cached(name).copy()
 
 
+def test_every_shared_c3d_is_in_the_table(data):
+    found = sorted(str(p.relative_to(data)) for p in data.rglob("*") if p.suffix.lower() == ".c3d")
+    assert found == sorted(IDS)  # a new file must get its row (and so its count checks) here
+
+
 @pytest.mark.parametrize("name,frames,markers,rate,unit", TABLE, ids=IDS)
 def test_counts_rate_unit(name, frames, markers, rate, unit):
     trial = load(name)

@@ -76,7 +76,10 @@ def _unit(text) -> str:
 
 def read(path: Path, *, rate: float | None = None, unit: str | None = None, first_frame: int | None = None) -> Trial:
     """Read a CSV trial; see the module docstring for the layout and where rate and unit come from."""
-    text = Path(path).read_text(encoding="utf-8", errors="strict")
+    try:
+        text = Path(path).read_text(encoding="utf-8-sig", errors="strict")  # -sig: a BOM from spreadsheets
+    except UnicodeDecodeError as exc:
+        raise ValueError(f"not a CSV text file (byte {exc.start} is not UTF-8 text)") from None
     lines = text.splitlines()
     meta: dict[str, str] = {}
     at = 0

@@ -65,7 +65,10 @@ def _unit(text: str) -> str:
 
 def read(path: Path) -> Trial:
     """Read a TRC file (rate from DataRate in Hz, unit from Units, NaN = missing)."""
-    text = Path(path).read_text(encoding="utf-8", errors="strict")
+    try:
+        text = Path(path).read_text(encoding="utf-8-sig", errors="strict")  # -sig: a BOM from spreadsheets
+    except UnicodeDecodeError as exc:
+        raise ValueError(f"not a TRC text file (byte {exc.start} is not UTF-8 text)") from None
     lines = text.splitlines()
     if not lines or not lines[0].startswith("PathFileType"):
         raise ValueError("not a TRC file: the first line does not start with 'PathFileType'")
