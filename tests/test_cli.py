@@ -11,6 +11,7 @@ import numpy as np
 import pytest
 
 import markerfill
+from conftest import shared_file
 from markerfill.cli import Environment, program
 from markerfill.cli import _commands
 from markerfill.cli.fill import parse_value
@@ -352,3 +353,29 @@ def test_installed_command_fill_and_errors(tmp_path):
     assert bad.returncode == 3 and bad.stderr.count("\n") == 1 and "Traceback" not in bad.stderr
     version = subprocess.run(_command() + ["--version"], capture_output=True, text=True, timeout=120)
     assert version.returncode == 0 and version.stdout.strip() == f"markerfill {markerfill.__version__}"
+
+
+# -- real trials (skip when the shared data is absent) -------------------------------------------
+def test_fill_real_gaps_in_c3d(tmp_path):
+    src = shared_file("gait/Eb015pr.c3d")
+    out = tmp_path / "Eb015pr_filled.c3d"
+    code, stdout, err = run("fill", src, "-o", out, "--method", "pchip", "--report")
+    assert code == 0, err
+    before, after = markerfill.load(src), markerfill.load(out)
+    gaps = markerfill.find_gaps(before)
+    assert len(gaps) == 12 and f"12 found, 12 filled, 0 left; {gaps.n_missing} frames filled" in stdout
+    observed = ~before.missing
+    assert not after.missing[:, after.fillable].any()
+    assert np.array_equal(after.positions[observed], before.positions[observed])
+    assert np.all(after.residuals[gaps.mask] == 0.0)  # C3D: residual 0 = interpolated
+    assert json.loads(out.with_suffix(".fill.json").read_text())["gaps_filled"] == 12
+
+
+def test_inspect_real_trials():
+    info = json.loads(run("inspect", shared_file("hdm05/HDM_mm_01-02_03_120.c3d"), "--json")[1])
+    assert info["summary"]["unlabelled_points"] == ["*0", "*1", "*2"]
+    assert info["summary"]["markers"] == 41 and info["summary"]["gaps"] == 0
+    info = json.loads(run("inspect", shared_file("pig/tennis_serve.c3d"), "--json")[1])
+    s = info["summary"]
+    assert (s["unit"], s["rate_hz"], s["frames"]) == ("m", 50.0, 1092)
+    assert s["duration_s"] == pytest.approx(1092 / 50)
