@@ -314,3 +314,14 @@ def test_csv_with_byte_order_mark(tmp_path):
     path.write_bytes("\ufeff# rate=30 unit=mm\nframe,A_X,A_Y,A_Z\n1,1,2,3\n".encode("utf-8"))
     trial = markerfill.load(path)
     assert trial.labels == ["A"] and trial.rate == 30.0
+
+
+def test_trc_keeps_header_field_order_and_unknown_fields(tmp_path):
+    text = TRC_TEXT.replace("DataRate\tCameraRate", "CameraRate\tDataRate").replace("60\t120\t3", "120\t60\t3")
+    text = text.replace("OrigNumFrames\n", "OrigNumFrames\tVendor\n").replace("\t900\n", "\t900\tacme\n")
+    path = tmp_path / "odd.trc"
+    path.write_text(text)
+    trial = markerfill.load(path)
+    assert trial.rate == 60.0
+    lines = markerfill.save(trial, tmp_path / "out.trc").read_text().splitlines()
+    assert lines[1:3] == text.splitlines()[1:3]

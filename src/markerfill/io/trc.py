@@ -154,7 +154,8 @@ def write(trial: Trial, path: Path) -> None:
     )
     for key, value in defaults.items():
         fields.setdefault(key, value)
-    order = [k for k in _DEFAULT_FIELDS] + [k for k in fields if k not in _DEFAULT_FIELDS]
+    # the read file's field order when there is one, else OpenSim's
+    order = list(fields) if saved.get("header") else list(_DEFAULT_FIELDS) + [k for k in fields if k not in _DEFAULT_FIELDS]
     for label in trial.labels:
         if "\t" in label or "\n" in label:
             raise ValueError(f"marker label {label!r} contains a tab or newline")
