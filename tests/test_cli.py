@@ -355,6 +355,20 @@ def test_installed_command_fill_and_errors(tmp_path):
     assert version.returncode == 0 and version.stdout.strip() == f"markerfill {markerfill.__version__}"
 
 
+
+def test_installed_command_output_into_a_closed_pipe(tmp_path):
+    """`markerfill inspect big.npz --json | head -1`: no error when the reader stops early."""
+    from markerfill.synthetic import low_rank_trial
+
+    markerfill.save(low_rank_trial(n_frames=10, n_markers=3000, rank=2), tmp_path / "big.npz")
+    proc = subprocess.Popen(_command() + ["inspect", str(tmp_path / "big.npz"), "--json"],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+    assert proc.stdout.readline().strip() == b"{"
+    proc.stdout.close()  # > 64 KiB of JSON still to come: the next writes hit a closed pipe
+    err = proc.stderr.read()
+    assert proc.wait(timeout=120) == 0
+    assert err == b""
+
 # -- real trials (skip when the shared data is absent) -------------------------------------------
 def test_fill_real_gaps_in_c3d(tmp_path):
     src = shared_file("gait/Eb015pr.c3d")

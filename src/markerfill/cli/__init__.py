@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import argparse
 import importlib
+import os
 import pkgutil
 import sys
 
@@ -72,6 +73,10 @@ def program(argv: list[str] | None = None, env: Environment | None = None) -> in
     except KeyboardInterrupt:
         env.stderr.write("markerfill: interrupted\n")
         return ExitStatus.INTERRUPTED
+    except BrokenPipeError:  # output piped into e.g. `head`, which stopped reading: not an error
+        if env.stdout is sys.stdout:
+            os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())  # no second error at exit
+        return ExitStatus.OK
     except Exception as exc:  # noqa: BLE001 - every error becomes one line (or a traceback)
         if traceback_wanted:
             raise
