@@ -2,6 +2,7 @@
 
 import json
 import os
+import re
 import shutil
 import subprocess
 import sys
@@ -169,6 +170,28 @@ def test_fill_passes_options_to_the_method(tmp_path):
     assert got[f] == params[f] and isinstance(got[f], float)
 
 
+
+def test_fill_with_training_files(tmp_path):
+    trial, mask = punch_gaps(make_trial(n_frames=150, seed=1), 3, 5, 20, rng=1)
+    train = make_trial(n_frames=150, seed=2)
+    order = np.random.default_rng(0).permutation(41)  # another column order, with a prefix
+    shuffled = markerfill.Trial(train.positions[:, order], [f"subj:{train.labels[i]}" for i in order], train.rate)
+    markerfill.save(trial, tmp_path / "t.npz")
+    markerfill.save(shuffled, tmp_path / "train.npz")
+    code, stdout, err = run("fill", tmp_path / "t.npz", "-o", tmp_path / "o.npz", "--method", "pchip",
+                            "--train", tmp_path / "train.npz")
+    assert code == 0, err
+    assert "does not use training data" in stdout
+    learners = [n for n, c in markerfill.available_methods().items() if c.uses_training]
+    if not learners:
+        pytest.skip("no registered method learns from training trials")
+    code, stdout, err = run("fill", tmp_path / "t.npz", "-o", tmp_path / "l.npz", "--method", learners[0],
+                            "--train", tmp_path / "train.npz", "--report")
+    assert code == 0, err
+    filled = markerfill.load(tmp_path / "l.npz")
+    assert np.array_equal(filled.positions[~mask], trial.positions[~mask])
+    assert json.loads((tmp_path / "l.fill.json").read_text())["training"] == [str(tmp_path / "train.npz")]
+
 def test_fill_without_gaps_writes_a_copy(tmp_path):
     trial = make_trial(n_frames=50)
     markerfill.save(trial, tmp_path / "t.npz")
@@ -308,6 +331,27 @@ def _figures(text):
     """method, share filled, mean and max error of each row of the demo's table (not the time)."""
     return [line.split()[:4] for line in text.splitlines() if line.startswith("  ") and "method" not in line]
 
+
+
+def test_demo_reports_a_failing_method_and_goes_on(tmp_path, monkeypatch):
+    from markerfill.methods import FillMethod, base
+
+    class Broken(FillMethod):
+        name = "zz-broken"
+        summary = "always fails"
+
+        def __init__(self):
+            pass
+
+        def fill(self, trial, gaps, training=()):
+            raise RuntimeError("out of cheese")
+
+    markerfill.available_methods()  # load the real ones first
+    monkeypatch.setitem(base._REGISTRY, "zz-broken", Broken)
+    code, stdout, err = run("demo", "-o", tmp_path / "d.npz", "--frames", "60", "--gaps", "2")
+    assert code == 0, err
+    assert re.search(r"^  zz-broken +failed: out of cheese$", stdout, re.M), stdout
+    assert (tmp_path / "d.npz").exists() and "best: " in stdout
 
 def test_demo_default_output_in_current_folder(tmp_path, monkeypatch):
     if not _c3d_writes(_Probe(tmp_path)):
