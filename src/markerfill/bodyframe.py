@@ -8,12 +8,15 @@ that moving frame, leaves only the posture for the model to explain.
 
 All positions in millimetres, frames along axis 0::
 
-    frames = fit_body_frames(positions[:, trunk_markers(trial)])
-    local = frames.to_local(positions)      # (frames, markers, 3) in the body frame
+    frames = body_frames_for(trial)         # trunk markers, anatomical axes where labels allow
+    local = frames.to_local(positions)      # (frames, markers, 3) in the body frame, NaN kept
     ...                                     # model, fill in body coordinates
-    global_ = frames.to_global(local)       # exact inverse
+    global_ = frames.to_global(local)       # exact inverse (round trip ~1e-12 mm)
 
-The transform of frame ``f`` maps body coordinates ``x`` to global ``R_f x + t_f``.
+or, on any markers, ``fit_body_frames(positions[:, cols], reference=None, weights=None)``.
+The transform of frame ``f`` maps body coordinates ``x`` to global ``R_f x + t_f``.  Frames
+are fitted from their own markers where at least 3 non-collinear ones are observed, and
+interpolated (slerp) in between; ``BodyFrames.fitted`` says which.
 """
 
 from __future__ import annotations
@@ -263,7 +266,8 @@ def fit_body_frames(positions: np.ndarray, reference: np.ndarray | None = None,
     positions : ndarray, shape (frames, markers, 3)
         mm, NaN = missing; usually the trunk markers (:func:`trunk_markers`).
     reference : ndarray, shape (markers, 3), optional
-        The shape in body coordinates (mm); NaN rows are not used.  Default: a robust mean
+        The shape in body coordinates (mm); NaN rows are not used; it is re-centred on its
+        weighted centroid (the body origin), its orientation kept.  Default: a robust mean
         shape of the data (generalised Procrustes): start from the frame with most markers, then
         repeatedly align every frame to the current shape and take the geometric median of
         each aligned marker, at most ``n_iter`` times or until it moves less than ``tol_mm``.
