@@ -80,6 +80,18 @@ def test_no_command_is_a_usage_error():
     assert run()[0] == 2
 
 
+
+def test_methods_lists_every_method():
+    code, stdout, _ = run("methods")
+    assert code == 0
+    names = [line.split()[0] for line in stdout.splitlines()]
+    assert names == sorted(markerfill.available_methods())
+    code, stdout, _ = run("methods", "--params")
+    assert code == 0 and stdout.count("default --edge:") == len(names)
+    for name, cls in markerfill.available_methods().items():
+        for key in cls.param_names():
+            assert f"--option {key}=" in stdout
+
 # -- fill ---------------------------------------------------------------------------------------
 def test_fill_happy_path(gappy_file, tmp_path, ext):
     src, truth, mask = gappy_file
