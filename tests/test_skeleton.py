@@ -239,6 +239,15 @@ def test_training_trials_give_edges_to_a_marker_missing_throughout():
     assert all(own[(i, j)] == w for i, j, w in helped.edges if (i, j) in own)
 
 
+@pytest.mark.parametrize("n_frames, n_markers", [(0, 3), (10, 1), (10, 2)])
+def test_tiny_trials(n_frames, n_markers):
+    pos = np.random.default_rng(0).uniform(0, 100, (n_frames, n_markers, 3))
+    skel = skeleton_for(Trial(pos, [f"A{i}" for i in range(n_markers)], rate=100.0))
+    assert len(skel.edges) == (1 if n_frames and n_markers == 2 else 0)
+    d = skel.distances()
+    assert d.shape == (n_markers, n_markers) and np.all(np.diag(d) == 0)
+
+
 def test_distance_stats_with_gaps_matches_direct_computation():
     trial, _ = rigid_segments_trial(n_frames=120, gaps=True)
     mean, std, count = distance_stats(trial.positions, chunk=7)

@@ -368,6 +368,7 @@ def _build(labels, name, mean, std, fixed: np.ndarray, cost: np.ndarray, attach:
     tree_cost = np.where(fixed, 1e-300, np.where(usable, cost, 0.0))
     tree = minimum_spanning_tree(csr_matrix(np.triu(tree_cost))).toarray() > 0
     chosen = fixed | tree | tree.T
+    n_extra = min(n_extra, n - 1)
     if n_extra > 0 and attach.any():
         rank = np.argsort(np.where(usable, cost, np.inf), axis=1)[:, :n_extra]
         rows = np.repeat(np.arange(n), n_extra)
