@@ -120,6 +120,15 @@ def test_all_good_exit_zero_and_quiet_progress_when_piped(session, tmp_path):
     assert env.stderr.getvalue() == ""  # no progress bar when stderr is not a terminal
     assert sorted(p.name for p in out.glob("*.npz")) == ["a.npz", "b.npz", "other.npz"]
 
+    class Terminal(io.StringIO):
+        def isatty(self):
+            return True
+
+    env = Environment(stdout=io.StringIO(), stderr=Terminal())
+    assert program(["batch", str(session / "s1"), "-o", str(out), "--method", "linear", "--force"], env) == 0
+    bar = env.stderr.getvalue()
+    assert "batch:" in bar and "/3 " in bar and "trial/s" in bar  # the bar is drawn on a terminal
+
 
 def test_skip_resume_and_force(session, tmp_path):
     out = tmp_path / "out"

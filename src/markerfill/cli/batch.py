@@ -149,8 +149,9 @@ def run(args: argparse.Namespace, env: Environment) -> int:
         tally[res.status] += 1
         if res.status == "failed":
             bar.write(f"failed: {res.input}: {res.reason}", file=env.stderr)
+        bar.set_postfix(ordered_dict={"ok": tally["ok"], "failed": tally["failed"], "skipped": tally["skipped"]},
+                        refresh=False)
         bar.update(1)
-        bar.set_postfix(ok=tally["ok"], failed=tally["failed"], skipped=tally["skipped"], refresh=False)
 
     interrupted = False
     try:
