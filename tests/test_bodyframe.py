@@ -136,12 +136,11 @@ def test_frames_with_too_few_markers_are_interpolated():
 
 
 def test_collinear_markers_are_not_a_fit():
-    pos, shape, _, _ = spinning_body(n_frames=30)
     line = np.array([[0.0, 0.0, 0.0], [100.0, 0.0, 0.0], [250.0, 0.0, 0.0]])
     rot = Rotation.from_rotvec(np.outer(0.02 * np.arange(30), [0, 0, 1.0])).as_matrix()
     pts = np.einsum("fij,mj->fmi", rot, line)
-    r, t, ok, _ = kabsch(pts, line, np.ones((30, 3)))
-    assert not ok.any()  # rotation about the line is undetermined
+    _, _, ok, rms = kabsch(pts, line, np.ones((30, 3)))
+    assert not ok.any() and np.isnan(rms).all()  # rotation about the line is undetermined
     with pytest.raises(ValueError, match="non-collinear"):
         fit_body_frames(pts, reference=line)
 
