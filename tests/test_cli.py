@@ -26,19 +26,26 @@ def run(*argv):
     return code, env.stdout.getvalue(), env.stderr.getvalue()
 
 
-def _c3d_writes(tmp_path_factory) -> bool:
+def _writes(tmp_path_factory, ext="c3d") -> bool:
+    """Whether this install can write (and read back) a trial in format ``ext``."""
     try:
-        markerfill.save(make_trial(n_frames=3), tmp_path_factory.mktemp("probe") / "probe.c3d")
+        path = tmp_path_factory.mktemp("probe") / f"probe.{ext}"
+        markerfill.save(make_trial(n_frames=3), path)
+        markerfill.load(path)
         return True
     except markerfill.io.FormatError:
         return False
 
 
-@pytest.fixture(params=["npz", "c3d"])
+def _c3d_writes(tmp_path_factory) -> bool:
+    return _writes(tmp_path_factory, "c3d")
+
+
+@pytest.fixture(params=["npz", "c3d", "trc", "csv"])
 def ext(request, tmp_path_factory):
-    """File formats to run the happy paths in (C3D once its writer exists)."""
-    if request.param == "c3d" and not _c3d_writes(tmp_path_factory):
-        pytest.skip("C3D writing is not available yet")
+    """File formats to run the happy paths in (each once its writer exists)."""
+    if request.param != "npz" and not _writes(tmp_path_factory, request.param):
+        pytest.skip(f"{request.param} writing is not available yet")
     return request.param
 
 
