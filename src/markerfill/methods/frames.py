@@ -1,0 +1,444 @@
+"""Whole-frame gaps: the paper's Gram-matrix (frame-correlation) regressor, Eq. 11-14.
+
+When no labelled marker is seen in a run of frames, no other marker can predict the missing
+ones; what is left is the correlation between *frames*.  Every coordinate trajectory (one
+marker, one axis) cut to a short window around the run is a sample vector over frames; training
+windows of clean motion give the frame Gram matrix ``A Aᵀ`` (window frames × window frames), its
+eigenvectors ``V`` are a learned temporal basis, and the missing frames of a trajectory follow
+from its observed frames by least squares in that basis (Eq. 11-12)::
+
+    P2 = V2 (V1ᵀ V1)⁻¹ V1ᵀ P1,    V1 ≈ Ṽ1 T
+
+with ``Ṽ`` the eigenvectors of the gap-applied training set and ``T = Ṽᵀ V`` the k×k mapping
+between the two eigenspaces.  As in the paper each missing frame ``g`` is its own "gap": the
+temporal mask of Eq. 7 (without the marker index), ``Q^g_t = exp(-(t - g)² / σ_t²)``, weights
+the rows of both training sets before the eigendecomposition, giving ``V^g``, ``Ṽ^g``, ``T^g``
+and one predictor per missing frame; the coefficients α combining them come from weighted
+least squares over the training residuals with ``W`` from the eigenvalues of ``B Bᵀ`` (Eq. 13),
+and Eq. 14 gives the fill.
+
+Everything the regression needs from the training samples is the window Gram matrix: it is
+computed once per run (one matrix product), the masked Gram matrices are ``Q G Q``, and the α
+least squares runs on a square-root factor ``F Fᵀ = G`` instead of the (many) sample columns,
+so the cost per run does not depend on the number of training samples after that product.
+
+Units: frames for every length and scale parameter, millimetres for positions.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Sequence
+
+import numpy as np
+from numpy.lib.stride_tricks import sliding_window_view
+from scipy.interpolate import PchipInterpolator
+
+from ..gaps import Gap, runs as _runs
+from ..trial import Trial
+from .base import FillMethod, Filled, Interval, Options, register
+from .interpolate import Pchip
+
+__all__ = ["fill_whole_frames", "FrameRegressor", "FRAME_DEFAULTS"]
+
+#: Defaults of :func:`fill_whole_frames` (chosen by measurement, see docs/frames.md).
+FRAME_DEFAULTS = dict(
+    sigma=8.0,  # temporal mask width σ_t, frames
+    margin=24,  # observed frames taken each side of the run into the local window
+    energy=1.0,  # fraction of the (masked) Gram eigenvalue sum kept -> k (1.0: every positive one)
+    k=None,  # fixed number of eigenvectors instead of the energy rule
+    ridge=1e-8,  # Tikhonov weight on the coefficients, relative, by inverse eigenvalue; 0 = paper
+    mask="frame",  # "frame": one mask and predictor per missing frame (paper); "span": one per run
+    threshold=1e-6,  # eigenvalues of B Bᵀ below threshold × largest are raised to it (W)
+    alpha="wls",  # "wls" (Eq. 13), "uniform" (1/G), or "own" (each frame from its own predictor)
+    use_self=True,  # take training windows from the gappy trial itself too
+    reach=400,  # training window starts within ± reach frames of the run's position
+)
+
+_MIN_COLUMNS = 8  # fewer complete training columns than this: regression ill-posed -> bridge
+
+
+@dataclass
+class _Group:
+    """One local problem: window rows lo..hi (inclusive), the missing rows inside it."""
+
+    lo: int
+    hi: int
+    missing: np.ndarray  # bool (L,), True at whole-frame rows inside the window
+    info: dict = field(default_factory=dict)
+
+    @property
+    def length(self) -> int:
+        return self.hi - self.lo + 1
+
+
+def _groups(whole: np.ndarray, runs: Sequence[tuple[int, int]], margin: int) -> list[_Group]:
+    """Local windows around the runs; runs whose windows overlap share one window."""
+    n = whole.size
+    spans = sorted((max(0, a - margin), min(n - 1, b + margin)) for a, b in runs)
+    merged: list[list[int]] = []
+    for lo, hi in spans:
+        if merged and lo <= merged[-1][1] + 1:
+            merged[-1][1] = max(merged[-1][1], hi)
+        else:
+            merged.append([lo, hi])
+    return [_Group(lo, hi, whole[lo : hi + 1].copy()) for lo, hi in merged]
+
+
+def _columns(trial: Trial) -> tuple[np.ndarray, np.ndarray]:
+    """(frames, 3·labelled markers) coordinate matrix and the labelled marker indices."""
+    markers = np.flatnonzero(trial.fillable)
+    data = trial.positions[:, markers, :].reshape(trial.n_frames, -1)
+    return data, markers
+
+
+def _start_range(n_frames: int, length: int, centre: int, reach: int) -> tuple[int, int] | None:
+    """First and last start of training windows of ``length`` frames within ± reach of ``centre``."""
+    if n_frames < length:
+        return None
+    first = max(0, min(centre, n_frames - length) - reach)
+    last = min(n_frames - length, max(centre, 0) + reach)
+    return (first, last) if last >= first else None
+
+
+def _source_gram(src: np.ndarray, length: int, first: int, last: int) -> tuple[np.ndarray, int]:
+    """Sum of a aᵀ over every complete coordinate column ``a`` of every window (starts first..last).
+
+    Columns observed wherever any column is (the usual case: only whole frames missing) share the
+    windows' validity, and their sum is built from lagged products in O(length·frames·columns)
+    instead of O(length²·windows·columns).  Columns with gaps of their own are cut into windows
+    explicitly; a column with one missing sample is dropped from that window alone.
+    """
+    seg = src[first : last + length]
+    finite = np.isfinite(seg)
+    seen_row = finite.any(axis=1)
+    regular = (finite == seen_row[:, None]).all(axis=0)
+    n_starts = last - first + 1
+    gram = np.zeros((length, length))
+    n_cols = 0
+    if regular.any():
+        x = np.where(finite[:, regular], seg[:, regular], 0.0)
+        holes = np.concatenate([[0], np.cumsum(~seen_row)])
+        valid = (holes[length : length + n_starts] - holes[:n_starts] == 0).astype(float)
+        n_cols += int(valid.sum()) * int(regular.sum())
+        for lag in range(length):  # loop over lags (≤ window length), each a vector operation
+            prod = np.einsum("tc,tc->t", x[: x.shape[0] - lag], x[lag:])
+            diag = np.correlate(prod, valid, mode="valid")  # Σ_s valid[s] · prod[s + i]
+            idx = np.arange(length - lag)
+            gram[idx, idx + lag] = diag
+            gram[idx + lag, idx] = diag
+    if not regular.all():
+        win = sliding_window_view(seg[:, ~regular], length, axis=0)  # (starts, columns, length)
+        cols = win.reshape(-1, length)
+        cols = cols[np.isfinite(cols).all(axis=1)]
+        gram += cols.T @ cols
+        n_cols += cols.shape[0]
+    return gram, n_cols
+
+
+def _top_eigen(gram: np.ndarray, energy: float, k: int | None, limit: int) -> tuple[np.ndarray, np.ndarray]:
+    """Leading eigenvalues and eigenvectors of a symmetric PSD matrix (eigh: exact symmetry, stable)."""
+    vals, vecs = np.linalg.eigh(gram)
+    vals, vecs = np.clip(vals[::-1], 0.0, None), vecs[:, ::-1]
+    if vals.size == 0 or vals[0] <= 0:
+        return vals[:0], vecs[:, :0]
+    positive = int((vals > vals[0] * 1e-13).sum())
+    if k is None:
+        keep = int(np.searchsorted(np.cumsum(vals) / vals.sum(), energy * (1 - 1e-12)) + 1)
+    else:
+        keep = k
+    keep = max(1, min(keep, positive, limit))
+    return vals[:keep], vecs[:, :keep]
+
+
+def _predictor(gram, w, obs, miss, p) -> np.ndarray:
+    """Missing-frame predictor (n_missing × n_observed) for one temporal mask ``w`` (Eq. 11-12).
+
+    V from the masked Gram matrix ``Q G Q``, Ṽ1 from its gap-applied part (the rows of Ṽ at the
+    missing frames vanish, so ``Ṽ2 T`` is carried as V2), ``T = Ṽ1ᵀ V1``; a trajectory's
+    coefficients c solve ``min ‖Ṽ1 T c − Q1 P1‖² + ridge·s·Σ c_j²/λ_j`` (``ridge = 0``: the
+    paper's ``H = T (Tᵀ Ṽ1ᵀ Ṽ1 T)⁻¹ Tᵀ``; ``s`` = mean observed diagonal of ``Q G Q``), solved
+    by lstsq on the stacked system, never by normal equations; the result is unmasked by 1/Q2.
+    """
+    gm = gram * np.outer(w, w)
+    n_obs = int(obs.sum())
+    vals, v = _top_eigen(gm, p["energy"], p["k"], limit=n_obs)
+    if v.shape[1] == 0:
+        return np.zeros((int(miss.sum()), n_obs))
+    _, vt1 = _top_eigen(gm[np.ix_(obs, obs)], p["energy"], v.shape[1], limit=n_obs)
+    keep = vt1.shape[1]
+    vals, v = vals[:keep], v[:, :keep]
+    t = vt1.T @ v[obs]  # k×k mapping between the eigenspaces of the full and gap-applied sets
+    basis = vt1 @ t  # ≈ V1
+    rhs = np.eye(n_obs)
+    ridge = float(p["ridge"])
+    if ridge > 0:
+        scale = ridge * np.trace(gm[np.ix_(obs, obs)]) / n_obs
+        prior = np.diag(np.sqrt(scale / np.maximum(vals, vals[0] * 1e-13)))
+        basis = np.vstack([basis, prior])
+        rhs = np.vstack([rhs, np.zeros((keep, n_obs))])
+    # least squares by SVD (lstsq): the coefficient map for every observed-frame vector at once
+    coef, *_ = np.linalg.lstsq(basis, rhs, rcond=None)
+    pred = v[miss] @ coef  # masked missing rows from masked observed rows
+    return pred * (1.0 / w[miss])[:, None] * w[obs][None, :]
+
+
+def _sqrt_factor(gram: np.ndarray) -> np.ndarray:
+    """F with F Fᵀ = gram (eigh; clipped at 0): stands in for the sample columns in sums of squares."""
+    vals, vecs = np.linalg.eigh(gram)
+    return vecs * np.sqrt(np.clip(vals, 0.0, None))[None, :]
+
+
+def _solve_group(gram: np.ndarray, g: _Group, p: dict) -> np.ndarray:
+    """The combined predictor (n_missing × n_observed) of one window (Eq. 13-14)."""
+    miss = g.missing
+    obs = ~miss
+    rows = np.arange(g.length)
+    miss_rows = rows[miss]
+    sigma = float(p["sigma"])
+    if p["mask"] == "frame":
+        # one temporal mask per missing frame (Eq. 7 without the marker index)
+        dist = np.abs(rows[None, :] - miss_rows[:, None])
+    else:
+        # one mask for the whole run: distance to the nearest missing frame, 0 inside
+        dist = np.abs(rows[:, None] - miss_rows[None, :]).min(axis=1)[None, :]
+    masks = np.maximum(np.exp(-(dist**2) / sigma**2), 1e-8)  # floor keeps 1/Q finite
+    preds = np.stack([_predictor(gram, w, obs, miss, p) for w in masks])
+    n = preds.shape[0]
+    if n == 1:
+        g.info["alpha"] = [1.0]
+        return preds[0]
+    if p["alpha"] == "own":
+        g.info["alpha"] = "own"
+        return np.einsum("ggj->gj", preds)  # row g from predictor g
+    alpha = np.full(n, 1.0 / n)
+    if p["alpha"] == "wls" and n > 1:
+        f = _sqrt_factor(gram)
+        f1, f2 = f[obs], f[miss]
+        base = np.tensordot(alpha, preds, axes=1)
+        resid = f2 - base @ f1  # B of Eq. 12 on the factor: B Bᵀ is the residual covariance
+        dvals, dvecs = np.linalg.eigh(resid @ resid.T)
+        floor = max(dvals.max(), 0.0) * float(p["threshold"])
+        if floor > 0:
+            dvals = np.maximum(dvals, floor)
+            whiten = dvecs.T / np.sqrt(dvals)[:, None]  # W = whitenᵀ whiten
+            design = np.stack([(whiten @ (pg @ f1)).ravel() for pg in preds], axis=1)
+            target = (whiten @ f2).ravel()
+            # weighted least squares by lstsq (SVD), not normal equations: the predictors are collinear
+            sol, *_ = np.linalg.lstsq(design, target, rcond=1e-8)
+            if np.isfinite(sol).all():
+                alpha = sol
+    g.info["alpha"] = np.round(alpha, 4).tolist()
+    return np.tensordot(alpha, preds, axes=1)
+
+
+def _bridge(data: np.ndarray, rows: np.ndarray) -> np.ndarray:
+    """PCHIP through each column's observed samples at ``rows`` (hold with one sample; NaN with none)."""
+    out = np.full((rows.size, data.shape[1]), np.nan)
+    seen = np.isfinite(data).all(axis=1)
+    idx = np.flatnonzero(seen)
+    if idx.size == 1:
+        out[:] = data[idx[0]]
+    elif idx.size >= 2:
+        cols = np.isfinite(data[idx]).all(axis=0)
+        out[:, cols] = PchipInterpolator(idx.astype(float), data[idx][:, cols], axis=0, extrapolate=True)(rows)
+    # columns with extra gaps of their own: one interpolator per such column
+    for c in np.flatnonzero(~np.isfinite(out).all(axis=0)):
+        ok = np.flatnonzero(np.isfinite(data[:, c]))
+        if ok.size == 1:
+            out[:, c] = data[ok[0], c]
+        elif ok.size >= 2:
+            out[:, c] = PchipInterpolator(ok.astype(float), data[ok, c], extrapolate=True)(rows)
+    return out
+
+
+def _prefill(data: np.ndarray, lo: int, hi: int, obs_rows: np.ndarray) -> np.ndarray:
+    """The window's observed rows with any other missing sample bridged from its own column."""
+    block = data[lo + obs_rows].copy()
+    bad = np.flatnonzero(~np.isfinite(block).all(axis=0))
+    if bad.size:
+        block[:, bad] = _bridge(data[:, bad], lo + obs_rows)
+    return block
+
+
+def fill_whole_frames(
+    trial_mm: Trial, runs: list[tuple[int, int]], training: Sequence[Trial] = (), **params
+) -> np.ndarray:
+    """Estimate the whole-frame runs of ``trial_mm`` by the Gram-matrix regressor (Eq. 11-14).
+
+    Parameters
+    ----------
+    trial_mm : the gappy trial, millimetres.
+    runs : (first, last) rows, 0-based inclusive, where no labelled marker is observed.
+    training : other trials in mm with the same marker columns as ``trial_mm`` (as
+        :func:`markerfill.filling.align_training` gives them); a training column with a missing
+        sample inside a window is dropped alone.
+    **params : see :data:`FRAME_DEFAULTS` (``sigma``, ``margin``, ``reach`` in frames).
+
+    Returns
+    -------
+    ndarray (frames, markers, 3), mm: estimates at the rows of ``runs`` for every labelled marker
+    that is observed somewhere in the trial, NaN elsewhere.  Where the regression is ill-posed
+    (too few complete training columns, too few observed frames in the window) the run is bridged
+    by PCHIP through each coordinate's observed samples instead (the method's ``Filled.info``
+    says where and why).
+    """
+    out, _ = _fill_whole_frames(trial_mm, runs, training, **params)
+    return out
+
+
+def _fill_whole_frames(trial_mm, runs, training=(), **params):
+    unknown = set(params) - set(FRAME_DEFAULTS)
+    if unknown:
+        raise TypeError(f"fill_whole_frames: unknown parameter(s) {', '.join(sorted(unknown))}")
+    p = {**FRAME_DEFAULTS, **params}
+    out = np.full(trial_mm.positions.shape, np.nan)
+    runs = [(int(a), int(b)) for a, b in runs]
+    info: dict = {"groups": 0, "bridged": 0}
+    if not runs or trial_mm.n_frames == 0:
+        return out, info
+    data, markers = _columns(trial_mm)
+    whole = ~np.isfinite(data).any(axis=1)
+    alive = np.isfinite(data).any(axis=0)  # columns never observed stay NaN: nothing to fill from
+    target = np.zeros(trial_mm.n_frames, dtype=bool)
+    for a, b in runs:
+        target[a : b + 1] = True
+    # every whole-frame row inside a window is part of its pattern (requested or not)
+    whole |= target
+    sources = [_columns(tr)[0] for tr in training]
+    if p["use_self"]:
+        sources.append(np.where(whole[:, None], np.nan, data))
+    for g in _groups(whole, runs, int(p["margin"])):
+        info["groups"] += 1
+        obs_rows = np.flatnonzero(~g.missing)
+        miss_rows = np.flatnonzero(g.missing)
+        want = target[g.lo + miss_rows]
+        est = None
+        reason = "fewer than 2 observed frames in the window"
+        if obs_rows.size >= 2:
+            gram, n_cols = _gram(sources, g, p)
+            reason = f"{n_cols} complete training columns (< {_MIN_COLUMNS})"
+            if n_cols >= _MIN_COLUMNS:
+                pred = _solve_group(gram, g, p)
+                block = _prefill(data[:, alive], g.lo, g.hi, obs_rows)
+                mean = block.mean(axis=0)
+                est = np.full((miss_rows.size, data.shape[1]), np.nan)
+                est[:, alive] = pred @ (block - mean) + mean
+                reason = "non-finite regression output"
+                if not np.isfinite(est[want][:, alive]).all():
+                    est = None
+        if est is None:
+            info["bridged"] += 1
+            info.setdefault("bridge_reasons", []).append(f"rows {g.lo}-{g.hi}: {reason}")
+            est = _bridge(data, g.lo + miss_rows)
+        else:
+            info.setdefault("alpha", []).append(g.info.get("alpha"))
+        rows = g.lo + miss_rows[want]
+        out[rows[:, None], markers[None, :]] = est[want].reshape(rows.size, markers.size, 3)
+    return out, info
+
+
+def _gram(sources, g: _Group, p: dict) -> tuple[np.ndarray, int]:
+    """Window Gram matrix over the complete columns of all training sources, each column
+    de-meaned by its mean over the window's observed frames (as the test column is)."""
+    length = g.length
+    obs = ~g.missing
+    gram = np.zeros((length, length))
+    n_cols = 0
+    for src in sources:
+        span = _start_range(src.shape[0], length, g.lo, int(p["reach"]))
+        if span is None:
+            continue
+        part, count = _source_gram(src, length, *span)
+        gram += part
+        n_cols += count
+    # de-meaning is linear, a -> P a with P = I - 1 wᵀ (w = observed rows / their count)
+    centre = np.eye(length) - np.outer(np.ones(length), obs / obs.sum())
+    return centre @ gram @ centre.T, n_cols
+
+
+@register
+class FrameRegressor(FillMethod):
+    """Whole-frame gaps by the Gram-matrix regressor (Eq. 11-14); other gaps by a fallback.
+
+    Parameters (frames for lengths): see :data:`FRAME_DEFAULTS`; ``other`` says what happens to
+    requested gaps, or parts of gaps, outside whole-frame runs: ``"pchip"`` (default) bridges
+    them by PCHIP after the whole frames are filled (so the whole-frame estimates anchor it),
+    ``"leave"`` returns them NaN (left missing).
+    """
+
+    name = "lwpca-frames"
+    summary = "whole-frame gaps by the paper's Gram-matrix frame regressor (Eq. 11-14); PCHIP elsewhere"
+    default_edge = "extrapolate"
+    uses_training = True
+    parameter_constraints = {
+        "sigma": Interval(float, 0, None, closed="neither"),
+        "margin": Interval(int, 1, None),
+        "energy": Interval(float, 0, 1, closed="right"),
+        "k": Interval(int, 1, None, none_ok=True),
+        "ridge": Interval(float, 0, None),
+        "mask": Options("frame", "span"),
+        "threshold": Interval(float, 0, 1, closed="right"),
+        "alpha": Options("wls", "uniform", "own"),
+        "use_self": Options(True, False),
+        "reach": Interval(int, 0, None),
+        "other": Options("pchip", "leave"),
+    }
+
+    def __init__(
+        self,
+        sigma=FRAME_DEFAULTS["sigma"],
+        margin=FRAME_DEFAULTS["margin"],
+        energy=FRAME_DEFAULTS["energy"],
+        k=FRAME_DEFAULTS["k"],
+        ridge=FRAME_DEFAULTS["ridge"],
+        mask=FRAME_DEFAULTS["mask"],
+        threshold=FRAME_DEFAULTS["threshold"],
+        alpha=FRAME_DEFAULTS["alpha"],
+        use_self=FRAME_DEFAULTS["use_self"],
+        reach=FRAME_DEFAULTS["reach"],
+        other="pchip",
+    ):
+        self.sigma = sigma
+        self.margin = margin
+        self.energy = energy
+        self.k = k
+        self.ridge = ridge
+        self.mask = mask
+        self.threshold = threshold
+        self.alpha = alpha
+        self.use_self = use_self
+        self.reach = reach
+        self.other = other
+
+    def fill(self, trial: Trial, gaps: Sequence[Gap], training: Sequence[Trial] = ()) -> Filled:
+        self.validate()
+        out = Filled.empty(trial)
+        if not gaps:
+            return out
+        requested = np.zeros(trial.missing.shape, dtype=bool)
+        for gap in gaps:
+            requested[gap.first : gap.stop, gap.marker] = True
+        fillable = trial.fillable
+        whole = trial.missing[:, fillable].all(axis=1) if fillable.any() else np.zeros(trial.n_frames, bool)
+        runs = [(int(a), int(b)) for a, b in _runs(whole) if requested[a : b + 1].any()]
+        params = {key: getattr(self, key) for key in FRAME_DEFAULTS}
+        info: dict = {"whole-frame runs": len(runs)}
+        if runs:
+            est, detail = _fill_whole_frames(trial, runs, training, **params)
+            take = requested & np.isfinite(est).all(axis=2)
+            out.positions[take] = est[take]
+            if detail["bridged"]:
+                info["whole-frame runs bridged by PCHIP"] = "; ".join(detail["bridge_reasons"])
+        rest = requested & np.isnan(out.positions).any(axis=2)
+        if rest.any() and self.other == "pchip":
+            staged = trial.copy()
+            staged.positions[np.isfinite(out.positions)] = out.positions[np.isfinite(out.positions)]
+            pieces = [Gap(int(m), int(a), int(b), trial.labels[m]) for m, a, b in _runs(rest.T)]
+            bridged = Pchip().fill(staged, pieces).positions
+            out.positions[rest] = bridged[rest]
+            info["other gaps"] = f"{len(pieces)} gap piece(s) outside whole-frame runs bridged by PCHIP"
+        elif rest.any():
+            info["other gaps"] = "gap samples outside whole-frame runs left missing (other='leave')"
+        out.info = info
+        return out

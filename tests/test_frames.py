@@ -1,0 +1,229 @@
+"""Whole-frame gaps: the Gram-matrix frame regressor (``lwpca-frames``, fill_whole_frames)."""
+
+import time
+
+import numpy as np
+import pytest
+
+import markerfill
+from markerfill import fill, find_gaps
+from markerfill.methods import get_method
+from markerfill.methods.frames import FRAME_DEFAULTS, fill_whole_frames
+from markerfill.synthetic import make_trial
+from markerfill.trial import Trial
+
+from conftest import shared_file
+
+
+def sinusoid_trial(n_frames=400, n_markers=10, seed=0, freqs=(0.7, 1.3), rate=120.0):
+    """Every coordinate a mix of a constant and sines of the same few frequencies: any window of
+    any trajectory lies in one (2·len(freqs)+1)-dimensional temporal subspace, shift-invariant."""
+    rng = np.random.default_rng(seed)
+    t = np.arange(n_frames) / rate
+    basis = [np.ones_like(t)]
+    for f in freqs:
+        basis += [np.sin(2 * np.pi * f * t), np.cos(2 * np.pi * f * t)]
+    basis = np.stack(basis, axis=1)  # (frames, r)
+    coef = rng.normal(0, 1, size=(basis.shape[1], n_markers * 3)) * np.r_[500, [80] * (basis.shape[1] - 1)][:, None]
+    pos = (basis @ coef).reshape(n_frames, n_markers, 3)
+    return Trial(pos, [f"M{i}" for i in range(n_markers)], rate, "mm")
+
+
+def punch_frames(trial, first, last):
+    gappy = trial.copy()
+    gappy.positions[first : last + 1] = np.nan
+    return gappy
+
+
+def e3d(est, truth, rows):
+    return np.linalg.norm(est[rows] - truth[rows], axis=-1).mean()
+
+
+def pchip_estimate(gappy):
+    return get_method("pchip").fill(gappy, list(find_gaps(gappy))).positions
+
+
+# -- accuracy on data in a low-dimensional temporal subspace ------------------------------------
+@pytest.mark.parametrize("first,last", [(150, 161), (0, 5), (394, 399), (200, 202)])
+def test_low_rank_temporal_subspace_recovered_to_machine_precision(first, last):
+    truth = sinusoid_trial()
+    gappy = punch_frames(truth, first, last)
+    rows = np.arange(first, last + 1)
+    est = fill_whole_frames(gappy, [(first, last)], ridge=0.0)
+    assert np.isfinite(est[rows]).all()
+    err = np.abs(est[rows] - truth.positions[rows]).max()
+    assert err < 1e-6, err  # mm, on coordinates of ~1000 mm
+    # the default (ridge-regularised) regressor stays within 0.1 mm, also extrapolating at the ends
+    est = fill_whole_frames(gappy, [(first, last)])
+    assert np.abs(est[rows] - truth.positions[rows]).max() < 0.1
+
+
+def test_estimates_only_at_run_rows_and_nan_elsewhere():
+    truth = sinusoid_trial()
+    gappy = punch_frames(truth, 100, 105)
+    gappy.positions[300:303] = np.nan
+    est = fill_whole_frames(gappy, [(100, 105)])
+    assert est.shape == truth.positions.shape
+    assert np.isfinite(est[100:106]).all()
+    other = np.ones(truth.n_frames, bool)
+    other[100:106] = False
+    assert np.isnan(est[other]).all()
+
+
+def test_training_trials_alone_suffice_and_paper_form_agrees():
+    truth = sinusoid_trial(seed=1)
+    train = [sinusoid_trial(seed=s) for s in (2, 3)]
+    gappy = punch_frames(truth, 200, 208)
+    rows = np.arange(200, 209)
+    for params in ({"use_self": False}, {"use_self": False, "mask": "span"}, {"alpha": "uniform"}):
+        est = fill_whole_frames(gappy, [(200, 208)], train, **params)
+        assert np.abs(est[rows] - truth.positions[rows]).max() < 1e-3, params
+
+
+def test_close_runs_share_a_window_and_both_are_filled():
+    truth = sinusoid_trial(seed=4)
+    gappy = punch_frames(truth, 120, 123)
+    gappy.positions[130:134] = np.nan
+    est = fill_whole_frames(gappy, [(120, 123), (130, 133)])
+    rows = np.r_[120:124, 130:134]
+    assert np.abs(est[rows] - truth.positions[rows]).max() < 1e-3
+
+
+def test_beats_pchip_on_synthetic_walking():
+    truth = make_trial(n_frames=400, seed=3, noise_mm=0.1)
+    errs, base = [], []
+    for first in (60, 170, 290):
+        gappy = punch_frames(truth, first, first + 11)
+        rows = np.arange(first, first + 12)
+        errs.append(e3d(fill_whole_frames(gappy, [(first, first + 11)]), truth.positions, rows))
+        base.append(e3d(pchip_estimate(gappy), truth.positions, rows))
+    assert np.mean(errs) < 0.7 * np.mean(base), (errs, base)
+
+
+# -- degenerate cases: never NaN -------------------------------------------------------------------
+def test_constant_motion_is_reproduced():
+    pos = np.broadcast_to(np.arange(30.0).reshape(1, 10, 3), (100, 10, 3)).copy()
+    truth = Trial(pos, [f"M{i}" for i in range(10)], 100.0, "mm")
+    gappy = punch_frames(truth, 40, 49)
+    est = fill_whole_frames(gappy, [(40, 49)])
+    np.testing.assert_allclose(est[40:50], pos[40:50], atol=1e-9)
+
+
+def test_very_short_trial_without_training_is_bridged_not_nan():
+    truth = sinusoid_trial(n_frames=12)
+    gappy = punch_frames(truth, 4, 6)
+    filled, report = fill(gappy, "lwpca-frames")
+    assert np.isfinite(filled.positions).all()
+    assert any("bridged by PCHIP" in note for note in report.notes)
+
+
+@pytest.mark.parametrize("first,last", [(0, 2), (97, 99)])
+def test_gap_at_first_or_last_frame_is_filled(first, last):
+    truth = sinusoid_trial(n_frames=100, seed=5)
+    gappy = punch_frames(truth, first, last)
+    filled, report = fill(gappy, "lwpca-frames")
+    assert np.isfinite(filled.positions).all()
+    rows = np.arange(first, last + 1)
+    assert np.abs(filled.positions[rows] - truth.positions[rows]).max() < 0.1  # extrapolated, mm
+
+
+def test_whole_trial_missing_except_one_frame_holds_it():
+    truth = sinusoid_trial(n_frames=50, seed=6)
+    gappy = truth.copy()
+    gappy.positions[np.arange(50) != 20] = np.nan
+    filled, _ = fill(gappy, "lwpca-frames")
+    assert np.isfinite(filled.positions).all()
+    np.testing.assert_array_equal(filled.positions, np.broadcast_to(truth.positions[20], (50, 10, 3)))
+
+
+def test_marker_missing_throughout_stays_missing_others_filled():
+    truth = sinusoid_trial(seed=7)
+    gappy = punch_frames(truth, 150, 155)
+    gappy.positions[:, 3] = np.nan  # never observed: no whole-frame estimate can exist for it
+    est = fill_whole_frames(gappy, [(150, 155)])
+    keep = np.arange(10) != 3
+    assert np.isfinite(est[150:156][:, keep]).all()
+    assert np.isnan(est[:, 3]).all()
+    assert np.abs(est[150:156][:, keep] - truth.positions[150:156][:, keep]).max() < 1e-3
+
+
+def test_other_gaps_in_the_window_and_in_training_are_handled():
+    truth = sinusoid_trial(seed=8)
+    train = sinusoid_trial(seed=9)
+    train.positions[140:170, 2] = np.nan  # a gap inside the training windows: that column is dropped
+    gappy = punch_frames(truth, 150, 157)
+    gappy.positions[140:149, 5] = np.nan  # a marker gap just before the whole frames
+    est = fill_whole_frames(gappy, [(150, 157)], [train])
+    assert np.isfinite(est[150:158]).all()
+    rows = np.arange(150, 158)
+    assert e3d(est, truth.positions, rows) < 1.0
+
+
+# -- the registered method -------------------------------------------------------------------------
+def test_method_is_registered_with_its_contract():
+    cls = markerfill.available_methods()["lwpca-frames"]
+    assert cls.uses_training and cls.default_edge == "extrapolate"
+    assert set(FRAME_DEFAULTS) <= set(cls.param_names())
+    with pytest.raises(ValueError, match="sigma"):
+        get_method("lwpca-frames", sigma=-1.0)
+    with pytest.raises(ValueError, match="other"):
+        get_method("lwpca-frames", other="zero")
+
+
+def test_observed_samples_untouched_and_deterministic():
+    truth = make_trial(n_frames=300, seed=11, noise_mm=0.2)
+    gappy = punch_frames(truth, 100, 108)
+    gappy.positions[200:230, 7] = np.nan  # a marker gap: filled by the PCHIP fallback
+    observed = ~np.isnan(gappy.positions)
+    one, rep = fill(gappy, "lwpca-frames")
+    two, _ = fill(gappy, "lwpca-frames")
+    np.testing.assert_array_equal(one.positions, two.positions)
+    np.testing.assert_array_equal(one.positions[observed], gappy.positions[observed])
+    assert np.isfinite(one.positions).all()
+    assert rep.n_filled == rep.n_gaps
+
+
+def test_other_gaps_left_when_asked():
+    truth = make_trial(n_frames=300, seed=12)
+    gappy = punch_frames(truth, 100, 108)
+    gappy.positions[200:230, 7] = np.nan
+    filled, report = fill(gappy, "lwpca-frames", other="leave")
+    assert np.isfinite(filled.positions[100:109]).all()
+    assert np.isnan(filled.positions[200:230, 7]).all()
+    assert any("left missing" in note for note in report.notes)
+
+
+def test_method_fill_only_returns_requested_samples():
+    truth = make_trial(n_frames=300, seed=13)
+    gappy = punch_frames(truth, 50, 55)
+    gappy.positions[150:160] = np.nan
+    gaps = [g for g in find_gaps(gappy) if g.first == 50]
+    out = get_method("lwpca-frames").fill(gappy, gaps)
+    assert np.isfinite(out.positions[50:56]).all()
+    assert np.isnan(np.delete(out.positions, np.s_[50:56], axis=0)).all()
+
+
+def test_speed_of_one_window():
+    truth = make_trial(n_frames=400, seed=14)
+    gappy = punch_frames(truth, 200, 211)
+    fill_whole_frames(gappy, [(200, 211)])
+    start = time.perf_counter()
+    for _ in range(3):
+        fill_whole_frames(gappy, [(200, 211)])
+    assert (time.perf_counter() - start) / 3 < 0.5  # generous: loaded CI machines; ~10 ms idle
+
+
+# -- real data ----------------------------------------------------------------------------------------
+def test_real_trial_window_better_than_pchip():
+    trial = markerfill.load(shared_file("cmu/135_02.c3d")).in_mm()
+    rng = np.random.default_rng(2022)
+    errs, base = [], []
+    for _ in range(6):
+        start = int(rng.integers(0, trial.n_frames - 400))
+        truth = trial.select_frames(start, start + 400)
+        first = int(rng.integers(1, 400 - 12))
+        gappy = punch_frames(truth, first, first + 11)
+        rows = np.arange(first, first + 12)
+        errs.append(e3d(fill_whole_frames(gappy, [(first, first + 11)]), truth.positions, rows))
+        base.append(e3d(pchip_estimate(gappy), truth.positions, rows))
+    assert np.mean(errs) < 0.8 * np.mean(base), (errs, base)
