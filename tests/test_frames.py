@@ -227,3 +227,11 @@ def test_real_trial_window_better_than_pchip():
         errs.append(e3d(fill_whole_frames(gappy, [(first, first + 11)]), truth.positions, rows))
         base.append(e3d(pchip_estimate(gappy), truth.positions, rows))
     assert np.mean(errs) < 0.8 * np.mean(base), (errs, base)
+
+
+def test_closed_form_equals_the_eigenvector_form():
+    truth = make_trial(n_frames=300, seed=15, noise_mm=0.3)
+    gappy = punch_frames(truth, 140, 149)
+    fast = fill_whole_frames(gappy, [(140, 149)], ridge=1e-6)
+    slow = fill_whole_frames(gappy, [(140, 149)], ridge=1e-6, k=10_000)  # every eigenvector, eigh path
+    np.testing.assert_allclose(fast[140:150], slow[140:150], atol=1e-6)

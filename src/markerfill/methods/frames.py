@@ -33,6 +33,7 @@ from typing import Sequence
 import numpy as np
 from numpy.lib.stride_tricks import sliding_window_view
 from scipy.interpolate import PchipInterpolator
+from scipy.linalg import cho_factor, cho_solve
 
 from ..gaps import Gap, runs as _runs
 from ..trial import Trial
@@ -162,6 +163,9 @@ def _predictor(gram, w, obs, miss, p) -> np.ndarray:
     """
     gm = gram * np.outer(w, w)
     n_obs = int(obs.sum())
+    ridge = float(p["ridge"])
+    if ridge > 0 and p["k"] is None and p["energy"] >= 1.0:
+        return _predictor_all(gm, w, obs, miss, ridge)
     vals, v = _top_eigen(gm, p["energy"], p["k"], limit=n_obs)
     if v.shape[1] == 0:
         return np.zeros((int(miss.sum()), n_obs))
@@ -171,7 +175,6 @@ def _predictor(gram, w, obs, miss, p) -> np.ndarray:
     t = vt1.T @ v[obs]  # k×k mapping between the eigenspaces of the full and gap-applied sets
     basis = vt1 @ t  # ≈ V1
     rhs = np.eye(n_obs)
-    ridge = float(p["ridge"])
     if ridge > 0:
         scale = ridge * np.trace(gm[np.ix_(obs, obs)]) / n_obs
         prior = np.diag(np.sqrt(scale / np.maximum(vals, vals[0] * 1e-13)))
@@ -180,6 +183,22 @@ def _predictor(gram, w, obs, miss, p) -> np.ndarray:
     # least squares by SVD (lstsq): the coefficient map for every observed-frame vector at once
     coef, *_ = np.linalg.lstsq(basis, rhs, rcond=None)
     pred = v[miss] @ coef  # masked missing rows from masked observed rows
+    return pred * (1.0 / w[miss])[:, None] * w[obs][None, :]
+
+
+def _predictor_all(gm, w, obs, miss, ridge) -> np.ndarray:
+    """The same predictor when every eigenvector is kept (``energy = 1``, ``k = None``).
+
+    Then Ṽ1 spans the observed frames, Ṽ1 T = V1, and the regularised coefficients give, by the
+    push-through identity, ``V2 Λ V1ᵀ (V1 Λ V1ᵀ + s I)⁻¹ = (QGQ)21 ((QGQ)11 + s I)⁻¹``: one
+    Cholesky solve of a matrix made positive definite by the ridge, instead of two eigh and a lstsq.
+    """
+    g11 = gm[np.ix_(obs, obs)]
+    scale = ridge * np.trace(g11) / g11.shape[0]
+    if not scale > 0:
+        return np.zeros((int(miss.sum()), g11.shape[0]))
+    factor = cho_factor(g11 + scale * np.eye(g11.shape[0]))  # Cholesky: SPD by the ridge
+    pred = cho_solve(factor, gm[np.ix_(obs, miss)]).T
     return pred * (1.0 / w[miss])[:, None] * w[obs][None, :]
 
 
