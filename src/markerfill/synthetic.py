@@ -74,7 +74,7 @@ for _s, _side in ((1.0, "L"), (-1.0, "R")):
         f"{_side}KNE": (f"{_side}thigh", (0.0, _s * 55.0, -420.0)),
         f"{_side}SHN": (f"{_side}shank", (45.0, _s * 25.0, -200.0)),
         f"{_side}ANK": (f"{_side}shank", (-5.0, _s * 45.0, -405.0)),
-        f"{_side}HEE": ("%sfoot" % _side, (-65.0, 0.0, -45.0)),
+        f"{_side}HEE": (f"{_side}foot", (-65.0, 0.0, -45.0)),
         f"{_side}TOE": (f"{_side}foot", (155.0, _s * 5.0, -55.0)),
         f"{_side}MT5": (f"{_side}foot", (110.0, _s * 45.0, -55.0)),
     })
