@@ -1,0 +1,568 @@
+"""Locally weighted PCA regression (Kieu et al. 2022, Eq. 7-10) for marker gaps.
+
+The motion matrix has one row per frame and 3 columns per marker (mm).  For each gap g (one
+marker, a run of frames) the paper learns, from training data with the same gap applied, a
+linear map R^g = Ũ^g T^g U^gᵀ (3n x 3n) from a row with the gap zeroed to the full row, after
+weighting the training data by a mask Q^g that is largest at the gap: a Gaussian of the
+temporal distance (frames from a row to the gap's frame span, 0 inside it, scale ``sigma_t``
+frames) and the spatial distance (shortest path on the skeleton graph between the row's
+marker and the gap's marker, scale ``sigma_s`` mm).  The gaps' maps are combined with
+coefficients α from a weighted least squares (Eq. 9) and applied to the gappy matrix (Eq. 10).
+
+Real trials are solved window by window: gaps whose masks overlap form a cluster, a cluster
+is cut into pieces of at most ``window`` frames, and each piece is solved in its own local
+window (the piece plus ``3 sigma_t`` frames each side) with training chunks of the same
+length, so the cost grows linearly with trial length and number of gaps.
+
+``refine=False`` is the paper's method as written (global coordinates, each gap's map learnt
+with only that gap applied, α from Eq. 9).  ``refine=True`` (default) adds the measured
+refinements documented in docs/method.md: each frame expressed in a body frame fitted to the
+markers observed throughout the window, each gap's map learnt with every marker missing in the
+gap's frames removed from all training rows, every gap filled by its own map, and a
+continuity ramp.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Sequence
+
+import numpy as np
+import scipy.linalg
+
+from ..constraints import linear_ramp
+from ..gaps import Gap, runs
+from ..trial import Trial
+from .base import FillMethod, Filled, Interval, Options, register
+
+__all__ = ["LWPCA", "marker_distances"]
+
+_TINY_WEIGHT = 1e-8  # training rows whose temporal weight is below this are skipped
+_UNREACHABLE = 1e5  # mm: skeleton distances from this on mean "no path"
+
+
+# -- spatial distances ------------------------------------------------------------------------
+def marker_distances(trial: Trial, training: Sequence[Trial] = ()) -> np.ndarray:
+    """(markers, markers) mm: shortest-path distances on the trial's skeleton graph.
+
+    Uses :func:`markerfill.skeleton.skeleton_for`; a marker the trial never shows (missing
+    throughout) has no edges there, so its distances come from the first training trial whose
+    graph reaches it.  Without the skeleton module: the mean over (sub-sampled) frames of the
+    Euclidean distance between markers.  Unreachable pairs get a huge distance (weight 0).
+    """
+    try:
+        from ..skeleton import skeleton_for  # noqa: PLC0415 (optional room)
+    except ImportError:  # pragma: no cover - the skeleton room is part of the package
+        return _mean_distances([trial.positions] + [t.positions for t in training])
+    d = np.array(skeleton_for(trial).distances(), dtype=float)
+    n = d.shape[0]
+    lost = (d >= _UNREACHABLE).sum(axis=1) >= n - 1
+    for tr in training:
+        if not lost.any():
+            break
+        dt = np.asarray(skeleton_for(tr).distances(), dtype=float)
+        fix = lost & ((dt < _UNREACHABLE).sum(axis=1) > 1)
+        d[fix, :] = dt[fix, :]
+        d[:, fix] = dt[:, fix]
+        lost &= ~fix
+    return d
+
+
+def _mean_distances(arrays: Sequence[np.ndarray], max_frames: int = 400) -> np.ndarray:
+    """Mean Euclidean inter-marker distance (mm) over observed frames, NaN-safe, no warnings."""
+    total = None
+    count = None
+    for pos in arrays:
+        step = max(1, pos.shape[0] // max_frames)
+        p = pos[::step]
+        ok = ~np.isnan(p).any(axis=2)  # (f, n)
+        q = np.where(ok[..., None], p, 0.0)
+        d = np.linalg.norm(q[:, :, None, :] - q[:, None, :, :], axis=3)
+        both = ok[:, :, None] & ok[:, None, :]
+        s = np.where(both, d, 0.0).sum(axis=0)
+        c = both.sum(axis=0)
+        total = s if total is None else total + s
+        count = c if count is None else count + c
+    with np.errstate(invalid="ignore", divide="ignore"):
+        out = np.where(count > 0, total / np.maximum(count, 1), np.inf)
+    np.fill_diagonal(out, 0.0)
+    return out
+
+
+# -- body frames ------------------------------------------------------------------------------
+def _kabsch(points: np.ndarray, template: np.ndarray) -> np.ndarray:
+    """Rotations (F, 3, 3) with (points[f] - mean) @ R[f] ≈ template (centred), least squares.
+
+    Batched SVD of the 3x3 cross-covariances (the stable Kabsch solution), reflections removed.
+    """
+    h = np.einsum("fmi,mj->fij", points, template)
+    u, _, vt = np.linalg.svd(h)
+    d = np.sign(np.linalg.det(u @ vt))
+    d[d == 0] = 1.0
+    u[:, :, 2] *= d[:, None]
+    return u @ vt
+
+
+class _BodyFrame:
+    """Per-frame origin and rotation fitted to reference markers (observed in every row).
+
+    ``mode``: "centroid" (origin only) or "body" (origin and Kabsch rotation onto the mean
+    reference shape of the test window).  ``to_local`` / ``to_global`` act on (F, n, 3).
+    """
+
+    def __init__(self, mode: str, ref: np.ndarray, test: np.ndarray):
+        self.mode, self.ref = mode, ref
+        pts = test[:, ref]
+        c = pts.mean(axis=1, keepdims=True)
+        self.template = None
+        if mode == "body":
+            centred = pts - c
+            tmpl = centred[0]
+            for _ in range(2):  # align to a first guess, then to the mean aligned shape
+                rot = _kabsch(centred, tmpl)
+                tmpl = np.einsum("fmi,fij->mj", centred, rot) / centred.shape[0]
+            self.template = tmpl
+
+    def fit(self, pos: np.ndarray) -> tuple[np.ndarray, np.ndarray | None]:
+        pts = pos[:, self.ref]
+        c = pts.mean(axis=1, keepdims=True)
+        if self.template is None:
+            return c, None
+        return c, _kabsch(pts - c, self.template)
+
+    @staticmethod
+    def to_local(pos: np.ndarray, frame) -> np.ndarray:
+        c, rot = frame
+        out = pos - c
+        return out if rot is None else np.einsum("fmi,fij->fmj", out, rot)
+
+    @staticmethod
+    def to_global(local: np.ndarray, frame) -> np.ndarray:
+        c, rot = frame
+        out = local if rot is None else np.einsum("fmj,fij->fmi", local, rot)
+        return out + c
+
+
+# -- eigenspaces -------------------------------------------------------------------------------
+def _principal(gram: np.ndarray, energy: float) -> tuple[np.ndarray, np.ndarray, int]:
+    """Eigenvectors and eigenvalues of a Gram matrix (3n x 3n), descending, and the k whose
+    eigenvalues reach ``energy`` of their sum.
+
+    The eigen-decomposition of the small symmetric Gram matrix (LAPACK evd) rather than an SVD
+    of the tall data: only the leading, well-separated directions are kept, so the squared
+    conditioning does not reach them, and it is several times faster.
+    """
+    vals, vecs = scipy.linalg.eigh(gram, driver="evd", check_finite=False)
+    vals, vecs = np.clip(vals[::-1], 0.0, None), vecs[:, ::-1]
+    total = vals.sum()
+    if total <= 0:
+        return vecs, vals, 0
+    k = int(np.searchsorted(np.cumsum(vals) / total, energy - 1e-12) + 1)
+    return vecs, vals, min(k, vals.size)
+
+
+@dataclass
+class _Params:
+    sigma_t: float
+    sigma_s: float
+    energy: float
+    threshold: float
+    frame: str
+    alpha: str
+    pattern: str
+    ramp: bool
+
+
+def _solve_window(m: np.ndarray, target: np.ndarray, chunks: list[tuple[np.ndarray, int]],
+                  dist: np.ndarray, p: _Params, info: dict) -> np.ndarray:
+    """Fill the ``target`` entries (L, n) of one local window ``m`` (L, n, 3) mm, NaN = missing.
+
+    ``chunks``: training arrays (L_c, n, 3) mm with the window row their row 0 stands for.
+    The window's own complete rows are added as training rows.  Returns (L, n, 3), NaN where
+    not filled.
+    """
+    L, n = m.shape[:2]
+    out = np.full(m.shape, np.nan)
+    miss = np.isnan(m).any(axis=2)
+
+    # training rows: every chunk row, with the window row it stands for
+    rows_x, rows_i = [], []
+    for arr, off in chunks:
+        idx = np.arange(arr.shape[0]) + off
+        keep = (idx >= 0) & (idx < L)
+        rows_x.append(arr[keep])
+        rows_i.append(idx[keep])
+    own = ~miss[:, ~miss.all(axis=0)].any(axis=1)  # complete, ignoring markers never seen here
+    rows_x.append(m[own])
+    rows_i.append(np.flatnonzero(own))
+    x = np.concatenate(rows_x)
+    ridx = np.concatenate(rows_i)
+    if x.shape[0] == 0:
+        return out
+    # markers the training data knows (observed in at least half its rows); rows lacking one
+    # of them are dropped (rows, not whole chunks)
+    seen = ~np.isnan(x).any(axis=2)
+    avail = seen.mean(axis=0) >= 0.5
+    good = seen[:, avail].all(axis=1)
+    x, ridx = x[good], ridx[good]
+    if x.shape[0] < 8 or not avail.any():
+        return out
+    cols = np.flatnonzero(avail)
+    x = x[:, cols]
+    mw = m[:, cols]
+    mmiss = miss[:, cols]
+    tgt = target[:, cols]
+    nm = cols.size
+
+    # frame of reference
+    frame_t = frame_x = None
+    if p.frame != "global":
+        ref = ~mmiss.any(axis=0)
+        need = 3 if p.frame == "body" else 1
+        if ref.sum() >= need:
+            bf = _BodyFrame(p.frame, ref, np.where(np.isnan(mw), 0.0, mw))
+            frame_t = bf.fit(np.where(np.isnan(mw), 0.0, mw))
+            frame_x = bf.fit(x)
+            mw = bf.to_local(mw, frame_t)
+            x = bf.to_local(x, frame_x)
+        else:
+            info.setdefault("frame", []).append("too few markers observed throughout: global frame")
+
+    d = nm * 3
+    xf = x.reshape(-1, d)
+    mu = xf.mean(axis=0)
+    xc = xf - mu
+    mc = np.where(np.repeat(mmiss, 3, axis=1), 0.0, mw.reshape(L, d) - mu)
+    pat_rows = np.repeat(mmiss[ridx], 3, axis=1)  # the window's missing pattern at each row
+
+    # gaps inside the window (runs of missing per marker); only those that matter
+    found = runs(mmiss.T)
+    if p.alpha == "own":
+        found = [g for g in found if tgt[g[1]: g[2] + 1, g[0]].any()]
+    if len(found) == 0:
+        return out
+    rr = np.arange(L)
+    dd = dist[np.ix_(cols, cols)]
+    models = []
+    for j, a, b in found:
+        dt = np.maximum(np.maximum(a - rr, rr - b), 0).astype(float)
+        tw = np.exp(-(dt / p.sigma_t) ** 2) if math.isfinite(p.sigma_t) else np.ones(L)
+        sm = np.exp(-(dd[j] / p.sigma_s) ** 2) if math.isfinite(p.sigma_s) else np.ones(nm)
+        sw = np.repeat(sm, 3)
+        trow = tw[ridx]
+        use = trow > _TINY_WEIGHT
+        xu, t2 = xc[use], trow[use] ** 2
+        # every product below comes from the weighted Gram matrix C = Xᵀ diag(t²) X (3n x 3n):
+        # with S = diag(s), A_w = T X S and Ã_w = T Z S, where Z zeroes columns of X
+        c = (xu * t2[:, None]).T @ xu
+        ga = c * sw[:, None] * sw[None, :]                      # A_wᵀ A_w
+        span_miss = np.repeat(mmiss[a: b + 1].any(axis=0), 3)  # markers missing in the gap's rows
+        if p.pattern == "span":  # every training row gets the markers missing in the gap's rows
+            keep = ~span_miss
+            gz = ga * keep[:, None] * keep[None, :]            # Ã_wᵀ Ã_w
+            gza = ga * keep[:, None]                           # Ã_wᵀ A_w
+        else:  # the paper: only this gap applied, to the training rows inside its frame span
+            inside = (ridx[use] >= a) & (ridx[use] <= b)
+            xi = xu[inside]
+            cin = ((xi * t2[inside, None]).T @ xi) * sw[:, None] * sw[None, :]
+            hit = np.zeros(d, dtype=bool)
+            hit[3 * j: 3 * j + 3] = True
+            gz = ga - cin * (hit[:, None] | hit[None, :])
+            gza = ga - cin * hit[:, None]
+        u, lam_a, ka = _principal(ga, p.energy)
+        ut, lam_z, kt = _principal(gz, p.energy)
+        k = max(ka, kt, 1)
+        u, ut, lam_z = u[:, :k], ut[:, :k], lam_z[:k]
+        # T^g = argmin ||Ã_w Ũ T - A_w U||: the columns of Ã_w Ũ are orthogonal with squared
+        # norms λ̃, so the least-squares solution is a diagonal division (pseudo-inverse below
+        # 1e-12 λ̃_max), exact and as stable as lstsq
+        inv = np.where(lam_z > 1e-12 * max(lam_z[0], 1e-300), 1.0 / np.maximum(lam_z, 1e-300), 0.0)
+        tmat = inv[:, None] * (ut.T @ gza @ u)
+        models.append((j, a, b, tw, sw, ut @ tmat @ u.T, span_miss))
+
+    if p.alpha == "eq9":
+        alpha = _alpha_eq9(xc, ridx, pat_rows, models, p.threshold)
+        fill_c = np.zeros((L, d))
+        for (j, a, b, tw, sw, rg, _), al in zip(models, alpha):
+            fill_c += al * ((tw[:, None] * mc * sw[None, :]) @ rg)
+        est = fill_c
+    else:
+        est = np.full((L, d), np.nan)
+        for j, a, b, tw, sw, rg, span_miss in models:
+            c3 = slice(3 * j, 3 * j + 3)
+            xin = mc[a: b + 1] * ~span_miss[None, :] if p.pattern == "span" else mc[a: b + 1]
+            est[a: b + 1, c3] = (xin * sw[None, :]) @ rg[:, c3]
+
+    est = est + mu
+    local = est.reshape(L, nm, 3)
+    if p.ramp:
+        for j, a, b, tw, sw, rg, span_miss in models:
+            before = after = None
+            c3 = slice(3 * j, 3 * j + 3)
+            for e, side in ((a - 1, "b"), (b + 1, "a")):
+                if 0 <= e < L and not mmiss[e, j]:
+                    xin = mc[e].copy()
+                    xin[c3] = 0.0
+                    if p.pattern == "span":
+                        xin[span_miss] = 0.0
+                    if p.alpha == "eq9":
+                        pred = sum(al * ((tw_[e] * xin * sw_) @ rg_[:, c3])
+                                   for (_, _, _, tw_, sw_, rg_, _), al in zip(models, alpha))
+                    else:
+                        pred = (xin * sw) @ rg[:, c3]
+                    off = (mw[e, j] - mu[c3]) - pred
+                    if side == "b":
+                        before = off
+                    else:
+                        after = off
+            local[a: b + 1, j] = linear_ramp(local[a: b + 1, j], before, after)
+    if frame_t is not None:
+        local = _BodyFrame.to_global(local, frame_t)
+    res = np.full((L, nm, 3), np.nan)
+    res[tgt] = local[tgt]
+    out[:, cols] = res
+    return out
+
+
+def _alpha_eq9(xc, ridx, pat_rows, models, threshold):
+    """α of Eq. 9: weighted least squares over the training residuals with the mask Q̄ and W.
+
+    Every gap applied to the training rows (Ã), each gap's prediction masked by its Q^g; W from
+    the inverse eigenvalues of the Eq. 8 residual covariance (floored at ``threshold`` times
+    the largest).  Solved with lstsq on the stacked, whitened residual columns.
+    """
+    z = np.where(pat_rows, 0.0, xc)
+    n_rows, d = xc.shape
+    qbar = np.zeros((n_rows, d))
+    preds = []
+    resid = np.zeros((n_rows, d))
+    for j, a, b, tw, sw, rg, _ in models:
+        q = tw[ridx][:, None] * sw[None, :]
+        qbar += q
+        pg = (q * z) @ rg
+        preds.append(pg)
+        resid += q * xc - pg
+    qbar = np.clip(qbar, 0.0, 1.0)
+    vals, vecs = np.linalg.eigh(resid.T @ resid)
+    vals = np.maximum(vals, threshold * max(vals.max(), 1e-300))
+    w_half = (vecs / np.sqrt(vals)) @ vecs.T
+    y = ((xc * qbar) @ w_half).ravel()
+    design = np.stack([((pg * qbar) @ w_half).ravel() for pg in preds], axis=1)
+    # lstsq on unit-norm columns, singular values below 1e-6 of the largest cut: a gap whose
+    # model barely touches the training residual gets no wild coefficient
+    scale = np.linalg.norm(design, axis=0)
+    scale[scale == 0] = 1.0
+    return np.linalg.lstsq(design / scale, y, rcond=1e-6)[0] / scale
+
+
+# -- planning ----------------------------------------------------------------------------------
+def _plan(target: np.ndarray, flank: int, window: int) -> list[tuple[int, int, int, int]]:
+    """Local windows (w0, w1, p0, p1): solve rows w0:w1, keep the fill of target rows p0:p1.
+
+    Target rows of all markers are merged when their flanks overlap; a merged run longer than
+    ``window`` frames is cut into pieces of at most ``window`` frames.
+    """
+    n = target.shape[0]
+    rows = target.any(axis=1)
+    if not rows.any():
+        return []
+    grown = np.zeros(n + 1, dtype=int)
+    for a, b in runs(rows):
+        grown[max(a - flank, 0)] += 1
+        grown[min(b + flank + 1, n)] -= 1
+    cover = np.cumsum(grown)[:n] > 0
+    plan = []
+    for c0, c1 in runs(cover):
+        # the target rows inside the cluster, cut into pieces
+        t_rows = np.flatnonzero(rows[c0: c1 + 1]) + c0
+        lo, hi = int(t_rows[0]), int(t_rows[-1]) + 1
+        n_pieces = max(1, math.ceil((hi - lo) / window))
+        edges = np.linspace(lo, hi, n_pieces + 1).round().astype(int)
+        for p0, p1 in zip(edges[:-1], edges[1:]):
+            plan.append((max(p0 - flank, 0), min(p1 + flank, n), int(p0), int(p1)))
+    return plan
+
+
+def _chunks_for(length: int, w0: int, w1: int, sources: list[np.ndarray], self_pos: np.ndarray | None,
+                cols_needed: np.ndarray, n_chunks: int) -> list[tuple[np.ndarray, int]]:
+    """Training chunks of ``length`` frames for the window rows w0:w1.
+
+    Candidates: consecutive chunks of every training trial (a trial shorter than the window is
+    used whole), and chunks of the gappy trial itself that do not overlap the window.  The
+    ``n_chunks`` where the window's target markers are observed most often are kept.
+    """
+    cands = []  # (score, order, array, offset)
+    order = 0
+    for src_i, pos in enumerate(sources + ([self_pos] if self_pos is not None else [])):
+        is_self = self_pos is not None and src_i == len(sources)
+        f = pos.shape[0]
+        if f <= length:
+            starts = [0]
+        else:
+            starts = list(range(0, f - length + 1, length))
+            if starts[-1] != f - length:
+                starts.append(f - length)
+        for s in starts:
+            e = min(s + length, f)
+            if is_self and s < w1 and e > w0:
+                continue
+            arr = pos[s:e]
+            score = float((~np.isnan(arr[:, cols_needed]).any(axis=2)).mean())
+            if score > 0:
+                cands.append((score, order, arr, 0))
+            order += 1
+    cands.sort(key=lambda c: (-c[0], c[1]))
+    return [(arr, off) for _, _, arr, off in cands[:n_chunks]]
+
+
+def _fill_whole_frames(trial: Trial, frame_runs, training, info) -> np.ndarray | None:
+    """Whole-frame gaps: handed to ``methods.frames.fill_whole_frames`` when it exists."""
+    try:
+        from .frames import fill_whole_frames  # noqa: PLC0415 (lands separately)
+    except ImportError:
+        fill_whole_frames = None
+    if fill_whole_frames is not None:
+        try:
+            info["whole frames"] = "lwpca-frames (Eq. 11-14)"
+            return np.asarray(fill_whole_frames(trial, list(frame_runs), list(training)), dtype=float)
+        except Exception as exc:  # noqa: BLE001 - fall back rather than fail the whole fill
+            info["whole frames"] = f"lwpca-frames failed ({exc}); linear interpolation instead"
+    else:
+        info["whole frames"] = "lwpca-frames not available: linear interpolation instead"
+    pos = trial.positions
+    out = np.full(pos.shape, np.nan)
+    rows = np.concatenate([np.arange(a, b + 1) for a, b in frame_runs])
+    obs = ~np.isnan(pos).any(axis=2)
+    for j in range(pos.shape[1]):
+        seen = np.flatnonzero(obs[:, j])
+        if seen.size >= 2:
+            for c in range(3):
+                out[rows, j, c] = np.interp(rows, seen, pos[seen, j, c])
+    return out
+
+
+_PRESETS = {
+    True: dict(frame="body", alpha="own", pattern="span", ramp=True),
+    False: dict(frame="global", alpha="eq9", pattern="gap", ramp=False),
+}
+
+
+@register
+class LWPCA(FillMethod):
+    """Locally weighted PCA regression (Kieu et al. 2022, Eq. 7-10) for marker gaps.
+
+    Parameters
+    ----------
+    sigma_t : temporal scale of the mask, frames (inf = no temporal term).
+    sigma_s : spatial scale of the mask, mm of skeleton path (inf = no spatial term).
+    energy : fraction of the eigenvalue sum kept by the principal subspaces (chooses k).
+    threshold : eigenvalues of the residual covariance below ``threshold`` x the largest are
+        raised to it before W = inverse eigenvalues (Eq. 9).
+    window : longest run of gap frames solved in one local window, frames.
+    n_chunks : most training chunks (of the local window's length) used per window.
+    self_train : also train from the gappy trial itself (its complete frames and chunks).
+    refine : True = the measured refinements (body frame, row-wise gap pattern, own-map fill,
+        continuity ramp); False = the paper's method as written.
+    frame, alpha, pattern, ramp : override one part of the preset chosen by ``refine``:
+        frame "global" | "centroid" | "body"; alpha "eq9" | "own"; pattern "gap" | "span";
+        ramp True | False.  None = the preset's choice.
+    """
+
+    name = "lwpca"
+    summary = "locally weighted PCA regression (Kieu et al. 2022) from training trials and the trial itself"
+    uses_training = True
+    default_edge = "extrapolate"
+    parameter_constraints = {
+        "sigma_t": Interval(float, 0, None, closed="neither"),
+        "sigma_s": Interval(float, 0, None, closed="neither"),
+        "energy": Interval(float, 0, 1, closed="right"),
+        "threshold": Interval(float, 0, 1, closed="right"),
+        "window": Interval(int, 10, None),
+        "n_chunks": Interval(int, 0, None),
+        "self_train": Options(True, False),
+        "refine": Options(True, False),
+        "frame": Options(None, "global", "centroid", "body"),
+        "alpha": Options(None, "eq9", "own"),
+        "pattern": Options(None, "gap", "span"),
+        "ramp": Options(None, True, False),
+    }
+
+    def __init__(self, sigma_t=40.0, sigma_s=600.0, energy=0.99, threshold=1e-3, window=1000,
+                 n_chunks=8, self_train=True, refine=True, frame=None, alpha=None, pattern=None,
+                 ramp=None):
+        self.sigma_t = sigma_t
+        self.sigma_s = sigma_s
+        self.energy = energy
+        self.threshold = threshold
+        self.window = window
+        self.n_chunks = n_chunks
+        self.self_train = self_train
+        self.refine = refine
+        self.frame = frame
+        self.alpha = alpha
+        self.pattern = pattern
+        self.ramp = ramp
+
+    def validate(self) -> None:
+        # accept integers where floats are asked for (sigma_t=30)
+        for pname in ("sigma_t", "sigma_s", "energy", "threshold"):
+            v = getattr(self, pname)
+            if isinstance(v, int) and not isinstance(v, bool):
+                setattr(self, pname, float(v))
+        super().validate()
+
+    def _params(self) -> _Params:
+        preset = dict(_PRESETS[self.refine])
+        for key in preset:
+            if getattr(self, key) is not None:
+                preset[key] = getattr(self, key)
+        return _Params(float(self.sigma_t), float(self.sigma_s), float(self.energy),
+                       float(self.threshold), **preset)
+
+    def _flank(self) -> int:
+        return int(math.ceil(3 * self.sigma_t)) if math.isfinite(self.sigma_t) else 60
+
+    def fill(self, trial: Trial, gaps: Sequence[Gap], training: Sequence[Trial] = ()) -> Filled:
+        self.validate()
+        p = self._params()
+        info: dict = {}
+        pos = trial.positions.copy()
+        n_frames, n_markers = pos.shape[:2]
+        out = Filled.empty(trial)
+        target = np.zeros((n_frames, n_markers), dtype=bool)
+        for g in gaps:
+            target[g.first: g.stop, g.marker] = True
+        if not target.any():
+            return out
+        fillable = trial.fillable
+        pos[:, ~fillable] = np.nan  # unlabelled points never serve as predictors
+
+        # whole frames (no labelled marker observed): the frame regressor, first
+        miss = np.isnan(pos).any(axis=2)
+        whole = miss[:, fillable].all(axis=1) if fillable.any() else np.zeros(n_frames, bool)
+        if whole.any() and not whole.all():
+            frame_runs = [(int(a), int(b)) for a, b in runs(whole)]
+            vals = _fill_whole_frames(trial, frame_runs, training, info)
+            if vals is not None:
+                wt = target & whole[:, None]
+                out.positions[wt] = vals[wt]
+                ok = whole[:, None] & ~np.isnan(vals).any(axis=2) & fillable[None, :]
+                pos[ok] = vals[ok]  # filled whole frames become predictors for the rest
+            target &= ~whole[:, None]
+
+        sources = [t.positions for t in training]
+        dist = marker_distances(trial, training)
+        self_pos = pos if self.self_train else None
+        for w0, w1, p0, p1 in _plan(target, self._flank(), self.window):
+            tw = np.zeros((w1 - w0, n_markers), dtype=bool)
+            tw[p0 - w0: p1 - w0] = target[p0:p1]
+            needed = np.flatnonzero(tw.any(axis=0))
+            chunks = _chunks_for(w1 - w0, w0, w1, sources, self_pos, needed, self.n_chunks)
+            vals = _solve_window(pos[w0:w1], tw, chunks, dist, p, info)
+            sel = tw & ~np.isnan(vals).any(axis=2)
+            block = out.positions[w0:w1]
+            block[sel] = vals[sel]
+        info = {k: (v if isinstance(v, str) else "; ".join(sorted(set(v)))) for k, v in info.items()}
+        out.info = info or None
+        return out

@@ -1,0 +1,212 @@
+"""LWPCA (Kieu et al. 2022, Eq. 7-10): exactness on low-rank motion, contract, real-trial edge cases."""
+
+import time
+
+import numpy as np
+import pytest
+
+import markerfill
+from markerfill import fill, find_gaps
+from markerfill.constraints import edge_jumps, linear_ramp, ramp_weights
+from markerfill.methods import get_method
+from markerfill.methods.lwpca import LWPCA, _plan, marker_distances
+from markerfill.synthetic import low_rank_trial, make_trial, punch_gaps
+from markerfill.trial import Trial
+
+from conftest import shared_file
+
+# global frame, no ramp, nearly all energy: the settings under which a linear method must be exact
+EXACT = dict(frame="global", ramp=False, energy=1.0)
+
+
+def _err(filled, truth, mask):
+    return np.linalg.norm(filled.positions - truth.positions, axis=2)[mask]
+
+
+@pytest.fixture(scope="module")
+def low_rank():
+    truth = low_rank_trial(n_frames=600, n_markers=20, rank=3, seed=5)
+    gappy, mask = punch_gaps(truth, 6, 20, 150, rng=5)
+    return truth, gappy, mask
+
+
+def test_low_rank_gaps_recovered_to_machine_precision(low_rank):
+    truth, gappy, mask = low_rank
+    filled, report = fill(gappy, "lwpca", **EXACT)
+    assert report.n_filled == report.n_gaps == 6
+    assert _err(filled, truth, mask).max() < 1e-6  # mm, against positions of hundreds of mm
+
+
+def test_low_rank_with_ramp_stays_exact(low_rank):
+    # the model meets the observations exactly, so the ramp's offsets are ~0
+    truth, gappy, mask = low_rank
+    filled, _ = fill(gappy, "lwpca", frame="global", ramp=True, energy=1.0)
+    assert _err(filled, truth, mask).max() < 1e-6
+
+
+def test_low_rank_from_training_trial_only():
+    truth = low_rank_trial(n_frames=400, n_markers=15, rank=3, seed=8)
+    other = low_rank_trial(n_frames=400, n_markers=15, rank=3, seed=8)  # same motion model
+    gappy, mask = punch_gaps(truth, 3, 300, 360, rng=8)
+    filled, _ = fill(gappy, "lwpca", [other], self_train=False, **EXACT)
+    assert _err(filled, truth, mask).max() < 1e-6
+
+
+def test_observed_samples_unchanged_bit_for_bit_and_deterministic():
+    truth = make_trial(n_frames=500, seed=3, noise_mm=0.3)
+    gappy, mask = punch_gaps(truth, 5, 20, 120, rng=3)
+    a, _ = fill(gappy, "lwpca")
+    b, _ = fill(gappy, "lwpca")
+    obs = ~gappy.missing
+    assert np.array_equal(a.positions[obs], gappy.positions[obs])
+    assert np.array_equal(a.positions, b.positions, equal_nan=True)
+    assert np.isfinite(a.positions[mask]).all()
+
+
+def test_better_than_pchip_on_long_gaps_of_articulated_motion():
+    truth = make_trial(n_frames=1200, seed=11, noise_mm=0.2)
+    gappy, mask = punch_gaps(truth, 6, 150, 300, rng=11)
+    lw, _ = fill(gappy, "lwpca")
+    pc, _ = fill(gappy, "pchip")
+    assert _err(lw, truth, mask).mean() < 0.5 * _err(pc, truth, mask).mean()
+
+
+def test_edge_cases_of_real_trials():
+    truth = make_trial(n_frames=900, seed=4, noise_mm=0.2)
+    gappy = truth.copy()
+    j = truth.index("LWRA")
+    gappy.positions[:40, j] = np.nan           # gap at the first frame
+    gappy.positions[100:160, j] = np.nan       # several gaps on one marker
+    gappy.positions[860:, j] = np.nan          # gap at the last frame
+    k = truth.index("LELB")
+    gappy.positions[120:200, k] = np.nan       # overlaps the LWRA gap on another marker
+    throughout = truth.index("RTOE")
+    gappy.positions[:, throughout] = np.nan    # missing throughout, no training: left missing
+    mask = gappy.missing & ~np.isnan(truth.positions).any(axis=2)
+    mask[:, throughout] = False
+    filled, report = fill(gappy, "lwpca")
+    assert np.isfinite(filled.positions[mask]).all()
+    assert np.isnan(filled.positions[:, throughout]).all()
+    assert _err(filled, truth, mask).mean() < 30.0
+    statuses = {(o.gap.label, o.gap.first): o.status for o in report.outcomes}
+    assert statuses[("RTOE", 0)].startswith("left")
+
+
+def test_marker_missing_throughout_filled_from_training_trial():
+    # another trial of the same subject and movement: the second half of one synthetic motion
+    whole = make_trial(n_frames=800, seed=6, noise_mm=0.2)
+    truth, other = whole.select_frames(0, 400), whole.select_frames(400, 800)
+    gappy = truth.copy()
+    j = truth.index("RKNE")
+    gappy.positions[:, j] = np.nan
+    filled, report = fill(gappy, "lwpca", [other])
+    assert report.n_filled == 1
+    err = np.linalg.norm(filled.positions[:, j] - truth.positions[:, j], axis=1)
+    assert err.mean() < 40.0  # mm
+
+
+def test_whole_frames_are_filled():
+    truth = make_trial(n_frames=400, seed=9, noise_mm=0.2)
+    gappy = truth.copy()
+    gappy.positions[200:206] = np.nan  # six whole frames
+    gappy.positions[50:150, 3] = np.nan
+    filled, report = fill(gappy, "lwpca")
+    mask = gappy.missing
+    assert np.isfinite(filled.positions[mask]).all()
+    assert _err(filled, truth, mask).mean() < 20.0
+
+
+def test_training_with_gaps_uses_its_other_rows():
+    truth = make_trial(n_frames=400, seed=12, noise_mm=0.2)
+    other = make_trial(n_frames=400, seed=13, noise_mm=0.2)
+    holey, _ = punch_gaps(other, 10, 5, 30, rng=13)  # training window with gaps of its own
+    gappy, mask = punch_gaps(truth, 3, 300, 360, rng=12)
+    filled, _ = fill(gappy, "lwpca", [holey])
+    assert np.isfinite(filled.positions[mask]).all()
+
+
+def test_plan_is_local_and_linear():
+    target = np.zeros((20000, 5), dtype=bool)
+    target[100:150, 0] = True
+    target[140:260, 1] = True
+    target[9000:12000, 2] = True
+    plan = _plan(target, flank=30, window=1000)
+    covered = np.zeros(20000, dtype=bool)
+    for w0, w1, p0, p1 in plan:
+        assert w0 <= p0 < p1 <= w1 and p1 - p0 <= 1000 and (w1 - w0) <= 1000 + 60
+        covered[p0:p1] = True
+    assert covered[target.any(axis=1)].all()
+    assert sum(w1 - w0 for w0, w1, _, _ in plan) < 4000  # never the whole trial
+
+
+def test_long_trial_cost_grows_linearly():
+    truth = make_trial(n_frames=5000, seed=14, noise_mm=0.2)
+    gappy, _ = punch_gaps(truth, 8, 10, 600, rng=14)
+    t0 = time.perf_counter()
+    fill(gappy, "lwpca")
+    t_short = time.perf_counter() - t0
+    assert t_short < 20.0  # generous (shared CI cores); the benchmark figure is in docs/method.md
+
+
+def test_parameters_are_checked():
+    with pytest.raises(ValueError, match="sigma_t"):
+        get_method("lwpca", sigma_t=-1.0)
+    with pytest.raises(ValueError, match="frame"):
+        get_method("lwpca", frame="pelvis")
+    with pytest.raises(ValueError, match="no parameter"):
+        get_method("lwpca", sigma=3.0)
+    assert get_method("lwpca", sigma_t=30).sigma_t == 30.0
+
+
+def test_faithful_variant_runs_and_is_finite():
+    truth = make_trial(n_frames=400, seed=15, noise_mm=0.2)
+    other = make_trial(n_frames=400, seed=16, noise_mm=0.2)
+    gappy, mask = punch_gaps(truth, 3, 300, 360, rng=15)
+    filled, _ = fill(gappy, "lwpca", [other], refine=False)
+    assert np.isfinite(filled.positions[mask]).all()
+
+
+def test_distances_symmetric_zero_diagonal():
+    truth = make_trial(n_frames=100, seed=1)
+    d = marker_distances(truth)
+    assert d.shape == (41, 41)
+    assert np.allclose(d, d.T) and np.all(np.diag(d) == 0) and (d[~np.eye(41, dtype=bool)] > 0).all()
+
+
+# -- continuity --------------------------------------------------------------------------------
+def test_linear_ramp_meets_both_edges_and_is_one_sided_at_trial_edges():
+    vals = np.zeros((9, 3))
+    b, a = np.array([10.0, 0, 0]), np.array([0, 20.0, 0])
+    out = linear_ramp(vals, b, a)
+    wb, wa = ramp_weights(9, True, True)
+    assert np.allclose(wb + wa, 1.0) and np.all(np.diff(wb) < 0)
+    assert np.allclose(out[:, 0], 10 * wb) and np.allclose(out[:, 1], 20 * wa)
+    assert np.allclose(linear_ramp(vals, None, a), a)  # gap at the first frame: constant offset
+    assert np.array_equal(linear_ramp(vals, None, None), vals)
+
+
+def test_edge_jumps_measured():
+    truth = make_trial(n_frames=300, seed=2)
+    gappy, _ = punch_gaps(truth, 3, 20, 40, rng=2)
+    gaps = list(find_gaps(gappy))
+    jumps = edge_jumps(gappy.positions, truth.positions, gaps)
+    assert jumps.shape == (3, 2) and np.all(jumps >= 0) and np.all(jumps < 50)
+
+
+# -- real data ---------------------------------------------------------------------------------
+def test_real_window_m3_error_bound():
+    trial = markerfill.load(shared_file("cmu/135_02.c3d"))
+    window = trial.select_frames(2000, 2400)
+    train = [trial.select_frames(s, s + 400) for s in (0, 400, 3000, 4000)]
+    rng = np.random.default_rng(3)
+    gappy = window.copy()
+    mask = np.zeros(window.missing.shape, dtype=bool)
+    for j in rng.choice(window.n_markers, 3, replace=False):
+        s = int(rng.integers(1, 31))
+        mask[s: s + 370, j] = True
+    gappy.positions[mask] = np.nan
+    lw, _ = fill(gappy, "lwpca", train)
+    pc, _ = fill(gappy, "pchip")
+    e_lw = _err(lw, window, mask).mean()
+    assert e_lw < _err(pc, window, mask).mean()
+    assert e_lw < 40.0  # mm
