@@ -103,3 +103,26 @@ def test_only_requested_gaps_are_filled(name, case):
         wanted[g.first : g.stop, g.marker] = True
     assert np.isnan(result.positions[~wanted]).all()
 
+
+
+@pytest.mark.parametrize("name", NAMES, ids=NAMES)
+def test_hard_cases_do_not_break_the_contract(name, case):
+    """Whole missing frames, gaps at both ends, a marker missing throughout, all at once."""
+    truth, gappy, mask, train = case
+    hard = gappy.copy()
+    hard.positions[100:106] = np.nan  # six whole frames
+    hard.positions[:12, hard.index("LFHD")] = np.nan  # touches the first frame
+    hard.positions[-9:, hard.index("RTOE")] = np.nan  # touches the last frame
+    hard.positions[:, hard.index("T10")] = np.nan  # missing throughout
+    training = training_for(name, case)
+    snap = hard.positions.copy()
+    filled, report = fill(hard, name, training, edge="extrapolate")
+    assert np.array_equal(hard.positions, snap, equal_nan=True)
+    observed = ~hard.missing
+    assert np.array_equal(filled.positions[observed], hard.positions[observed])
+    done = hard.missing & ~filled.missing
+    assert np.isfinite(filled.positions[done]).all()
+    assert report.frames_filled == int(done.sum())
+    assert report.n_gaps == len(find_gaps(hard))
+    if not training:
+        assert filled.missing[:, hard.index("T10")].all()  # nothing to learn it from
