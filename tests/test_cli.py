@@ -237,6 +237,8 @@ def test_fill_never_overwrites_the_input_without_in_place(gappy_file):
     assert src.read_bytes() == before
     code, _, err = run("fill", src)
     assert code == 2 and src.read_bytes() == before
+    code, _, err = run("fill", src, "-o", src.with_name("o.npz"), "--report", src)
+    assert code == 2 and "--report" in err and src.read_bytes() == before
     code, _, err = run("fill", src, "--in-place", "--method", "pchip")
     assert code == 0, err
     assert not markerfill.load(src).missing.any()

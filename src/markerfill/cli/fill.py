@@ -135,6 +135,9 @@ def run(args: argparse.Namespace, env: Environment) -> int:
     if args.report is not None:
         report_path = out.with_suffix(".fill.json") if args.report is True else Path(args.report)
     check_output_path(out)
+    if report_path is not None and any(report_path.resolve() == x.resolve() or _same_file(report_path, x)
+                                       for x in (src, out, *map(Path, args.train))):
+        raise UsageError(f"--report {report_path} would overwrite a trial file: give another path")
     if report_path is not None:
         folder = report_path.parent if str(report_path.parent) else Path(".")
         if not folder.is_dir():
