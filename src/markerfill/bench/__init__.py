@@ -13,7 +13,7 @@ See :mod:`markerfill.bench.protocol` for how windows, gaps and seeds are drawn.
 
 from .metrics import METRICS, errors
 from .protocol import SCENARIOS, SETTINGS, make_case, seed_rule, trial_seed
-from .run import COLUMNS, QUICK, BenchResult, default_data_dir, discover, load_truth, run, run_benchmark
+from .runner import COLUMNS, QUICK, BenchResult, default_data_dir, discover, load_truth, run, run_benchmark
 
 __all__ = [
     "METRICS", "errors", "SCENARIOS", "SETTINGS", "make_case", "seed_rule", "trial_seed",

@@ -18,7 +18,7 @@ import numpy as np
 
 from . import protocol
 from .metrics import METRICS
-from .run import COLUMNS, BenchResult
+from .runner import COLUMNS, BenchResult
 
 __all__ = ["SUMMARY_COLUMNS", "summarise", "markdown", "write_csv", "write_all", "environment_lines"]
 

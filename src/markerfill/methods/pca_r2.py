@@ -1,0 +1,157 @@
+"""PCA_R2: Gløersen & Federolf 2016, "Predicting missing marker trajectories in human
+motion data using marker intercorrelations", PLOS ONE 11(3), rebuilt from its description.
+
+For each marker with gaps, a weighted PCA of the frames where it and its predictor markers are
+all present maps the predictors onto the missing marker:
+
+1. moving origin: per frame, the mean of the markers that have no gap in the trial (if every
+   marker has a gap somewhere, no origin is subtracted);
+2. predictors: every marker without gaps, plus the other gappy markers that are no farther than
+   ``distal`` x the mean distance from the gappy marker to all others and that are present
+   wherever the gappy marker is to be filled;
+3. weights ``exp(-d² / (2 width²))`` per predictor (d = mean distance to the gappy marker, mm),
+   ``own_weight`` for the gappy marker; columns z-scored with the training rows' mean and std;
+4. SVD of the training rows N and of N with the gappy marker's columns zeroed (N0); k = the
+   larger of the two ranks whose cumulative singular values reach ``energy``; the zeroed target
+   rows are projected on N0's first k components and mapped to N's (see ``_reconstruct``).
+
+Samples where no predictor is present (whole-frame gaps) cannot be predicted and are left
+missing; so are markers with fewer than two training frames.  No continuity is enforced at the
+gap edges (as published).  Training trials are not used (the published method fills from the
+trial itself).
+"""
+
+from __future__ import annotations
+
+from typing import Sequence
+
+import numpy as np
+
+from ..gaps import Gap
+from ..trial import Trial
+from .base import FillMethod, Filled, Interval, register
+
+__all__ = ["PCAR2"]
+
+
+def _rank(s: np.ndarray, energy: float) -> int:
+    """Smallest k whose cumulative singular values reach ``energy`` of their sum."""
+    total = s.sum()
+    if total <= 0:
+        return 0
+    return int(np.searchsorted(np.cumsum(s) / total, energy - 1e-12) + 1)
+
+
+@register
+class PCAR2(FillMethod):
+    """PCA_R2 (Gløersen & Federolf 2016) with its published defaults.
+
+    Parameters
+    ----------
+    width : Gaussian weight width, mm (200).
+    own_weight : weight of the missing marker's own columns (0.02).
+    distal : gappy predictors farther than ``distal`` x the mean inter-marker distance are
+        dropped (0.5).
+    energy : cumulative singular-value fraction that sets the number of components (0.99).
+    """
+
+    name = "pca-r2"
+    summary = "PCA_R2 (Gløersen & Federolf 2016): weighted PCA of marker inter-correlations"
+    default_edge = "extrapolate"
+    uses_training = False
+    parameter_constraints = {
+        "width": Interval(float, 0, None, closed="neither"),
+        "own_weight": Interval(float, 0, None, closed="neither"),
+        "distal": Interval(float, 0, None, closed="neither"),
+        "energy": Interval(float, 0, 1, closed="right"),
+    }
+
+    def __init__(self, width: float = 200.0, own_weight: float = 0.02, distal: float = 0.5,
+                 energy: float = 0.99):
+        self.width = width
+        self.own_weight = own_weight
+        self.distal = distal
+        self.energy = energy
+
+    def fill(self, trial: Trial, gaps: Sequence[Gap], training: Sequence[Trial] = ()) -> Filled:
+        self.validate()
+        out = Filled.empty(trial)
+        pos = trial.positions  # mm
+        missing = trial.missing
+        usable = trial.fillable & ~missing.all(axis=0)
+        gappy = usable & missing.any(axis=0)
+        complete = usable & ~gappy
+        origin = pos[:, complete].mean(axis=1) if complete.any() else np.zeros((trial.n_frames, 3))
+        x = pos - origin[:, None, :]
+
+        targets: dict[int, np.ndarray] = {}
+        for g in gaps:
+            targets.setdefault(g.marker, np.zeros(trial.n_frames, dtype=bool))[g.first : g.stop] = True
+        left = 0
+        for j, rows in targets.items():
+            rows = rows & missing[:, j]
+            if not usable[j] or not rows.any():
+                continue
+            d = _mean_distances(x, missing, j)  # (markers,) mm, inf where never seen together
+            others = usable.copy()
+            others[j] = False
+            finite = others & np.isfinite(d)
+            limit = self.distal * d[finite].mean() if finite.any() else np.inf
+            keep_gappy = gappy & others & (d <= limit) & ~(missing[rows].any(axis=0))
+            predictors = (complete | keep_gappy) & others & np.isfinite(d)
+            if not predictors.any():
+                left += int(rows.sum())
+                continue
+            cols = np.concatenate([[j], np.flatnonzero(predictors)])
+            train = ~missing[:, cols].any(axis=1)
+            if train.sum() < 2:
+                left += int(rows.sum())
+                continue
+            w = np.exp(-(d[cols] ** 2) / (2.0 * self.width**2))
+            w[0] = self.own_weight
+            est = self._reconstruct(x[train][:, cols].reshape(int(train.sum()), -1),
+                                    x[rows][:, cols].reshape(int(rows.sum()), -1), np.repeat(w, 3))
+            out.positions[rows, j] = est + origin[rows]
+        if left:
+            out.info = {"pca-r2": f"{left} samples left missing: no predictor marker present (or < 2 training frames)"}
+        return out
+
+    def _reconstruct(self, n: np.ndarray, target: np.ndarray, w: np.ndarray) -> np.ndarray:
+        """Positions (rows, 3) of the gappy marker (columns 0:3) for the target rows.
+
+        ``n``: training rows (frames, 3 * markers), gappy marker first; ``target``: rows to fill
+        (their first three columns are ignored); ``w``: per-column weights.
+        """
+        mean_n = n.mean(axis=0)
+        std = n.std(axis=0)
+        std[std == 0] = 1.0
+        n0 = n.copy()
+        n0[:, :3] = 0.0
+        mean_n0 = n0.mean(axis=0)
+        m0 = target.copy()
+        m0[:, :3] = 0.0
+        ns = (n - mean_n) / std * w
+        n0s = (n0 - mean_n0) / std * w
+        m0s = (m0 - mean_n0) / std * w
+        # SVD (not an eigendecomposition of the covariance): stable for rank-deficient data
+        _, s, vt = np.linalg.svd(ns, full_matrices=False)
+        _, s0, vt0 = np.linalg.svd(n0s, full_matrices=False)
+        k = max(_rank(s, self.energy), _rank(s0, self.energy), 1)
+        v, v0 = vt[:k].T, vt0[:k].T
+        # scores on N0's components, mapped to N's components by T = V0' V (rows are frames:
+        # the transpose of the column-vector form T = V' V0), then back to coordinates
+        t = v0.T @ v
+        r = m0s @ v0 @ t @ v.T
+        return (r[:, :3] / w[:3]) * std[:3] + mean_n[:3]
+
+
+def _mean_distances(x: np.ndarray, missing: np.ndarray, j: int) -> np.ndarray:
+    """Mean over frames of the distance from marker ``j`` to every marker (mm), where both are
+    present; inf where they never are together."""
+    d = np.linalg.norm(x - x[:, j : j + 1], axis=2)  # (frames, markers), NaN where missing
+    valid = ~missing & ~missing[:, j : j + 1]
+    count = valid.sum(axis=0)
+    total = np.where(valid, d, 0.0).sum(axis=0)
+    out = np.full(x.shape[1], np.inf)
+    np.divide(total, count, out=out, where=count > 0)
+    return out
