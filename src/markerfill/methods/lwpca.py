@@ -24,6 +24,7 @@ continuity ramp.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from dataclasses import dataclass
 from typing import Sequence
@@ -104,6 +105,36 @@ def _kabsch(points: np.ndarray, template: np.ndarray) -> np.ndarray:
     return u @ vt
 
 
+def _neighbours(x: np.ndarray, ref: np.ndarray, j: int, count: int) -> np.ndarray:
+    """The ``count`` reference markers whose distance to marker ``j`` varies least over the
+    training rows ``x`` (F, n, 3): the markers of j's own segment and its neighbours."""
+    idx = np.flatnonzero(ref & (np.arange(ref.size) != j))
+    step = max(1, x.shape[0] // 400)
+    dist = np.linalg.norm(x[::step, idx] - x[::step, j: j + 1], axis=2)
+    chosen = idx[np.argsort(dist.std(axis=0), kind="stable")[:count]]
+    out = np.zeros_like(ref)
+    out[chosen] = True
+    return out
+
+
+def _rigid_subset(pos: np.ndarray, ref: np.ndarray, count: int) -> np.ndarray:
+    """The ``count`` reference markers most rigidly tied together (mask over markers).
+
+    Seed: the marker whose distances to all others vary least over the frames (the trunk);
+    then the markers whose distance to the seed varies least.
+    """
+    idx = np.flatnonzero(ref)
+    step = max(1, pos.shape[0] // 100)
+    p = pos[::step, idx]
+    dist = np.linalg.norm(p[:, :, None, :] - p[:, None, :, :], axis=3)
+    spread = dist.std(axis=0)
+    seed = int(np.argmin(spread.mean(axis=1)))
+    chosen = idx[np.argsort(spread[seed], kind="stable")[:count]]
+    out = np.zeros_like(ref)
+    out[chosen] = True
+    return out
+
+
 class _BodyFrame:
     """Per-frame origin and rotation fitted to reference markers (observed in every row).
 
@@ -116,7 +147,7 @@ class _BodyFrame:
         pts = test[:, ref]
         c = pts.mean(axis=1, keepdims=True)
         self.template = None
-        if mode == "body":
+        if mode != "centroid":
             centred = pts - c
             tmpl = centred[0]
             for _ in range(2):  # align to a first guess, then to the mean aligned shape
@@ -172,6 +203,9 @@ class _Params:
     alpha: str
     pattern: str
     ramp: bool
+    edge_frames: int = 1
+    ref_markers: int | None = None
+    focus: int | None = None  # frame "local": the marker whose neighbours define the frame
 
 
 def _solve_window(m: np.ndarray, target: np.ndarray, chunks: list[tuple[np.ndarray, int]],
@@ -185,6 +219,14 @@ def _solve_window(m: np.ndarray, target: np.ndarray, chunks: list[tuple[np.ndarr
     L, n = m.shape[:2]
     out = np.full(m.shape, np.nan)
     miss = np.isnan(m).any(axis=2)
+    if p.frame == "local" and p.focus is None:
+        # one solve per target marker, each in a frame fitted to that marker's rigid neighbours
+        for j in np.flatnonzero(target.any(axis=0)):
+            tj = np.zeros_like(target)
+            tj[:, j] = target[:, j]
+            vals = _solve_window(m, tj, chunks, dist, dataclasses.replace(p, focus=int(j)), info)
+            out[:, j] = vals[:, j]
+        return out
 
     # training rows: every chunk row, with the window row it stands for
     rows_x, rows_i = [], []
@@ -219,7 +261,13 @@ def _solve_window(m: np.ndarray, target: np.ndarray, chunks: list[tuple[np.ndarr
     frame_t = frame_x = None
     if p.frame != "global":
         ref = ~mmiss.any(axis=0)
-        need = 3 if p.frame == "body" else 1
+        need = 1 if p.frame == "centroid" else 3
+        if p.frame == "local":
+            fj = int(np.searchsorted(cols, p.focus))
+            if fj < nm and cols[fj] == p.focus:
+                ref = _neighbours(x, ref, fj, p.ref_markers or 4)
+        elif p.ref_markers is not None and ref.sum() > p.ref_markers:
+            ref = _rigid_subset(mw, ref, p.ref_markers)
         if ref.sum() >= need:
             bf = _BodyFrame(p.frame, ref, np.where(np.isnan(mw), 0.0, mw))
             frame_t = bf.fit(np.where(np.isnan(mw), 0.0, mw))
@@ -298,25 +346,30 @@ def _solve_window(m: np.ndarray, target: np.ndarray, chunks: list[tuple[np.ndarr
     local = est.reshape(L, nm, 3)
     if p.ramp:
         for j, a, b, tw, sw, rg, span_miss in models:
-            before = after = None
             c3 = slice(3 * j, 3 * j + 3)
-            for e, side in ((a - 1, "b"), (b + 1, "a")):
-                if 0 <= e < L and not mmiss[e, j]:
-                    xin = mc[e].copy()
-                    xin[c3] = 0.0
-                    if p.pattern == "span":
-                        xin[span_miss] = 0.0
-                    if p.alpha == "eq9":
-                        pred = sum(al * ((tw_[e] * xin * sw_) @ rg_[:, c3])
-                                   for (_, _, _, tw_, sw_, rg_, _), al in zip(models, alpha))
-                    else:
-                        pred = (xin * sw) @ rg[:, c3]
-                    off = (mw[e, j] - mu[c3]) - pred
-                    if side == "b":
-                        before = off
-                    else:
-                        after = off
-            local[a: b + 1, j] = linear_ramp(local[a: b + 1, j], before, after)
+            offsets = []
+            # offset = observed minus model, averaged over the observed frames next to each
+            # edge (up to ``edge_frames``, stopping at the next missing sample)
+            for side in (-1, 1):
+                e = a - 1 if side < 0 else b + 1
+                rows = []
+                while 0 <= e < L and not mmiss[e, j] and len(rows) < p.edge_frames:
+                    rows.append(e)
+                    e += side
+                if not rows:
+                    offsets.append(None)
+                    continue
+                xin = mc[rows].copy()
+                xin[:, c3] = 0.0
+                if p.pattern == "span":
+                    xin[:, span_miss] = 0.0
+                if p.alpha == "eq9":
+                    pred = sum(al * ((tw_[rows, None] * xin * sw_) @ rg_[:, c3])
+                               for (_, _, _, tw_, sw_, rg_, _), al in zip(models, alpha))
+                else:
+                    pred = (xin * sw) @ rg[:, c3]
+                offsets.append(((mw[rows, j] - mu[c3]) - pred).mean(axis=0))
+            local[a: b + 1, j] = linear_ramp(local[a: b + 1, j], offsets[0], offsets[1])
     if frame_t is not None:
         local = _BodyFrame.to_global(local, frame_t)
     res = np.full((L, nm, 3), np.nan)
@@ -467,6 +520,9 @@ class LWPCA(FillMethod):
     frame, alpha, pattern, ramp : override one part of the preset chosen by ``refine``:
         frame "global" | "centroid" | "body"; alpha "eq9" | "own"; pattern "gap" | "span";
         ramp True | False.  None = the preset's choice.
+    edge_frames : observed frames next to a gap edge whose model offsets the ramp averages.
+    ref_markers : body frame fitted to this many of the most rigidly connected markers seen
+        throughout the window (None = all of them).
     """
 
     name = "lwpca"
@@ -482,15 +538,17 @@ class LWPCA(FillMethod):
         "n_chunks": Interval(int, 0, None),
         "self_train": Options(True, False),
         "refine": Options(True, False),
-        "frame": Options(None, "global", "centroid", "body"),
+        "frame": Options(None, "global", "centroid", "body", "local"),
         "alpha": Options(None, "eq9", "own"),
         "pattern": Options(None, "gap", "span"),
         "ramp": Options(None, True, False),
+        "edge_frames": Interval(int, 1, None),
+        "ref_markers": Interval(int, 3, None, none_ok=True),
     }
 
     def __init__(self, sigma_t=40.0, sigma_s=600.0, energy=0.99, threshold=1e-3, window=1000,
                  n_chunks=8, self_train=True, refine=True, frame=None, alpha=None, pattern=None,
-                 ramp=None):
+                 ramp=None, edge_frames=5, ref_markers=None):
         self.sigma_t = sigma_t
         self.sigma_s = sigma_s
         self.energy = energy
@@ -503,6 +561,8 @@ class LWPCA(FillMethod):
         self.alpha = alpha
         self.pattern = pattern
         self.ramp = ramp
+        self.edge_frames = edge_frames
+        self.ref_markers = ref_markers
 
     def validate(self) -> None:
         # accept integers where floats are asked for (sigma_t=30)
@@ -518,7 +578,8 @@ class LWPCA(FillMethod):
             if getattr(self, key) is not None:
                 preset[key] = getattr(self, key)
         return _Params(float(self.sigma_t), float(self.sigma_s), float(self.energy),
-                       float(self.threshold), **preset)
+                       float(self.threshold), **preset, edge_frames=int(self.edge_frames),
+                       ref_markers=self.ref_markers)
 
     def _flank(self) -> int:
         return int(math.ceil(3 * self.sigma_t)) if math.isfinite(self.sigma_t) else 60
