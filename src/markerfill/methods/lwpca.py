@@ -92,17 +92,49 @@ def _mean_distances(arrays: Sequence[np.ndarray], max_frames: int = 400) -> np.n
 
 
 # -- body frames ------------------------------------------------------------------------------
+def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Cross product over the last axis (3), written out: np.cross is slow on small stacks."""
+    return np.stack([a[..., 1] * b[..., 2] - a[..., 2] * b[..., 1],
+                     a[..., 2] * b[..., 0] - a[..., 0] * b[..., 2],
+                     a[..., 0] * b[..., 1] - a[..., 1] * b[..., 0]], axis=-1)
+
+
+def _inv_t3(a: np.ndarray) -> np.ndarray:
+    """Inverse transpose of a stack of 3x3 matrices (F, 3, 3), by cofactors (vectorised)."""
+    c = np.stack([_cross(a[:, 1], a[:, 2]), _cross(a[:, 2], a[:, 0]), _cross(a[:, 0], a[:, 1])], axis=1)
+    det = np.einsum("fi,fi->f", a[:, 0], c[:, 0])
+    return c / det[:, None, None]
+
+
 def _kabsch(points: np.ndarray, template: np.ndarray) -> np.ndarray:
     """Rotations (F, 3, 3) with (points[f] - mean) @ R[f] ≈ template (centred), least squares.
 
-    Batched SVD of the 3x3 cross-covariances (the stable Kabsch solution), reflections removed.
+    R is the orthogonal polar factor of the 3x3 cross-covariance H (the Kabsch solution),
+    computed by the scaled Newton iteration X <- (γX + X^-T/γ)/2, vectorised over frames;
+    frames where H is (near) a reflection or singular fall back to a batched SVD.
     """
-    h = np.einsum("fmi,mj->fij", points, template)
-    u, _, vt = np.linalg.svd(h)
-    d = np.sign(np.linalg.det(u @ vt))
-    d[d == 0] = 1.0
-    u[:, :, 2] *= d[:, None]
-    return u @ vt
+    if points.shape[1] == 3:  # three markers span a plane: add its normal as a fourth point
+        points = np.concatenate([points, _cross(points[:, 1] - points[:, 0], points[:, 2] - points[:, 0])[:, None]
+                                 / max(np.abs(template).max(), 1e-9)], axis=1)
+        template = np.concatenate([template, _cross(template[1] - template[0], template[2] - template[0])[None]
+                                   / max(np.abs(template).max(), 1e-9)], axis=0)
+    h = np.matmul(points.transpose(0, 2, 1), template)
+    det = np.linalg.det(h)
+    good = det > 1e-9 * np.maximum(np.linalg.norm(h, axis=(1, 2)) ** 3, 1e-300)
+    out = np.empty_like(h)
+    x = h[good]
+    for _ in range(8):  # quadratic convergence: 8 scaled steps reach machine precision here
+        xi = _inv_t3(x)
+        g = np.sqrt(np.sqrt(np.einsum("fij,fij->f", xi, xi) / np.einsum("fij,fij->f", x, x)))[:, None, None]
+        x = 0.5 * (g * x + xi / g)
+    out[good] = x
+    if not good.all():
+        u, _, vt = np.linalg.svd(h[~good])
+        d = np.sign(np.linalg.det(u @ vt))
+        d[d == 0] = 1.0
+        u[:, :, 2] *= d[:, None]
+        out[~good] = u @ vt
+    return out
 
 
 def _neighbours(x: np.ndarray, ref: np.ndarray, j: int, count: int) -> np.ndarray:
@@ -150,9 +182,9 @@ class _BodyFrame:
         if mode != "centroid":
             centred = pts - c
             tmpl = centred[0]
-            for _ in range(2):  # align to a first guess, then to the mean aligned shape
+            for _ in range(1):  # align to a first guess, then take the mean aligned shape
                 rot = _kabsch(centred, tmpl)
-                tmpl = np.einsum("fmi,fij->mj", centred, rot) / centred.shape[0]
+                tmpl = np.matmul(centred, rot).mean(axis=0)
             self.template = tmpl
 
     def fit(self, pos: np.ndarray) -> tuple[np.ndarray, np.ndarray | None]:
@@ -166,12 +198,12 @@ class _BodyFrame:
     def to_local(pos: np.ndarray, frame) -> np.ndarray:
         c, rot = frame
         out = pos - c
-        return out if rot is None else np.einsum("fmi,fij->fmj", out, rot)
+        return out if rot is None else np.matmul(out, rot)
 
     @staticmethod
     def to_global(local: np.ndarray, frame) -> np.ndarray:
         c, rot = frame
-        out = local if rot is None else np.einsum("fmj,fij->fmi", local, rot)
+        out = local if rot is None else np.matmul(local, rot.transpose(0, 2, 1))
         return out + c
 
 
@@ -208,27 +240,14 @@ class _Params:
     focus: int | None = None  # frame "local": the marker whose neighbours define the frame
 
 
-def _solve_window(m: np.ndarray, target: np.ndarray, chunks: list[tuple[np.ndarray, int]],
-                  dist: np.ndarray, p: _Params, info: dict) -> np.ndarray:
-    """Fill the ``target`` entries (L, n) of one local window ``m`` (L, n, 3) mm, NaN = missing.
+def _assemble(m: np.ndarray, miss: np.ndarray, chunks):
+    """Training rows (N, n_kept, 3) mm, the window row each stands for, and the kept markers.
 
-    ``chunks``: training arrays (L_c, n, 3) mm with the window row their row 0 stands for.
-    The window's own complete rows are added as training rows.  Returns (L, n, 3), NaN where
-    not filled.
+    Rows: every chunk row, plus the window's own complete rows.  Kept markers: those observed
+    in at least half of these rows; rows lacking one of them are dropped (rows, not chunks).
+    None when fewer than 8 rows remain.
     """
-    L, n = m.shape[:2]
-    out = np.full(m.shape, np.nan)
-    miss = np.isnan(m).any(axis=2)
-    if p.frame == "local" and p.focus is None:
-        # one solve per target marker, each in a frame fitted to that marker's rigid neighbours
-        for j in np.flatnonzero(target.any(axis=0)):
-            tj = np.zeros_like(target)
-            tj[:, j] = target[:, j]
-            vals = _solve_window(m, tj, chunks, dist, dataclasses.replace(p, focus=int(j)), info)
-            out[:, j] = vals[:, j]
-        return out
-
-    # training rows: every chunk row, with the window row it stands for
+    L = m.shape[0]
     rows_x, rows_i = [], []
     for arr, off in chunks:
         idx = np.arange(arr.shape[0]) + off
@@ -241,22 +260,44 @@ def _solve_window(m: np.ndarray, target: np.ndarray, chunks: list[tuple[np.ndarr
     x = np.concatenate(rows_x)
     ridx = np.concatenate(rows_i)
     if x.shape[0] == 0:
-        return out
-    # markers the training data knows (observed in at least half its rows); rows lacking one
-    # of them are dropped (rows, not whole chunks)
+        return None
     seen = ~np.isnan(x).any(axis=2)
     avail = seen.mean(axis=0) >= 0.5
     good = seen[:, avail].all(axis=1)
-    x, ridx = x[good], ridx[good]
-    if x.shape[0] < 8 or not avail.any():
-        return out
+    if good.sum() < 8 or not avail.any():
+        return None
     cols = np.flatnonzero(avail)
-    x = x[:, cols]
+    return x[good][:, cols], ridx[good], cols
+
+
+def _solve_window(m: np.ndarray, target: np.ndarray, chunks: list[tuple[np.ndarray, int]],
+                  dist: np.ndarray, p: _Params, info: dict, assembled=None) -> np.ndarray:
+    """Fill the ``target`` entries (L, n) of one local window ``m`` (L, n, 3) mm, NaN = missing.
+
+    ``chunks``: training arrays (L_c, n, 3) mm with the window row their row 0 stands for.
+    The window's own complete rows are added as training rows.  Returns (L, n, 3), NaN where
+    not filled.
+    """
+    L, n = m.shape[:2]
+    out = np.full(m.shape, np.nan)
+    miss = np.isnan(m).any(axis=2)
+    if assembled is None:
+        assembled = _assemble(m, miss, chunks)
+        if assembled is None:
+            return out
+    if p.frame == "local" and p.focus is None:
+        # one solve per target marker, each in a frame fitted to that marker's rigid neighbours
+        for j in np.flatnonzero(target.any(axis=0)):
+            tj = np.zeros_like(target)
+            tj[:, j] = target[:, j]
+            vals = _solve_window(m, tj, chunks, dist, dataclasses.replace(p, focus=int(j)), info, assembled)
+            out[:, j] = vals[:, j]
+        return out
+    x, ridx, cols = assembled
+    nm = cols.size
     mw = m[:, cols]
     mmiss = miss[:, cols]
     tgt = target[:, cols]
-    nm = cols.size
-
     # frame of reference
     frame_t = frame_x = None
     if p.frame != "global":
