@@ -290,34 +290,57 @@ class _CrashOnLabel(FillMethod):
         return Filled.empty(trial)
 
 
-@pytest.fixture
-def test_methods():
+def _register_test_methods():
+    """Worker initializer (and fixture body): workers are fresh processes, they import this."""
     for cls in (_MeanOfTraining, _CrashOnLabel):
         register(cls)
+
+
+@pytest.fixture
+def test_methods():
+    _register_test_methods()
     yield
     for cls in (_MeanOfTraining, _CrashOnLabel):
         _REGISTRY.pop(cls.name, None)
 
 
+def _run_api(inputs, out, method, workers=2, **kw):
+    """A batch through the Python API, on local processes that register the test methods."""
+    plan = batch.plan_batch(inputs, out, method=method)
+    with batch.LocalExecutor(workers, initializer=_register_test_methods) as ex:
+        results = batch.run_batch(plan, ex, **kw)
+    return {Path(r.input).name: r for r in results}
+
+
 def test_train_from_session_partners(session, tmp_path, test_methods):
     out = tmp_path / "out"
-    rc, env = _batch(session, "-o", out, "--method", "test-batch-mean", "--train-from-session", "--workers", 2)
-    assert rc == 1, env.stderr.getvalue()  # the bad trials still fail
-    rows = _rows(out / "batch-summary.csv")
+    rows = _run_api([session], out, "test-batch-mean", train_from_session=True)
     # a and b (same marker set, prefix ignored) train each other; other has its own set;
     # c is alone in s2 (the bad trials there train nobody)
-    assert {n: rows[n]["train"] for n in GOOD} == {"a.npz": "1", "b.npz": "1", "other.npz": "0", "c.npz": "0"}
+    assert {n: rows[n].train for n in GOOD} == {"a.npz": 1, "b.npz": 1, "other.npz": 0, "c.npz": 0}
+    assert {rows[n].status for n in BAD} == {"failed"}
     a_in, b_in = markerfill.load(session / "s1" / "a.npz"), markerfill.load(session / "s1" / "b.npz")
     a_out = markerfill.load(out / "s1" / "a.npz")
     gap = np.isnan(a_in.positions)
     assert gap.any() and np.array_equal(a_out.positions[gap], b_in.positions[gap])
     # without partners the learning method fills nothing
-    assert rows["c.npz"]["status"] == "ok" and rows["c.npz"]["left"] == "2"
+    assert rows["c.npz"].status == "ok" and rows["c.npz"].left == 2
 
     plan = batch.plan_batch([session / "s1"], tmp_path / "o2", method="test-batch-mean")
     sets = {j.input: batch.session_key(markerfill.load(j.input)) for j in plan.jobs}
     partners = {j.input.name: [p.name for p in j.train] for j in batch.assign_session_partners(plan.jobs, sets)}
     assert partners == {"a.npz": ["b.npz"], "b.npz": ["a.npz"], "other.npz": []}
+
+
+def test_train_from_session_on_the_command_line(session, tmp_path):
+    learners = [n for n, cls in markerfill.available_methods().items() if cls.uses_training]
+    rc, env = _batch(session / "s1", "-o", tmp_path / "o1", "--method", "pchip", "--train-from-session")
+    assert rc == 0 and "does not use training data" in env.stderr.getvalue()
+    if not learners:
+        pytest.skip("no registered method uses training data")
+    rc, env = _batch(session / "s1", "-o", tmp_path / "o2", "--method", learners[0], "--train-from-session")
+    rows = _rows(tmp_path / "o2" / "batch-summary.csv")
+    assert {n: rows[n]["train"] for n in rows} == {"a.npz": "1", "b.npz": "1", "other.npz": "0"}
 
 
 def test_a_trial_that_kills_its_worker_is_isolated(tmp_path, test_methods):
@@ -328,11 +351,21 @@ def test_a_trial_that_kills_its_worker_is_isolated(tmp_path, test_methods):
     killer = _trial(20)
     killer.rate = 50.0
     markerfill.save(killer, folder / "killer.npz")
-    rc, env = _batch(folder, "-o", tmp_path / "out", "--method", "test-batch-crash", "--workers", 2)
-    assert rc == 1
-    rows = _rows(tmp_path / "out" / "batch-summary.csv")
-    assert rows["killer.npz"]["status"] == "failed" and "worker process died" in rows["killer.npz"]["reason"]
-    assert {rows[f"t{i}.npz"]["status"] for i in range(4)} == {"ok"}
+    rows = _run_api([folder], tmp_path / "out", "test-batch-crash")
+    assert rows["killer.npz"].status == "failed" and "worker process died" in rows["killer.npz"].reason
+    assert {rows[f"t{i}.npz"].status for i in range(4)} == {"ok"}
+
+
+def test_workers_run_with_one_blas_thread():
+    before = _worker_environment()
+    with batch.LocalExecutor(1) as ex:
+        inside = ex.submit(_worker_environment).result()
+    assert inside == {k: before[k] or "1" for k in batch.BLAS_THREAD_VARS}  # what the user set is kept
+    assert _worker_environment() == before  # the caller's environment is restored
+
+
+def _worker_environment() -> dict:
+    return {k: os.environ.get(k) for k in batch.BLAS_THREAD_VARS}
 
 
 # -- Dask -------------------------------------------------------------------------------------------

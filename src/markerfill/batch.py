@@ -17,10 +17,12 @@ the same file system paths as the submitting process.
 
 from __future__ import annotations
 
+import contextlib
 import csv
 import glob
 import io
 import json
+import multiprocessing
 import os
 import tempfile
 import threading
@@ -42,6 +44,7 @@ __all__ = [
     "TrialResult",
     "BatchPlan",
     "LocalExecutor",
+    "BLAS_THREAD_VARS",
     "DaskExecutor",
     "find_trials",
     "plan_batch",
@@ -393,24 +396,85 @@ def _one_line_text(message) -> str:
 
 
 # -- executors --------------------------------------------------------------------------------
-class LocalExecutor:
-    """Local worker processes (concurrent.futures.ProcessPoolExecutor)."""
+#: thread-count variables of the BLAS/OpenMP libraries, read once when a library loads
+BLAS_THREAD_VARS = ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS",
+                    "VECLIB_MAXIMUM_THREADS", "NUMEXPR_NUM_THREADS")
 
-    def __init__(self, workers: int | None = None):
+
+@contextlib.contextmanager
+def _environment(values: dict[str, str]):
+    """Set environment variables for the processes started inside the block (and restore)."""
+    saved = {k: os.environ.get(k) for k in values}
+    os.environ.update(values)
+    try:
+        yield
+    finally:
+        for k, v in saved.items():
+            if v is None:
+                os.environ.pop(k, None)
+            else:
+                os.environ[k] = v
+
+
+def _start_context():
+    """forkserver where the platform has it (fresh, thread-safe workers forked from a server
+    that has markerfill and its methods imported), else spawn.  Not fork: the workers must be
+    started in their own environment (BLAS threads) and forking a process with threads (a
+    Dask client, a GUI) is unsafe."""
+    from .methods import available_methods
+
+    methods = available_methods()  # imported here too: a bad method module fails early
+    if "forkserver" in multiprocessing.get_all_start_methods():
+        ctx = multiprocessing.get_context("forkserver")
+        modules = {__name__, "markerfill.filling", "markerfill.io"}
+        modules.update(cls.__module__ for cls in methods.values())
+        modules.update(f"markerfill.io.{m}" for m in FORMATS.values())
+        ctx.set_forkserver_preload(sorted(m for m in modules if m.split(".")[0] == "markerfill"))
+        return ctx
+    return multiprocessing.get_context("spawn")
+
+
+class LocalExecutor:
+    """Local worker processes (concurrent.futures.ProcessPoolExecutor).
+
+    Parameters
+    ----------
+    workers : number of processes (default: the cores this process may use).
+    blas_threads : threads each worker's BLAS/OpenMP libraries may use (default 1, as Dask's
+        worker processes do: with one process per core, more threads only oversubscribe the
+        cores; on a busy machine a multi-threaded BLAS was measured 7x slower for pca-r2).
+        None leaves the environment as it is; variables the user set are never overridden.
+    initializer, initargs : run in each worker at start (e.g. import a module that registers
+        a method of one's own: workers are fresh processes, they do not inherit run-time
+        registrations of the parent).
+    """
+
+    def __init__(self, workers: int | None = None, *, blas_threads: int | None = 1,
+                 initializer: Callable | None = None, initargs: tuple = ()):
         self.workers = workers or default_workers()
+        self.blas_threads = blas_threads
+        self.initializer, self.initargs = initializer, tuple(initargs)
         self._pool: ProcessPoolExecutor | None = None
 
     @property
     def description(self) -> str:
         return f"{self.workers} local process{'es' if self.workers != 1 else ''}"
 
+    def _worker_env(self) -> dict[str, str]:
+        if self.blas_threads is None:
+            return {}
+        return {k: str(self.blas_threads) for k in BLAS_THREAD_VARS if k not in os.environ}
+
     def _get_pool(self) -> ProcessPoolExecutor:
         if self._pool is None:
-            self._pool = ProcessPoolExecutor(max_workers=self.workers)
+            self._pool = ProcessPoolExecutor(max_workers=self.workers, mp_context=_start_context(),
+                                             initializer=self.initializer, initargs=self.initargs)
         return self._pool
 
     def submit(self, fn: Callable, *args):
-        return self._get_pool().submit(fn, *args)
+        pool = self._get_pool()
+        with _environment(self._worker_env()):  # workers (and a forkserver) start inside submit
+            return pool.submit(fn, *args)
 
     def as_completed(self, futures) -> Iterator:
         return _cf_as_completed(futures)

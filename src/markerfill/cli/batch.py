@@ -39,6 +39,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="train each trial on the other trials of its folder with the same marker set")
     parser.add_argument("--workers", metavar="N", type=int,
                         help="local worker processes (default: the number of cores)")
+    parser.add_argument("--blas-threads", metavar="N", type=int, default=1,
+                        help="threads for numerical libraries in each local worker (default 1: one "
+                             "process per core; variables like OMP_NUM_THREADS that you set win)")
     parser.add_argument("--scheduler", metavar="ADDRESS",
                         help="run on a dask.distributed cluster (e.g. tcp://host:8786); "
                              "needs 'markerfill[dask]' and the same paths on every worker")
@@ -65,7 +68,9 @@ def _executor(args):
             raise InputError(str(exc)) from None
     if args.workers is not None and args.workers < 1:
         raise UsageError(f"--workers must be >= 1, got {args.workers}")
-    return LocalExecutor(args.workers)
+    if args.blas_threads < 1:
+        raise UsageError(f"--blas-threads must be >= 1, got {args.blas_threads}")
+    return LocalExecutor(args.workers, blas_threads=args.blas_threads)
 
 
 def _summary_paths(args, outdir: Path) -> list[Path]:
@@ -77,9 +82,7 @@ def _summary_paths(args, outdir: Path) -> list[Path]:
 
 
 def run(args: argparse.Namespace, env: Environment) -> int:
-    from .. import __version__
-    from .. import batch as _batch
-    from ..batch import TrialResult, carry_forward, counts, normalise_format, plan_batch, write_summary
+    from ..batch import normalise_format, plan_batch
     from .fill import default_method, make_method, parse_options
 
     method = make_method(args.method or default_method(), parse_options(args.option))
@@ -118,6 +121,18 @@ def run(args: argparse.Namespace, env: Environment) -> int:
                          "--train-from-session has no effect\n")
         train = False
     executor = _executor(args)  # before anything is written: a bad --scheduler is a usage error
+    try:
+        return _run(args, env, plan, executor, method, train, outdir, summaries)
+    finally:
+        executor.close()
+
+
+def _run(args, env, plan, executor, method, train, outdir, summaries) -> int:
+    """Run the planned batch on ``executor``, report progress, write the summaries."""
+    from .. import __version__
+    from .. import batch as _batch
+    from ..batch import TrialResult, carry_forward, counts, write_summary
+
     outdir.mkdir(parents=True, exist_ok=True)
 
     started = _dt.datetime.now(_dt.timezone.utc)
@@ -155,8 +170,7 @@ def run(args: argparse.Namespace, env: Environment) -> int:
 
     interrupted = False
     try:
-        with executor:
-            results = _batch.run_batch(plan, executor, train_from_session=train, on_result=on_result, on_scan=on_scan)
+        results = _batch.run_batch(plan, executor, train_from_session=train, on_result=on_result, on_scan=on_scan)
     except KeyboardInterrupt as exc:
         interrupted = True
         results = _with_unfinished(plan, getattr(exc, "results", []))
