@@ -235,3 +235,14 @@ def test_closed_form_equals_the_eigenvector_form():
     fast = fill_whole_frames(gappy, [(140, 149)], ridge=1e-6)
     slow = fill_whole_frames(gappy, [(140, 149)], ridge=1e-6, k=10_000)  # every eigenvector, eigh path
     np.testing.assert_allclose(fast[140:150], slow[140:150], atol=1e-6)
+
+
+def test_long_run_in_a_long_trial_stays_bounded_and_finite():
+    truth = make_trial(n_frames=3000, seed=16)
+    gappy = punch_frames(truth, 1000, 1199)  # 200 whole frames: one span mask, not 200
+    gappy.positions[2500:2503] = np.nan
+    start = time.perf_counter()
+    est = fill_whole_frames(gappy, [(1000, 1199), (2500, 2502)])
+    assert time.perf_counter() - start < 10
+    assert np.isfinite(est[1000:1200]).all() and np.isfinite(est[2500:2503]).all()
+    assert e3d(est, truth.positions, np.arange(2500, 2503)) < 1.0

@@ -57,6 +57,7 @@ FRAME_DEFAULTS = dict(
 )
 
 _MIN_COLUMNS = 8  # fewer complete training columns than this: regression ill-posed -> bridge
+_MAX_FRAME_MASKS = 24  # more missing frames in one window: one span mask (bounded cost, same accuracy)
 
 
 @dataclass
@@ -89,6 +90,8 @@ def _groups(whole: np.ndarray, runs: Sequence[tuple[int, int]], margin: int) -> 
 def _columns(trial: Trial) -> tuple[np.ndarray, np.ndarray]:
     """(frames, 3·labelled markers) coordinate matrix and the labelled marker indices."""
     markers = np.flatnonzero(trial.fillable)
+    if markers.size == trial.n_markers:  # every marker labelled: a view, no copy
+        return trial.positions.reshape(trial.n_frames, -1), markers
     data = trial.positions[:, markers, :].reshape(trial.n_frames, -1)
     return data, markers
 
@@ -122,12 +125,15 @@ def _source_gram(src: np.ndarray, length: int, first: int, last: int) -> tuple[n
         holes = np.concatenate([[0], np.cumsum(~seen_row)])
         valid = (holes[length : length + n_starts] - holes[:n_starts] == 0).astype(float)
         n_cols += int(valid.sum()) * int(regular.sum())
-        for lag in range(length):  # loop over lags (≤ window length), each a vector operation
-            prod = np.einsum("tc,tc->t", x[: x.shape[0] - lag], x[lag:])
-            diag = np.correlate(prod, valid, mode="valid")  # Σ_s valid[s] · prod[s + i]
-            idx = np.arange(length - lag)
-            gram[idx, idx + lag] = diag
-            gram[idx + lag, idx] = diag
+        # lagged products prod[t, lag] = Σ_c x[t, c] x[t + lag, c], all lags in one batched product
+        xpad = np.vstack([x, np.zeros((length - 1, x.shape[1]))])
+        lagged = sliding_window_view(xpad, length, axis=0)  # (frames, columns, lag)
+        prod = np.matmul(x[:, None, :], lagged)[:, 0, :]
+        # band[i, lag] = Σ_s valid[s] · prod[s + i, lag] = G[i, i + lag]
+        band = np.einsum("s,isl->il", valid, sliding_window_view(prod, n_starts, axis=0).transpose(0, 2, 1))
+        rows, lags = np.nonzero(np.arange(length)[:, None] + np.arange(length)[None, :] < length)
+        gram[rows, rows + lags] = band[rows, lags]
+        gram[rows + lags, rows] = band[rows, lags]
     if not regular.all():
         win = sliding_window_view(seg[:, ~regular], length, axis=0)  # (starts, columns, length)
         cols = win.reshape(-1, length)
@@ -215,7 +221,9 @@ def _solve_group(gram: np.ndarray, g: _Group, p: dict) -> np.ndarray:
     rows = np.arange(g.length)
     miss_rows = rows[miss]
     sigma = float(p["sigma"])
-    if p["mask"] == "frame":
+    if p["mask"] == "frame" and miss_rows.size > _MAX_FRAME_MASKS:
+        g.info["mask"] = f"span ({miss_rows.size} missing frames > {_MAX_FRAME_MASKS})"
+    if p["mask"] == "frame" and miss_rows.size <= _MAX_FRAME_MASKS:
         # one temporal mask per missing frame (Eq. 7 without the marker index)
         dist = np.abs(rows[None, :] - miss_rows[:, None])
     else:
