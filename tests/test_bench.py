@@ -1,0 +1,153 @@
+"""markerfill bench: protocol draws, metrics, no leak, determinism, the --quick table."""
+
+import csv
+import io
+
+import numpy as np
+import pytest
+
+import markerfill
+from markerfill import bench
+from markerfill.bench import protocol
+from markerfill.bench.metrics import errors
+from markerfill.cli import Environment, program
+from markerfill.synthetic import make_trial
+
+from conftest import data_dir, shared_file
+
+
+@pytest.fixture(scope="module")
+def body():
+    return make_trial(n_frames=2400, seed=11)  # long enough for within (5 x 400 frames)
+
+
+def test_metrics_on_known_values():
+    truth = np.zeros((4, 2, 3))
+    filled = truth.copy()
+    mask = np.zeros((4, 2), dtype=bool)
+    mask[1:3, 0] = True
+    filled[1, 0] = [3.0, 4.0, 0.0]  # 5 mm off
+    filled[2, 0] = [0.0, 0.0, 1.0]  # 1 mm off
+    filled[0, 1] = [100.0, 0, 0]  # not scored
+    e = errors(filled, truth, mask)
+    assert e["mse"] == pytest.approx((9 + 16 + 1) / 6)  # Eq. 15: per missing coordinate entry
+    assert e["mae"] == pytest.approx(8 / 6)
+    assert e["e3d"] == pytest.approx(3.0) and e["e3d_max"] == pytest.approx(5.0)
+    assert (e["missing"], e["unfilled"]) == (2, 0)
+    filled[2, 0] = np.nan
+    e = errors(filled, truth, mask)
+    assert (e["missing"], e["unfilled"]) == (2, 1) and e["e3d"] == pytest.approx(5.0)
+
+
+def test_seeds_are_stateless_and_distinct():
+    a = protocol.trial_seed(0, "cmu/85_02.c3d", "M3", "within", 7)
+    assert a == protocol.trial_seed(0, "cmu/85_02.c3d", "M3", "within", 7)
+    others = {protocol.trial_seed(s, f, sc, st, i) for s in (0, 1) for f in ("a", "b")
+              for sc in ("S1", "M3") for st in ("within", "self") for i in range(5)}
+    assert len(others) == 80
+
+
+@pytest.mark.parametrize("scenario", protocol.WINDOW_SCENARIOS)
+def test_window_scenarios_punch_what_the_protocol_says(body, scenario):
+    for i in range(5):
+        case = protocol.make_case(body, "synthetic", scenario, "self", i, 1000 + i)
+        m = case.mask
+        assert m.shape == (protocol.L, body.n_markers)
+        hit = np.flatnonzero(m.any(axis=0))
+        kind, n = scenario[0], int(scenario[1:])
+        if kind == "F":
+            rows = np.flatnonzero(m.all(axis=1))
+            assert len(hit) == body.n_markers and rows.size == n and np.ptp(rows) == n - 1
+            assert 1 <= rows[0] and rows[-1] <= protocol.L - 2
+        else:
+            assert len(hit) == n
+            length, lo, hi = (380, 0, 20) if kind == "S" else (370, 1, 30)
+            for c in hit:
+                rows = np.flatnonzero(m[:, c])
+                assert rows.size == length and np.ptp(rows) == length - 1 and lo <= rows[0] <= hi
+        assert np.isnan(case.gappy.positions[m]).all()
+        assert np.array_equal(case.gappy.positions[~m], case.truth[~m])
+
+
+def test_scenario_r_on_the_whole_trial(body):
+    touching = 0
+    for i in range(40):
+        case = protocol.make_case(body, "synthetic", "R", "self", i, 2000 + i)
+        gaps = markerfill.find_gaps(case.gappy)
+        assert case.gappy.n_frames == body.n_frames and len(gaps) == protocol.R_GAPS
+        assert len({g.marker for g in gaps}) == protocol.R_GAPS
+        assert all(10 <= g.length <= 600 for g in gaps)
+        touching += sum(g.touches_edge(body.n_frames) for g in gaps)
+    assert 10 <= touching <= 55  # about one in ten of 320 gaps
+
+
+def test_no_frame_of_the_test_window_reaches_training(body):
+    for i in range(30):
+        case = protocol.make_case(body, "synthetic", "M6", "within", i, 3000 + i)
+        a, b = case.window
+        spans = [(a, b)] + [(s, e) for _, s, e in case.train_windows]
+        assert len(case.training) == protocol.K
+        for j, (s, e) in enumerate(spans):  # pairwise disjoint
+            assert all(e <= s2 or e2 <= s for s2, e2 in spans[j + 1:])
+        for (_, s, e), t in zip(case.train_windows, case.training):
+            assert np.array_equal(t.positions, body.positions[s:e])
+        assert case.gappy.source is None and all(t.source is None for t in case.training)
+
+
+def test_skips_are_explained():
+    assert "within needs 2000" in protocol.cell_skip_reason(1092, "M3", "within", 0)
+    assert "no other trial" in protocol.cell_skip_reason(1092, "M3", "cross", 0)
+    assert protocol.cell_skip_reason(1092, "M3", "self", 0) is None
+    assert protocol.cell_skip_reason(450, "R", "self", 0) is None
+
+
+def _errors_only(rows):  # repr: NaN (an unfilled cell) compares equal to NaN
+    return [repr(tuple(r[k] for k in ("file", "scenario", "setting", "method", "seed", "mse", "mae", "e3d",
+                                 "e3d_max", "missing", "unfilled"))) for r in rows]
+
+
+def test_same_seeds_same_figures_and_workers_match_serial():
+    path = shared_file("cmu/85_02.c3d")
+    kw = dict(data=data_dir(), scenarios="M3,F3", settings="cross,self", trials=2,
+              methods=["linear", "pca-r2", "lowrank"], seed=5)
+    a = bench.run([path], **kw)
+    b = bench.run([path], **kw)
+    c = bench.run([path], workers=2, **kw)
+    assert len(a) == 2 * 2 * 2 * 3
+    assert _errors_only(a) == _errors_only(b) == _errors_only(c)
+    other = bench.run([path], **{**kw, "seed": 6})
+    assert _errors_only(other) != _errors_only(a)
+
+
+@pytest.fixture(scope="module")
+def quick(tmp_path_factory):
+    shared_file("cmu/85_12.c3d")
+    shared_file("hdm05/HDM_mm_01-02_03_120.c3d")
+    out = tmp_path_factory.mktemp("bench")
+    env = Environment(stdout=io.StringIO(), stderr=io.StringIO())
+    status = program(["bench", "--quick", "--data", str(data_dir()), "--out", str(out)], env)
+    return status, out, env
+
+
+def test_quick_table_shape_and_finite_figures(quick):
+    status, out, env = quick
+    assert status == 0, env.stderr.getvalue()
+    trials = list(csv.DictReader(open(out / "trials.csv")))
+    summary = list(csv.DictReader(open(out / "summary.csv")))
+    q = bench.QUICK
+    methods = [m for m in q["methods"] if m in markerfill.available_methods()]
+    assert len(trials) == len(q["files"]) * len(q["scenarios"]) * len(q["settings"]) * q["trials"] * len(methods)
+    assert len(summary) == len(trials) // q["trials"]
+    for col in ("file", "scenario", "setting", "method", "seed", "mse", "mae", "e3d", "e3d_max", "seconds"):
+        assert col in trials[0]
+    for s in summary:
+        figures = [float(s[k]) for k in ("mse", "mae", "e3d", "e3d_max", "seconds")]
+        if int(s["unfilled"]) == 0:
+            assert np.isfinite(figures).all(), s
+        else:  # a method that cannot fill a cell says so, and only pca-r2 on whole frames does
+            assert (s["method"], s["scenario"][0], float(s["unfilled_pct"])) == ("pca-r2", "F", 100.0), s
+        assert int(s["failed"]) == 0
+    text = (out / "summary.md").read_text()
+    assert text in env.stdout.getvalue()
+    assert "base seed 0" in text and "markerfill " + markerfill.__version__ in text
+    assert "100% unfilled" in text  # stated in the table, not dropped
