@@ -125,7 +125,8 @@ def quick(tmp_path_factory):
     shared_file("hdm05/HDM_mm_01-02_03_120.c3d")
     out = tmp_path_factory.mktemp("bench")
     env = Environment(stdout=io.StringIO(), stderr=io.StringIO())
-    status = program(["bench", "--quick", "--data", str(data_dir()), "--out", str(out)], env)
+    status = program(["bench", "--quick", "--data", str(data_dir()), "--out", str(out),
+                      "--plots", str(out / "plots")], env)
     return status, out, env
 
 
@@ -151,3 +152,12 @@ def test_quick_table_shape_and_finite_figures(quick):
     assert text in env.stdout.getvalue()
     assert "base seed 0" in text and "markerfill " + markerfill.__version__ in text
     assert "100% unfilled" in text  # stated in the table, not dropped
+
+
+def test_quick_plots_are_written(quick):
+    status, out, _ = quick
+    assert status == 0
+    pngs = sorted(p.name for p in (out / "plots").glob("*.png"))
+    assert "box_e3d_within.png" in pngs and "box_e3d_self.png" in pngs
+    assert any(p.startswith("trajectory_") for p in pngs)
+    assert all((out / "plots" / p).stat().st_size > 10_000 for p in pngs)

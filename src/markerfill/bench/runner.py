@@ -35,6 +35,7 @@ __all__ = [
     "default_data_dir",
     "discover",
     "load_truth",
+    "rebuild_case",
     "QUICK",
 ]
 
@@ -105,7 +106,8 @@ class BenchResult:
     scenarios: list[str]
     settings: list[str]
     methods: list[str]
-    notes: list[str] = field(default_factory=list)
+    paths: dict[str, str] = field(default_factory=dict)  # file key -> path (partners included)
+    specs: list = field(default_factory=list)  # (label, method, options) as run
 
 
 def _method_specs(methods, method_options) -> list[tuple[str, str | FillMethod, dict]]:
@@ -271,7 +273,18 @@ def run_benchmark(
                 if progress:
                     progress(done, total)
     return BenchResult(rows, skipped, int(seed), int(trials), keys, list(scenarios), list(settings),
-                       [s[0] for s in specs])
+                       [s[0] for s in specs], {k: str(p) for k, p in pool_paths.items()}, specs)
+
+
+def rebuild_case(result: BenchResult, row: dict) -> protocol.Case:
+    """The exact benchmark trial behind one row of ``result`` (same windows, same gaps)."""
+    key = row["file"]
+    partners = {}
+    if row["setting"] == "cross":
+        truths = {k: _cached(p) for k, p in result.paths.items()}
+        partners = {k: truths[k] for k in _groups(list(truths), list(truths), truths)[key]}
+    return protocol.make_case(_cached(result.paths[key]), key, row["scenario"], row["setting"],
+                              int(row["trial"]), int(row["seed"]), partners)
 
 
 def run(files=None, **kwargs) -> list[dict]:
