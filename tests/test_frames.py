@@ -246,3 +246,25 @@ def test_long_run_in_a_long_trial_stays_bounded_and_finite():
     assert time.perf_counter() - start < 10
     assert np.isfinite(est[1000:1200]).all() and np.isfinite(est[2500:2503]).all()
     assert e3d(est, truth.positions, np.arange(2500, 2503)) < 1.0
+
+
+def test_bad_runs_and_parameters_are_errors():
+    gappy = punch_frames(sinusoid_trial(n_frames=50), 10, 12)
+    with pytest.raises(ValueError, match="run"):
+        fill_whole_frames(gappy, [(12, 10)])
+    with pytest.raises(ValueError, match="run"):
+        fill_whole_frames(gappy, [(45, 50)])
+    with pytest.raises(TypeError, match="sigmaa"):
+        fill_whole_frames(gappy, [(10, 12)], sigmaa=3.0)
+    assert np.isnan(fill_whole_frames(gappy, [])).all()
+
+
+def test_unlabelled_points_are_carried_not_filled():
+    truth = sinusoid_trial(seed=17)
+    labels = list(truth.labels)
+    labels[0] = "*0"
+    trial = Trial(truth.positions.copy(), labels, truth.rate, "mm")
+    trial.positions[100:104, 1:] = np.nan  # whole frames for the labelled markers; *0 still seen
+    est = fill_whole_frames(trial, [(100, 103)])
+    assert np.isnan(est[:, 0]).all()
+    assert np.abs(est[100:104, 1:] - truth.positions[100:104, 1:]).max() < 1e-3

@@ -321,6 +321,9 @@ def _fill_whole_frames(trial_mm, runs, training=(), **params):
     p = {**FRAME_DEFAULTS, **params}
     out = np.full(trial_mm.positions.shape, np.nan)
     runs = [(int(a), int(b)) for a, b in runs]
+    for a, b in runs:
+        if not 0 <= a <= b < trial_mm.n_frames:
+            raise ValueError(f"run ({a}, {b}) is not 0 <= first <= last < {trial_mm.n_frames} (0-based rows)")
     info: dict = {"groups": 0, "bridged": 0}
     if not runs or trial_mm.n_frames == 0:
         return out, info
