@@ -17,10 +17,16 @@ and one predictor per missing frame; the coefficients α combining them come fro
 least squares over the training residuals with ``W`` from the eigenvalues of ``B Bᵀ`` (Eq. 13),
 and Eq. 14 gives the fill.
 
-Everything the regression needs from the training samples is the window Gram matrix: it is
-computed once per run (one matrix product), the masked Gram matrices are ``Q G Q``, and the α
-least squares runs on a square-root factor ``F Fᵀ = G`` instead of the (many) sample columns,
-so the cost per run does not depend on the number of training samples after that product.
+One refinement, measured (docs/frames.md): the coefficients in the basis carry a Tikhonov term
+weighted by the inverse eigenvalues (``ridge``).  Without it (``ridge=0``, the faithful form)
+the fit extrapolates wildly along small-eigenvalue directions, worse than PCHIP in many cells;
+with it, and every eigenvector kept, the predictor is the best linear predictor of the missing
+frames under the learned frame covariance, computed by one Cholesky solve.
+
+Everything the regression needs from the training samples is the window Gram matrix, built per
+run from lagged products of the training trajectories; the masked Gram matrices are ``Q G Q``,
+and the α least squares runs on a square-root factor ``F Fᵀ = G`` instead of the (many) sample
+columns, so the cost per run after the Gram matrix does not depend on the number of samples.
 
 Units: frames for every length and scale parameter, millimetres for positions.
 """
