@@ -131,11 +131,16 @@ class PCAR2(FillMethod):
         m0 = target.copy()
         m0[:, :3] = 0.0
         ns = (n - mean_n) / std * w
-        n0s = (n0 - mean_n0) / std * w
         m0s = (m0 - mean_n0) / std * w
-        # SVD (not an eigendecomposition of the covariance): stable for rank-deficient data
-        _, s, vt = np.linalg.svd(ns, full_matrices=False)
-        _, s0, vt0 = np.linalg.svd(n0s, full_matrices=False)
+        # N0 scaled is N scaled with the gappy marker's columns zeroed (they are 0 - 0), so one
+        # Householder QR of N serves both: N = QR and N0 = Q (R with those columns zeroed) have
+        # the singular values and right vectors of R and of R0.  SVD, not the covariance's
+        # eigendecomposition: stable for rank-deficient data.
+        r = np.linalg.qr(ns, mode="r")
+        r0 = r.copy()
+        r0[:, :3] = 0.0
+        _, s, vt = np.linalg.svd(r, full_matrices=False)
+        _, s0, vt0 = np.linalg.svd(r0, full_matrices=False)
         k = max(_rank(s, self.energy), _rank(s0, self.energy), 1)
         v, v0 = vt[:k].T, vt0[:k].T
         # scores on N0's components, mapped to N's components by T = V0' V (rows are frames:
