@@ -237,7 +237,33 @@ class _Params:
     ramp: bool
     edge_frames: int = 1
     ref_markers: int | None = None
+    min_segment: int = 0
     focus: int | None = None  # frame "local": the marker whose neighbours define the frame
+
+
+def _segments(mmiss: np.ndarray, j: int, a: int, b: int, min_len: int) -> list[tuple[int, int, int]]:
+    """Cut the gap (marker j, rows a..b) where the set of other missing markers changes.
+
+    Each piece gets a model that uses every marker observed through it, instead of only those
+    observed through the whole gap.  Pieces shorter than ``min_len`` frames are merged into a
+    neighbour (their missing sets are united), shortest first.
+    """
+    pat = mmiss[a: b + 1]
+    change = np.flatnonzero((pat[1:] != pat[:-1]).any(axis=1)) + 1  # first row of a new piece
+    cuts = [0, *change.tolist(), b - a + 1]
+    while len(cuts) > 2:
+        lengths = np.diff(cuts)
+        i = int(np.argmin(lengths))
+        if lengths[i] >= min_len:
+            break
+        # drop the cut shared with the shorter neighbour
+        if i == 0:
+            del cuts[1]
+        elif i == len(lengths) - 1:
+            del cuts[-2]
+        else:
+            del cuts[i if lengths[i - 1] <= lengths[i + 1] else i + 1]
+    return [(j, a + c0, a + c1 - 1) for c0, c1 in zip(cuts[:-1], cuts[1:])]
 
 
 def _assemble(m: np.ndarray, miss: np.ndarray, chunks):
@@ -268,6 +294,146 @@ def _assemble(m: np.ndarray, miss: np.ndarray, chunks):
         return None
     cols = np.flatnonzero(avail)
     return x[good][:, cols], ridx[good], cols
+
+
+def _solve_own(m: np.ndarray, target: np.ndarray, chunks: list[tuple[np.ndarray, int]],
+               dist: np.ndarray, p: _Params, info: dict) -> np.ndarray:
+    """The refined solve of one window: every gap (or piece of a gap) filled by its own map.
+
+    For a piece of a gap (marker j, rows a..b), the predictors are the markers observed through
+    it; the training rows are every chunk row and every row of the window itself where j and
+    those predictors are observed (observed entries only: nothing of the gap reaches it).  The
+    rows are expressed in the piece's frame (``p.frame``), de-meaned, weighted by the mask
+    (temporal distance to a..b, skeleton distance to j) and regressed through the eigenspaces
+    as in Eq. 1-2; the fill is ramped to the observed edges.  Returns (L, n, 3), NaN elsewhere.
+    """
+    L, n = m.shape[:2]
+    out = np.full(m.shape, np.nan)
+    miss = np.isnan(m).any(axis=2)
+    xs, rs = [], []
+    for arr, off in chunks:  # rows keep their offset: self chunks lie outside the window
+        xs.append(arr)
+        rs.append(np.arange(arr.shape[0]) + off)
+    xs.append(m)
+    rs.append(np.arange(L))
+    x_all = np.concatenate(xs)
+    r_all = np.concatenate(rs)
+    obs = ~np.isnan(x_all).any(axis=2)
+    rr = np.arange(L)
+    for j, a, b in runs(miss.T):
+        if not target[a: b + 1, j].any():
+            continue
+        pieces = _segments(miss, j, a, b, p.min_segment) if p.min_segment else [(j, a, b)]
+        for _, a0, b0 in pieces:
+            if not target[a0: b0 + 1, j].any():
+                continue
+            vals = _fill_piece(m, miss, x_all, r_all, obs, dist, p, j, a, b, a0, b0, rr, info)
+            if vals is not None:
+                sel = target[a0: b0 + 1, j]
+                out[a0: b0 + 1, j][sel] = vals[sel]
+    return out
+
+
+def _fill_piece(m, miss, x_all, r_all, obs, dist, p, j, a, b, a0, b0, rr, info):
+    """Fill rows a0..b0 of marker j (a piece of the gap a..b); (b0-a0+1, 3) mm or None."""
+    L = m.shape[0]
+    cand = ~miss[a0: b0 + 1].any(axis=0)  # predictors: observed through the whole piece
+    cand[j] = False
+    rj = obs[:, j]
+    if rj.sum() < 8 or not cand.any():
+        return None
+    frac = obs[rj].mean(axis=0)
+    cand &= frac >= 0.5  # a predictor the training rows rarely show would cost most rows
+    colsu = np.flatnonzero(cand | (np.arange(cand.size) == j))
+    jp = int(np.searchsorted(colsu, j))
+    rows = rj & obs[:, colsu].all(axis=1)
+    if rows.sum() < 8:
+        return None
+    x = x_all[rows][:, colsu]
+    ridx = r_all[rows]
+    seg = m[a0: b0 + 1, colsu]
+    # edge rows (observed j next to the gap) for the ramp: only at the gap's real edges
+    edges = []
+    for side, e0, at_edge in ((-1, a0 - 1, a0 == a), (1, b0 + 1, b0 == b)):
+        er = []
+        e = e0
+        while at_edge and 0 <= e < L and not miss[e, j] and len(er) < p.edge_frames:
+            if not miss[e, colsu].any():
+                er.append(e)
+            e += side
+        edges.append((er, not at_edge))  # not at_edge: a cut inside the gap
+    erows = edges[0][0] + edges[1][0]
+    test = np.concatenate([seg, m[erows][:, colsu]]) if erows else seg
+    nt = seg.shape[0]
+
+    frame = None
+    if p.frame != "global":
+        ref = np.ones(colsu.size, dtype=bool)
+        ref[jp] = False
+        need = 1 if p.frame == "centroid" else 3
+        if p.frame == "local":
+            ref = _neighbours(x, ref, jp, p.ref_markers or 3)
+        elif p.ref_markers is not None and ref.sum() > p.ref_markers:
+            ref = _rigid_subset(np.where(np.isnan(seg), 0.0, seg), ref, p.ref_markers)
+        if ref.sum() >= need:
+            bf = _BodyFrame("centroid" if p.frame == "centroid" else "body", ref, test[:nt])
+            frame_t = bf.fit(test)
+            x = bf.to_local(x, bf.fit(x))
+            test = bf.to_local(test, frame_t)
+            frame = frame_t
+        else:
+            info.setdefault("frame", []).append("too few predictors for a body frame: global frame")
+
+    nm = colsu.size
+    d = 3 * nm
+    xf = x.reshape(-1, d)
+    mu = xf.mean(axis=0)
+    xc = xf - mu
+    c3 = slice(3 * jp, 3 * jp + 3)
+    tc = test.reshape(-1, d) - mu
+    tc[:, c3] = 0.0
+    dt = np.maximum(np.maximum(a0 - ridx, ridx - b0), 0).astype(float)
+    trow = np.exp(-(dt / p.sigma_t) ** 2) if math.isfinite(p.sigma_t) else np.ones(ridx.size)
+    sm = np.exp(-(dist[j, colsu] / p.sigma_s) ** 2) if math.isfinite(p.sigma_s) else np.ones(nm)
+    sw = np.repeat(sm, 3)
+    use = trow > _TINY_WEIGHT
+    if use.sum() < 8:
+        return None
+    xu, t2 = xc[use], trow[use] ** 2
+    # Grams of A_w = T X S and Ã_w = T Z S (Z: X with marker j zeroed) from C = Xᵀ T² X
+    c = (xu * t2[:, None]).T @ xu
+    ga = c * sw[:, None] * sw[None, :]
+    keep = np.ones(d, dtype=bool)
+    keep[c3] = False
+    gz = ga * keep[:, None] * keep[None, :]
+    gza = ga * keep[:, None]
+    u, _, ka = _principal(ga, p.energy)
+    ut, lam_z, kt = _principal(gz, p.energy)
+    k = max(ka, kt, 1)
+    u, ut, lam_z = u[:, :k], ut[:, :k], lam_z[:k]
+    # T = argmin ||Ã_w Ũ T - A_w U||: orthogonal columns, so a diagonal division (see _solve_window)
+    inv = np.where(lam_z > 1e-12 * max(lam_z[0], 1e-300), 1.0 / np.maximum(lam_z, 1e-300), 0.0)
+    tmat = inv[:, None] * (ut.T @ gza @ u)
+    rj = ut @ (tmat @ u[c3].T)  # the three columns of R = Ũ T Uᵀ that give marker j
+    pred = (tc * sw[None, :]) @ rj + mu[c3]
+    vals = pred[:nt]
+    if p.ramp:
+        offs = []
+        pos = nt
+        for er, inner in edges:
+            if er:
+                obs_local = test[pos: pos + len(er), jp]
+                offs.append((obs_local - pred[pos: pos + len(er)]).mean(axis=0))
+                pos += len(er)
+            else:
+                # a cut inside the gap: fade to 0 there; the trial's edge: one-sided
+                offs.append(np.zeros(3) if inner else None)
+        vals = linear_ramp(vals, offs[0], offs[1])
+    if frame is not None:
+        c_t, rot = frame
+        local = vals[:, None, :]
+        vals = _BodyFrame.to_global(local, (c_t[:nt], None if rot is None else rot[:nt]))[:, 0]
+    return vals
 
 
 def _solve_window(m: np.ndarray, target: np.ndarray, chunks: list[tuple[np.ndarray, int]],
@@ -329,6 +495,8 @@ def _solve_window(m: np.ndarray, target: np.ndarray, chunks: list[tuple[np.ndarr
     found = runs(mmiss.T)
     if p.alpha == "own":
         found = [g for g in found if tgt[g[1]: g[2] + 1, g[0]].any()]
+        if p.pattern == "span" and p.min_segment:
+            found = [seg for g in found for seg in _segments(mmiss, *g, p.min_segment)]
     if len(found) == 0:
         return out
     rr = np.arange(L)
@@ -398,7 +566,9 @@ def _solve_window(m: np.ndarray, target: np.ndarray, chunks: list[tuple[np.ndarr
                     rows.append(e)
                     e += side
                 if not rows:
-                    offsets.append(None)
+                    # inside the same gap (a segment boundary): fade to the neighbour, 0 offset
+                    inner = 0 <= e < L and mmiss[e, j]
+                    offsets.append(np.zeros(3) if inner else None)
                     continue
                 xin = mc[rows].copy()
                 xin[:, c3] = 0.0
@@ -479,35 +649,39 @@ def _plan(target: np.ndarray, flank: int, window: int) -> list[tuple[int, int, i
 
 
 def _chunks_for(length: int, w0: int, w1: int, sources: list[np.ndarray], self_pos: np.ndarray | None,
-                cols_needed: np.ndarray, n_chunks: int) -> list[tuple[np.ndarray, int]]:
-    """Training chunks of ``length`` frames for the window rows w0:w1.
+                cols_needed: np.ndarray, n_chunks: int, true_offsets: bool) -> list[tuple[np.ndarray, int]]:
+    """Training chunks (array, window row of its row 0) for the window rows w0:w1.
 
-    Candidates: consecutive chunks of every training trial (a trial shorter than the window is
-    used whole), and chunks of the gappy trial itself that do not overlap the window.  The
-    ``n_chunks`` where the window's target markers are observed most often are kept.
+    Training trials: consecutive chunks of ``length`` frames (a shorter trial whole), the
+    ``n_chunks`` where the window's target markers are observed most often, placed on the
+    window's rows as the paper places its training samples (offset 0).  The gappy trial itself:
+    the ``n_chunks`` chunks nearest to the window on either side, never overlapping it, placed
+    at their true frame offset (``true_offsets``, so the temporal mask weighs real time) or at 0.
     """
-    cands = []  # (score, order, array, offset)
-    order = 0
-    for src_i, pos in enumerate(sources + ([self_pos] if self_pos is not None else [])):
-        is_self = self_pos is not None and src_i == len(sources)
+    cands = []
+    for order, pos in enumerate(sources):
         f = pos.shape[0]
-        if f <= length:
-            starts = [0]
-        else:
-            starts = list(range(0, f - length + 1, length))
-            if starts[-1] != f - length:
-                starts.append(f - length)
-        for s in starts:
-            e = min(s + length, f)
-            if is_self and s < w1 and e > w0:
-                continue
-            arr = pos[s:e]
+        starts = [0] if f <= length else list(range(0, f - length + 1, length))
+        if f > length and starts[-1] != f - length:
+            starts.append(f - length)
+        for st in starts:
+            arr = pos[st: st + length]
             score = float((~np.isnan(arr[:, cols_needed]).any(axis=2)).mean())
             if score > 0:
-                cands.append((score, order, arr, 0))
-            order += 1
-    cands.sort(key=lambda c: (-c[0], c[1]))
-    return [(arr, off) for _, _, arr, off in cands[:n_chunks]]
+                cands.append((-score, order, st, arr))
+    cands.sort(key=lambda c: c[:3])
+    out = [(arr, 0) for *_, arr in cands[:n_chunks]]
+    if self_pos is not None:
+        f = self_pos.shape[0]
+        near = []
+        for k in range(1, n_chunks + 1):
+            for st, en in ((w0 - k * length, w0 - (k - 1) * length), (w1 + (k - 1) * length, w1 + k * length)):
+                st, en = max(st, 0), min(en, f)
+                if en - st >= 8:
+                    near.append((k, st, en))
+        for _, st, en in sorted(near)[:n_chunks]:
+            out.append((self_pos[st:en], st - w0 if true_offsets else 0))
+    return out
 
 
 def _fill_whole_frames(trial: Trial, frame_runs, training, info) -> np.ndarray | None:
@@ -537,7 +711,7 @@ def _fill_whole_frames(trial: Trial, frame_runs, training, info) -> np.ndarray |
 
 
 _PRESETS = {
-    True: dict(frame="body", alpha="own", pattern="span", ramp=True),
+    True: dict(frame="local", alpha="own", pattern="span", ramp=True),
     False: dict(frame="global", alpha="eq9", pattern="gap", ramp=False),
 }
 
@@ -564,6 +738,10 @@ class LWPCA(FillMethod):
     edge_frames : observed frames next to a gap edge whose model offsets the ramp averages.
     ref_markers : body frame fitted to this many of the most rigidly connected markers seen
         throughout the window (None = all of them).
+    min_segment : a gap is cut where the set of other missing markers changes, into pieces of
+        at least this many frames, each with its own model (0 = one model per gap).
+    flank : frames either side of the gaps in a local window (None = 3 sigma_t); rows beyond
+        it still train through the trial's own chunks, weighted by their true distance.
     """
 
     name = "lwpca"
@@ -585,11 +763,13 @@ class LWPCA(FillMethod):
         "ramp": Options(None, True, False),
         "edge_frames": Interval(int, 1, None),
         "ref_markers": Interval(int, 3, None, none_ok=True),
+        "min_segment": Interval(int, 0, None),
+        "flank": Interval(int, 0, None, none_ok=True),
     }
 
-    def __init__(self, sigma_t=40.0, sigma_s=600.0, energy=0.99, threshold=1e-3, window=1000,
+    def __init__(self, sigma_t=400.0, sigma_s=150.0, energy=0.99999, threshold=1e-3, window=1000,
                  n_chunks=8, self_train=True, refine=True, frame=None, alpha=None, pattern=None,
-                 ramp=None, edge_frames=5, ref_markers=None):
+                 ramp=None, edge_frames=5, ref_markers=3, min_segment=20, flank=60):
         self.sigma_t = sigma_t
         self.sigma_s = sigma_s
         self.energy = energy
@@ -604,6 +784,8 @@ class LWPCA(FillMethod):
         self.ramp = ramp
         self.edge_frames = edge_frames
         self.ref_markers = ref_markers
+        self.min_segment = min_segment
+        self.flank = flank
 
     def validate(self) -> None:
         # accept integers where floats are asked for (sigma_t=30)
@@ -620,9 +802,11 @@ class LWPCA(FillMethod):
                 preset[key] = getattr(self, key)
         return _Params(float(self.sigma_t), float(self.sigma_s), float(self.energy),
                        float(self.threshold), **preset, edge_frames=int(self.edge_frames),
-                       ref_markers=self.ref_markers)
+                       ref_markers=self.ref_markers, min_segment=int(self.min_segment))
 
     def _flank(self) -> int:
+        if self.flank is not None:
+            return int(self.flank)
         return int(math.ceil(3 * self.sigma_t)) if math.isfinite(self.sigma_t) else 60
 
     def fill(self, trial: Trial, gaps: Sequence[Gap], training: Sequence[Trial] = ()) -> Filled:
@@ -660,8 +844,10 @@ class LWPCA(FillMethod):
             tw = np.zeros((w1 - w0, n_markers), dtype=bool)
             tw[p0 - w0: p1 - w0] = target[p0:p1]
             needed = np.flatnonzero(tw.any(axis=0))
-            chunks = _chunks_for(w1 - w0, w0, w1, sources, self_pos, needed, self.n_chunks)
-            vals = _solve_window(pos[w0:w1], tw, chunks, dist, p, info)
+            refined = p.alpha == "own" and p.pattern == "span"
+            chunks = _chunks_for(w1 - w0, w0, w1, sources, self_pos, needed, self.n_chunks, refined)
+            solve = _solve_own if refined else _solve_window
+            vals = solve(pos[w0:w1], tw, chunks, dist, p, info)
             sel = tw & ~np.isnan(vals).any(axis=2)
             block = out.positions[w0:w1]
             block[sel] = vals[sel]
