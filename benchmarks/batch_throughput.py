@@ -3,11 +3,13 @@
 The shared trials ($MARKERFILL_DATA, default ../shared/data) get scenario-R gaps (PROTOCOL.md:
 8 gaps on random markers, lengths log-uniform in [10, 600] frames, about 1 in 10 touching an
 edge; seeds from :func:`markerfill.bench.protocol.trial_seed`), ``--copies`` gappy copies per
-trial, written to a temporary folder first.  Each configuration then fills that folder into a
+trial, written to a temporary folder first.  Each configuration (repeated
+round-robin, so that load changes spread over all of them) fills that folder into a
 fresh output folder through :func:`markerfill.batch.run_batch` (the code path of
 ``markerfill batch``); the time is wall-clock from submitting the first trial to the last
 result, loading and saving included.  A Dask cluster's start-up is timed apart, a local
-process pool's start-up is part of its run (as it is for a user).  "CPU s/trial" is the CPU
+process pool's start-up is part of its run (as it is for a user; the fork server it forks
+from is started once before timing).  "CPU s/trial" is the CPU
 time of the worker thread per trial, and "cores used" the CPU seconds of all trials over the
 wall time: on a shared machine they tell a lack of CPU (cores used < workers) from a lack of
 parallelism.
@@ -85,50 +87,51 @@ def run(args) -> dict:
             files = make_gappy_copies(data, gappy, args.copies, args.seed, fmt)
         n = len(files)
         print(f"{n} gappy trials ({args.copies} per shared trial, {fmt}) in {gappy}", file=sys.stderr)
-        rows = []
-        configs = []
-        for workers in (1, 2):
-            configs.append(("local processes", workers))
-        for workers in (1, 2):
-            configs.append(("dask LocalCluster", workers))
-        for kind, workers in configs:
-            startup = None
-            if kind == "local processes":
-                make = lambda w=workers: batch.LocalExecutor(w)  # noqa: E731
-                cluster = client = None
-            else:
-                t0 = time.perf_counter()
-                cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True,
-                                       dashboard_address=":0", silence_logs=40)
-                client = Client(cluster, set_as_default=False)
-                startup = time.perf_counter() - t0
-                make = lambda c=client: batch.DaskExecutor(c)  # noqa: E731
-            try:
-                for method in methods:
-                    walls, cpus = [], []
-                    for rep in range(args.repeats):
-                        with make() as ex:
-                            wall, cpu, c = _time_batch(gappy, work / f"out-{len(rows)}-{rep}", method, ex)
+        configs = [("local processes", w) for w in (1, 2)]
+        configs += [] if args.local_only else [("dask LocalCluster", w) for w in (1, 2)]
+        clusters, startup = {}, {}
+        with batch.LocalExecutor(1, blas_threads=args.blas_threads) as ex:  # start the fork server once
+            ex.submit(batch.default_workers).result()
+        try:
+            for kind, workers in configs:  # clusters stay up through all runs
+                if kind == "dask LocalCluster":
+                    t0 = time.perf_counter()
+                    cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True,
+                                           dashboard_address=":0", silence_logs=40)
+                    clusters[workers] = (cluster, Client(cluster, set_as_default=False))
+                    startup[workers] = time.perf_counter() - t0
+            # round-robin: each repeat runs every configuration once, so that a change in the
+            # machine's load spreads over all of them instead of favouring the ones run later
+            runs: dict[tuple, list[tuple[float, float, dict]]] = {}
+            for rep in range(args.repeats):
+                for kind, workers in configs:
+                    for method in methods:
+                        if kind == "local processes":
+                            ex = batch.LocalExecutor(workers, blas_threads=args.blas_threads)
+                        else:
+                            ex = batch.DaskExecutor(clusters[workers][1])
+                        with ex:
+                            out = work / f"out-{kind[0]}{workers}-{method}-{rep}"
+                            wall, cpu, c = _time_batch(gappy, out, method, ex)
                         if c["failed"]:
                             print(f"warning: {c['failed']} trials failed ({kind}, {workers}, {method})", file=sys.stderr)
-                        walls.append(wall)
-                        cpus.append(cpu)
-                    wall = statistics.median(walls)
-                    cpu = statistics.median(cpus)
-                    row = {"executor": kind, "workers": workers, "method": method, "trials": n,
-                           "ok": c["ok"], "failed": c["failed"], "seconds": [round(w, 3) for w in walls],
-                           "median_s": round(wall, 3), "trials_per_min": round(60.0 * n / wall, 1),
-                           "cpu_s": round(cpu, 3), "cpu_per_trial_s": round(cpu / n, 3),
-                           "cores_used": round(cpu / wall, 2),
-                           "cluster_startup_s": None if startup is None else round(startup, 2)}
-                    rows.append(row)
-                    print(f"{kind:18s} {workers} worker(s)  {method:8s} {row['trials_per_min']:8.1f} trials/min "
-                          f"(median of {args.repeats}: {wall:.2f} s; {cpu / n:.2f} CPU s/trial, {cpu / wall:.2f} cores used)",
-                          file=sys.stderr)
-            finally:
-                if client is not None:
-                    client.close()
-                    cluster.close()
+                        runs.setdefault((kind, workers, method), []).append((wall, cpu, c))
+                        print(f"repeat {rep + 1}: {kind:18s} {workers} worker(s) {method:8s} {wall:7.2f} s", file=sys.stderr)
+        finally:
+            for cluster, client in clusters.values():
+                client.close()
+                cluster.close()
+        rows = []
+        for (kind, workers, method), got in runs.items():
+            walls = [g[0] for g in got]
+            wall, cpu = statistics.median(walls), statistics.median(g[1] for g in got)
+            c = got[-1][2]
+            rows.append({"executor": kind, "workers": workers, "method": method, "trials": n,
+                         "ok": c["ok"], "failed": c["failed"], "seconds": [round(w, 3) for w in walls],
+                         "median_s": round(wall, 3), "trials_per_min": round(60.0 * n / wall, 1),
+                         "cpu_s": round(cpu, 3), "cpu_per_trial_s": round(cpu / n, 3),
+                         "cores_used": round(cpu / wall, 2),
+                         "cluster_startup_s": round(startup[workers], 2) if kind.startswith("dask") else None})
     finally:
         if not args.keep:
             import shutil
@@ -142,6 +145,7 @@ def run(args) -> dict:
         "data": str(data),
         "copies": args.copies,
         "seed": args.seed,
+        "blas_threads_local": args.blas_threads,
         "format": fmt,
         "rows": rows,
     }
@@ -151,7 +155,7 @@ def markdown(doc: dict) -> str:
     lines = [
         f"Measured {doc['date_utc']} on {doc['machine']['cores']} cores ({doc['machine']['platform']}), "
         f"{doc['rows'][0]['trials']} trials ({doc['copies']} R-gapped copies of each shared trial, {doc['format']}), "
-        f"`{doc['command']}`.",
+        f"`{doc['command']}`; BLAS threads per local worker: {doc['blas_threads_local'] or 'library default'}.",
         "",
         "| executor | workers | method | trials/min | median s | runs (s) | CPU s/trial | cores used | cluster start s |",
         "|---|---:|---|---:|---:|---|---:|---:|---:|",
@@ -175,6 +179,9 @@ def main() -> None:
     p.add_argument("--methods", nargs="+", help="fill methods (default: pchip, plus lwpca and pca-r2 if registered)")
     p.add_argument("--copies", type=int, default=2, help="R-gapped copies of each shared trial (default 2)")
     p.add_argument("--repeats", type=int, default=3, help="runs per configuration; the median is reported (default 3)")
+    p.add_argument("--blas-threads", type=lambda t: None if t.lower() == "none" else int(t), default=1,
+                   help="BLAS threads per local worker (default 1; 'none' leaves the libraries' default)")
+    p.add_argument("--local-only", action="store_true", help="skip the Dask LocalCluster runs")
     p.add_argument("--seed", type=int, default=0, help="base seed of the gaps (default 0)")
     p.add_argument("--json", metavar="PATH", help="also write the results as JSON")
     p.add_argument("--keep", action="store_true", help="keep the temporary folder of gappy trials and outputs")
