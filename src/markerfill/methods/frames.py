@@ -59,6 +59,7 @@ FRAME_DEFAULTS = dict(
     threshold=1e-6,  # eigenvalues of B Bᵀ below threshold × largest are raised to it (W)
     alpha="wls",  # "wls" (Eq. 13), "uniform" (1/G), or "own" (each frame from its own predictor)
     use_self=True,  # take training windows from the gappy trial itself too
+    self_weight=4.0,  # weight of the trial's own samples relative to all training samples together
     reach=400,  # training window starts within ± reach frames of the run's position
 )
 
@@ -352,7 +353,7 @@ def _fill_whole_frames(trial_mm, runs, training=(), **params):
         est = None
         reason = "fewer than 2 observed frames in the window"
         if obs_rows.size >= 2:
-            gram, n_cols = _gram(sources, g, p)
+            gram, n_cols = _gram(sources, g, p, len(training))
             reason = f"{n_cols} complete training columns (< {_MIN_COLUMNS})"
             if n_cols >= _MIN_COLUMNS:
                 pred = _solve_group(gram, g, p)
@@ -374,23 +375,35 @@ def _fill_whole_frames(trial_mm, runs, training=(), **params):
     return out, info
 
 
-def _gram(sources, g: _Group, p: dict) -> tuple[np.ndarray, int]:
-    """Window Gram matrix over the complete columns of all training sources, each column
-    de-meaned by its mean over the window's observed frames (as the test column is)."""
+def _gram(sources, g: _Group, p: dict, n_train: int) -> tuple[np.ndarray, int]:
+    """Window Gram matrix over the complete columns of the training sources, each column
+    de-meaned by its mean over the window's observed frames (as the test column is).
+
+    ``sources[:n_train]`` are training trials, the rest the gappy trial itself; each group is
+    averaged over its columns and the trial's own group weighs ``self_weight`` times the
+    training group (the same motion, next to the gap, is the better teacher: docs/frames.md).
+    """
     length = g.length
     obs = ~g.missing
-    gram = np.zeros((length, length))
-    n_cols = 0
-    for src in sources:
+    parts = [np.zeros((length, length)), np.zeros((length, length))]
+    counts = [0, 0]
+    for i, src in enumerate(sources):
         span = _start_range(src.shape[0], length, g.lo, int(p["reach"]))
         if span is None:
             continue
         part, count = _source_gram(src, length, *span)
-        gram += part
-        n_cols += count
+        parts[i >= n_train] += part
+        counts[i >= n_train] += count
+    weights = [1.0, float(p["self_weight"])]
+    gram = np.zeros((length, length))
+    for part, count, weight in zip(parts, counts, weights):
+        if count:
+            gram += part * (weight / count)
+    if not gram.any() and counts[1]:  # self_weight = 0 and no training columns
+        gram = parts[1] / counts[1]
     # de-meaning is linear, a -> P a with P = I - 1 wᵀ (w = observed rows / their count)
     centre = np.eye(length) - np.outer(np.ones(length), obs / obs.sum())
-    return centre @ gram @ centre.T, n_cols
+    return centre @ gram @ centre.T, counts[0] + counts[1]
 
 
 @register
@@ -417,6 +430,7 @@ class FrameRegressor(FillMethod):
         "threshold": Interval(float, 0, 1, closed="right"),
         "alpha": Options("wls", "uniform", "own"),
         "use_self": Options(True, False),
+        "self_weight": Interval(float, 0, None),
         "reach": Interval(int, 0, None),
         "other": Options("pchip", "leave"),
     }
@@ -432,6 +446,7 @@ class FrameRegressor(FillMethod):
         threshold=FRAME_DEFAULTS["threshold"],
         alpha=FRAME_DEFAULTS["alpha"],
         use_self=FRAME_DEFAULTS["use_self"],
+        self_weight=FRAME_DEFAULTS["self_weight"],
         reach=FRAME_DEFAULTS["reach"],
         other="pchip",
     ):
@@ -444,6 +459,7 @@ class FrameRegressor(FillMethod):
         self.threshold = threshold
         self.alpha = alpha
         self.use_self = use_self
+        self.self_weight = self_weight
         self.reach = reach
         self.other = other
 
