@@ -268,3 +268,14 @@ def test_unlabelled_points_are_carried_not_filled():
     est = fill_whole_frames(trial, [(100, 103)])
     assert np.isnan(est[:, 0]).all()
     assert np.abs(est[100:104, 1:] - truth.positions[100:104, 1:]).max() < 1e-3
+
+
+def test_self_weight_zero_equals_training_only():
+    truth = make_trial(n_frames=300, seed=18, noise_mm=0.2)
+    train = [make_trial(n_frames=300, seed=19, noise_mm=0.2)]
+    gappy = punch_frames(truth, 120, 127)
+    zero = fill_whole_frames(gappy, [(120, 127)], train, self_weight=0.0)
+    alone = fill_whole_frames(gappy, [(120, 127)], train, use_self=False)
+    np.testing.assert_allclose(zero[120:128], alone[120:128], atol=1e-6)
+    with pytest.raises(ValueError, match="self_weight"):
+        get_method("lwpca-frames", self_weight=-1.0)
