@@ -137,7 +137,7 @@ def _source_gram(src: np.ndarray, length: int, first: int, last: int) -> tuple[n
         lagged = sliding_window_view(xpad, length, axis=0)  # (frames, columns, lag)
         prod = np.matmul(x[:, None, :], lagged)[:, 0, :]
         # band[i, lag] = Σ_s valid[s] · prod[s + i, lag] = G[i, i + lag]
-        band = np.einsum("s,isl->il", valid, sliding_window_view(prod, n_starts, axis=0).transpose(0, 2, 1))
+        band = sliding_window_view(prod, n_starts, axis=0) @ valid  # (i, lag, start) · (start,)
         rows, lags = np.nonzero(np.arange(length)[:, None] + np.arange(length)[None, :] < length)
         gram[rows, rows + lags] = band[rows, lags]
         gram[rows + lags, rows] = band[rows, lags]
