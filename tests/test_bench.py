@@ -161,3 +161,14 @@ def test_quick_plots_are_written(quick):
     assert "box_e3d_within.png" in pngs and "box_e3d_self.png" in pngs
     assert any(p.startswith("trajectory_") for p in pngs)
     assert all((out / "plots" / p).stat().st_size > 10_000 for p in pngs)
+
+
+def test_speed_sweep_table():
+    from markerfill.bench import speed
+
+    rows = speed.run(["linear", "pca-r2"], sweeps={"frames": [400, 800]}, repeats=1)
+    assert [(r["size"], r["method"]) for r in rows] == [(400, "linear"), (400, "pca-r2"), (800, "linear"), (800, "pca-r2")]
+    assert all(r["seconds"] > 0 and r["peak_mib"] > 0 for r in rows)
+    assert np.isfinite(speed.exponent([400, 800], [r["seconds"] for r in rows if r["method"] == "pca-r2"]))
+    text = speed.markdown(rows)
+    assert "exponent b" in text and "peak MiB" in text

@@ -4,7 +4,8 @@ The trial, as a (frames, 3 x markers) matrix relative to a moving origin (the pe
 the markers present throughout), is assumed close to low rank (the markers move together).
 Missing entries start from linear interpolation in time (nearest value at the trial's
 edges), then alternate: centre the columns, truncate the SVD to the rank holding ``energy`` of the
-squared singular values (at most ``max_rank``), and put the reconstruction back into the missing
+squared singular values (at most ``max_rank``; re-picked every 10 passes, with one warm-started
+subspace iteration in between), and put the reconstruction back into the missing
 entries only, until they change by less than ``tol`` (relative) or ``max_iter`` passes.
 
 Long trials are cut into local windows: each gap with ``context`` frames either side (at least
@@ -24,6 +25,8 @@ from ..trial import Trial
 from .base import FillMethod, Filled, Interval, register
 
 __all__ = ["LowRank"]
+
+_RESTART = 10  # passes between full eigendecompositions (which also re-pick the rank)
 
 
 @register
@@ -51,7 +54,7 @@ class LowRank(FillMethod):
         "context": Interval(int, 1, None),
     }
 
-    def __init__(self, energy: float = 0.99, max_rank: int | None = None, max_iter: int = 50,
+    def __init__(self, energy: float = 0.99, max_rank: int | None = None, max_iter: int = 100,
                  tol: float = 1e-3, context: int = 200):
         self.energy = energy
         self.max_rank = max_rank
@@ -105,13 +108,17 @@ class LowRank(FillMethod):
         for it in range(1, self.max_iter + 1):
             mu = z.mean(axis=0)
             zc = z - mu
-            # leading right singular vectors from the symmetric eigenproblem of the small Gram
-            # matrix (3m x 3m, ~10x cheaper than an SVD per pass); squaring the condition number
-            # only blurs components below (1 - energy) of the total, which are discarded anyway
-            ev, vec = np.linalg.eigh(zc.T @ zc)
-            ev, vec = np.clip(ev[::-1], 0.0, None), vec[:, ::-1]
-            k = _rank(np.sqrt(ev), self.energy, self.max_rank)
-            v = vec[:, :k]
+            if it % _RESTART == 1:
+                # leading right singular vectors from the symmetric eigenproblem of the small
+                # Gram matrix (3m x 3m); squaring the condition number only blurs components
+                # below (1 - energy) of the total, which are discarded anyway.  Sets the rank.
+                ev, vec = np.linalg.eigh(zc.T @ zc)
+                ev, vec = np.clip(ev[::-1], 0.0, None), vec[:, ::-1]
+                k = _rank(np.sqrt(ev), self.energy, self.max_rank)
+                v = vec[:, :k]
+            else:
+                # between restarts, one warm-started subspace iteration (QR keeps it orthonormal)
+                v, _ = np.linalg.qr(zc.T @ (zc @ v))
             low = (zc @ v) @ v.T + mu
             change = low[miss] - z[miss]
             z[miss] = low[miss]
