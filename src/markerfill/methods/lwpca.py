@@ -541,9 +541,12 @@ def _solve_window(m: np.ndarray, target: np.ndarray, chunks: list[tuple[np.ndarr
     if p.alpha == "eq9":
         alpha = _alpha_eq9(xc, ridx, pat_rows, models, p.threshold)
         fill_c = np.zeros((L, d))
+        qsum = np.zeros((L, d))
         for (j, a, b, tw, sw, rg, _), al in zip(models, alpha):
-            fill_c += al * ((tw[:, None] * mc * sw[None, :]) @ rg)
-        est = fill_c
+            q = tw[:, None] * sw[None, :]
+            fill_c += al * ((q * mc) @ rg)
+            qsum += q
+        est = fill_c / np.maximum(qsum, 1e-300)  # Q̄ >= 1 at every gap entry (its own Q is 1)
     else:
         est = np.full((L, d), np.nan)
         for j, a, b, tw, sw, rg, span_miss in models:
@@ -577,6 +580,7 @@ def _solve_window(m: np.ndarray, target: np.ndarray, chunks: list[tuple[np.ndarr
                 if p.alpha == "eq9":
                     pred = sum(al * ((tw_[rows, None] * xin * sw_) @ rg_[:, c3])
                                for (_, _, _, tw_, sw_, rg_, _), al in zip(models, alpha))
+                    pred = pred / sum(tw_[rows, None] * sw_[c3] for (_, _, _, tw_, sw_, _, _) in models)
                 else:
                     pred = (xin * sw) @ rg[:, c3]
                 offsets.append(((mw[rows, j] - mu[c3]) - pred).mean(axis=0))
@@ -592,9 +596,12 @@ def _solve_window(m: np.ndarray, target: np.ndarray, chunks: list[tuple[np.ndarr
 def _alpha_eq9(xc, ridx, pat_rows, models, threshold):
     """α of Eq. 9: weighted least squares over the training residuals with the mask Q̄ and W.
 
-    Every gap applied to the training rows (Ã), each gap's prediction masked by its Q^g; W from
-    the inverse eigenvalues of the Eq. 8 residual covariance (floored at ``threshold`` times
-    the largest).  Solved with lstsq on the stacked, whitened residual columns.
+    Every gap applied to the training rows (Ã, Eq. 4).  Map g works in masked coordinates: its
+    prediction P_g = (Q^g ∘ Ã) R^g estimates Q^g ∘ A, so Σ α_g P_g is compared with Q̄ ∘ A,
+    Q̄ = Σ_g Q^g (and the fill divides by Q̄: a mask-weighted blend of the gaps' maps, which
+    is α = 1 when every map is exact).  W: inverse eigenvalues of the covariance of the Eq. 8
+    residual B = Σ_g (Q^g ∘ A - P_g), floored at ``threshold`` times the largest.  Solved by
+    lstsq on the stacked, whitened residual columns (no normal equations).
     """
     z = np.where(pat_rows, 0.0, xc)
     n_rows, d = xc.shape
@@ -607,12 +614,11 @@ def _alpha_eq9(xc, ridx, pat_rows, models, threshold):
         pg = (q * z) @ rg
         preds.append(pg)
         resid += q * xc - pg
-    qbar = np.clip(qbar, 0.0, 1.0)
     vals, vecs = np.linalg.eigh(resid.T @ resid)
     vals = np.maximum(vals, threshold * max(vals.max(), 1e-300))
     w_half = (vecs / np.sqrt(vals)) @ vecs.T
     y = ((xc * qbar) @ w_half).ravel()
-    design = np.stack([((pg * qbar) @ w_half).ravel() for pg in preds], axis=1)
+    design = np.stack([(pg @ w_half).ravel() for pg in preds], axis=1)
     # lstsq on unit-norm columns, singular values below 1e-6 of the largest cut: a gap whose
     # model barely touches the training residual gets no wild coefficient
     scale = np.linalg.norm(design, axis=0)

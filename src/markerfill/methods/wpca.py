@@ -43,7 +43,7 @@ class WPCA(LWPCA):
         "self_train": Options(True, False),
     }
 
-    def __init__(self, energy=0.99, threshold=1e-3, flank=60, window=1000, n_chunks=8, self_train=True):
+    def __init__(self, energy=0.999, threshold=1e-3, flank=60, window=1000, n_chunks=8, self_train=True):
         self.energy = energy
         self.threshold = threshold
         self.flank = flank
