@@ -5,7 +5,7 @@ Usage, from the project root::
     python benchmarks/make_docs.py [bench options...]      # e.g. --trials 50 --workers 2
     python benchmarks/make_docs.py --no-speed --trials 10  # skip the speed sweeps
 
-Runs ``markerfill bench <options> --out bench-results --plots docs/img`` and
+Runs ``markerfill bench <options> --out bench-out --plots docs/img`` and
 ``markerfill bench --speed``, then writes docs/benchmarks.md with the exact commands, the
 machine, the date, the protocol's decisions, and every table the runs printed.
 """
@@ -73,7 +73,7 @@ def main(argv: list[str]) -> int:
     img.mkdir(parents=True, exist_ok=True)
     for old in img.glob("*.png"):
         old.unlink()
-    out = ROOT / "bench-results"
+    out = ROOT / "bench-out"
     bench_argv = ["bench", *args, "--out", str(out), "--plots", str(img)]
     t0 = time.perf_counter()
     text = _run(bench_argv)
@@ -85,7 +85,7 @@ def main(argv: list[str]) -> int:
         speed_text = _run(["bench", "--speed", "--out", str(out)])
         speed_s = time.perf_counter() - t0
     pngs = sorted(p.name for p in img.glob("*.png"))
-    cmd = "markerfill " + " ".join(shlex.quote(a) for a in bench_argv[:-4] + ["--out", "bench-results", "--plots", "docs/img"])
+    cmd = "markerfill " + " ".join(shlex.quote(a) for a in bench_argv[:-4] + ["--out", "bench-out", "--plots", "docs/img"])
     parts = [
         "# Benchmarks",
         "",
@@ -94,7 +94,7 @@ def main(argv: list[str]) -> int:
         f"    {cmd}      # {bench_s:.0f} s wall",
     ]
     if speed:
-        parts.append(f"    markerfill bench --speed --out bench-results      # {speed_s:.0f} s wall")
+        parts.append(f"    markerfill bench --speed --out bench-out      # {speed_s:.0f} s wall")
     parts += [
         "",
         "Regenerate it whenever a method changes. Timings depend on the machine and its load "

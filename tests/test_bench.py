@@ -172,3 +172,11 @@ def test_speed_sweep_table():
     assert np.isfinite(speed.exponent([400, 800], [r["seconds"] for r in rows if r["method"] == "pca-r2"]))
     text = speed.markdown(rows)
     assert "exponent b" in text and "peak MiB" in text
+
+
+def test_cli_rejects_unknown_scenario_and_method_in_one_line(tmp_path):
+    for argv in (["--scenarios", "S1,X9"], ["--methods", "no-such-method"], ["--settings", "sideways"]):
+        env = Environment(stdout=io.StringIO(), stderr=io.StringIO())
+        status = program(["bench", "--data", str(tmp_path), "--out", str(tmp_path / "o"), *argv], env)
+        err = env.stderr.getvalue()
+        assert status == 3 and err.count("\n") == 1 and "error" in err, err

@@ -34,8 +34,8 @@ def add_arguments(parser) -> None:
     parser.add_argument("--trials", type=int, default=None, metavar="N", help="trials per cell (default 50)")
     parser.add_argument("--seed", type=int, default=0, metavar="N", help="base seed (default 0)")
     parser.add_argument("--workers", type=int, default=1, metavar="N", help="worker processes (default 1)")
-    parser.add_argument("--out", default="bench-results", metavar="DIR",
-                        help="output folder (default: bench-results)")
+    parser.add_argument("--out", default="bench-out", metavar="DIR",
+                        help="output folder (default: bench-out)")
     parser.add_argument("--quick", action="store_true",
                         help="a small subset (2 files, S1/M3/F3, within+self, 3 trials, fast methods)")
     parser.add_argument("--plots", metavar="DIR", help="also draw box plots and trajectories into DIR (needs matplotlib)")
