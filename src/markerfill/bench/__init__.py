@@ -13,9 +13,13 @@ See :mod:`markerfill.bench.protocol` for how windows, gaps and seeds are drawn.
 
 from .metrics import METRICS, errors
 from .protocol import SCENARIOS, SETTINGS, make_case, seed_rule, trial_seed
-from .runner import COLUMNS, QUICK, BenchResult, default_data_dir, discover, load_truth, run, run_benchmark
+from .runner import (COLUMNS, QUICK, BenchResult, default_data_dir, discover, load_truth, rebuild_case, run,
+                     run_benchmark)
+from . import report
+from .report import summarise
 
 __all__ = [
     "METRICS", "errors", "SCENARIOS", "SETTINGS", "make_case", "seed_rule", "trial_seed",
-    "COLUMNS", "QUICK", "BenchResult", "default_data_dir", "discover", "load_truth", "run", "run_benchmark",
+    "COLUMNS", "QUICK", "BenchResult", "default_data_dir", "discover", "load_truth", "rebuild_case", "run",
+    "run_benchmark", "report", "summarise",
 ]
