@@ -437,3 +437,15 @@ def test_real_trial_with_real_gaps(tmp_path):
     row = _rows(tmp_path / "out" / "batch-summary.csv")[src.name]
     assert row["status"] == "ok" and int(row["gaps"]) >= 1 and int(row["frames_filled"]) > 0
     assert (tmp_path / "out" / src.name).is_file()
+
+
+def test_fill_one_in_process_and_its_cache(session, tmp_path):
+    src = (session / "s1" / "a.npz").resolve()
+    res = batch.fill_one(batch.Job(src, tmp_path / "a.npz", "pchip"))
+    assert res.status == "ok" and res.frames_filled == 41 and res.seconds >= res.fill_seconds >= 0
+    assert all(key[0] != str(src) for key in batch._CACHE)  # a trial only filled is not kept
+    assert batch.read_marker_set(src)[1] == frozenset(LABELS)
+    assert any(key[0] == str(src) for key in batch._CACHE)  # a scanned one is (it may train others)
+    bad = batch.fill_one(batch.Job(src, tmp_path / "no" / "x.xyz", "pchip"))
+    assert bad.status == "failed" and "unknown file format" in bad.reason
+    assert not (tmp_path / "no").exists()

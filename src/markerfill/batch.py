@@ -318,9 +318,12 @@ _CACHE_SIZE = 32  # trials kept per worker process (training partners are read m
 _CACHE_LOCK = threading.Lock()  # Dask workers run tasks in threads
 
 
-def _load_cached(path: Path):
-    """``markerfill.load`` with a small per-process cache keyed by path and mtime.
+def _load_cached(path: Path, *, store: bool = True):
+    """``markerfill.load`` through a small per-process cache keyed by path and mtime.
 
+    Training partners and scanned trials are stored (a session's trials are read many times);
+    a trial read only to be filled is taken from the cache if there, never stored, so that a
+    long-lived worker does not hold (or serve from memory) every trial it ever filled.
     Callers never modify the trial (``fill`` works on a copy), so sharing it is safe."""
     from .io import load
 
@@ -330,10 +333,11 @@ def _load_cached(path: Path):
             _CACHE.move_to_end(key)
             return _CACHE[key]
     trial = load(path)
-    with _CACHE_LOCK:
-        _CACHE[key] = trial
-        while len(_CACHE) > _CACHE_SIZE:
-            _CACHE.popitem(last=False)
+    if store:
+        with _CACHE_LOCK:
+            _CACHE[key] = trial
+            while len(_CACHE) > _CACHE_SIZE:
+                _CACHE.popitem(last=False)
     return trial
 
 
@@ -361,18 +365,20 @@ def fill_one(job: Job) -> TrialResult:
     """Task: load, fill and save one trial.  Never raises: failures become a result."""
     from .filling import fill
     from .io import save
+    from .io._registry import format_for
 
     t0, c0 = time.perf_counter(), time.thread_time()
     result = TrialResult(str(job.input), str(job.output), "failed", method=job.method, train=len(job.train))
     try:
         with warnings.catch_warnings(record=True) as caught:
             warnings.simplefilter("always")
-            trial = _load_cached(Path(job.input))
+            trial = _load_cached(Path(job.input), store=False)
             train = [_load_cached(Path(p)) for p in job.train]
             max_gap = _resolve_max_gap(job.max_gap, trial.rate)
             filled, report = fill(trial, job.method, train, max_gap=max_gap, edge=job.edge,
                                   markers=None if job.markers is None else list(job.markers), **job.options)
             out = Path(job.output)
+            format_for(out)  # an unknown output format fails before any folder is made
             out.parent.mkdir(parents=True, exist_ok=True)
             save(filled, out)
         result.status = "ok"
