@@ -279,3 +279,11 @@ def test_self_weight_zero_equals_training_only():
     np.testing.assert_allclose(zero[120:128], alone[120:128], atol=1e-6)
     with pytest.raises(ValueError, match="self_weight"):
         get_method("lwpca-frames", self_weight=-1.0)
+
+
+def test_vanishing_ridge_still_finite():
+    truth = make_trial(n_frames=200, seed=20)
+    gappy = punch_frames(truth, 80, 91)
+    for ridge in (1e-30, 0.0):
+        est = fill_whole_frames(gappy, [(80, 91)], ridge=ridge)
+        assert np.isfinite(est[80:92]).all()

@@ -178,7 +178,10 @@ def _predictor(gram, w, obs, miss, p) -> np.ndarray:
     n_obs = int(obs.sum())
     ridge = float(p["ridge"])
     if ridge > 0 and p["k"] is None and p["energy"] >= 1.0:
-        return _predictor_all(gm, w, obs, miss, ridge)
+        try:
+            return _predictor_all(gm, w, obs, miss, ridge)
+        except np.linalg.LinAlgError:  # ridge too small to make it positive definite: eigh path
+            pass
     vals, v = _top_eigen(gm, p["energy"], p["k"], limit=n_obs)
     if v.shape[1] == 0:
         return np.zeros((int(miss.sum()), n_obs))
