@@ -238,6 +238,7 @@ class _Params:
     edge_frames: int = 1
     ref_markers: int | None = None
     min_segment: int = 0
+    ensemble: int = 1
     focus: int | None = None  # frame "local": the marker whose neighbours define the frame
 
 
@@ -327,7 +328,13 @@ def _solve_own(m: np.ndarray, target: np.ndarray, chunks: list[tuple[np.ndarray,
         for _, a0, b0 in pieces:
             if not target[a0: b0 + 1, j].any():
                 continue
-            vals = _fill_piece(m, miss, x_all, r_all, obs, dist, p, j, a, b, a0, b0, rr, info)
+            # ensemble > 1: the mean of fills in local frames on 3, 4, ... rigid neighbours
+            fills = [_fill_piece(m, miss, x_all, r_all, obs, dist,
+                                 dataclasses.replace(p, ref_markers=(p.ref_markers or 3) + e),
+                                 j, a, b, a0, b0, rr, info)
+                     for e in range(p.ensemble if p.frame == "local" else 1)]
+            fills = [f for f in fills if f is not None]
+            vals = sum(fills) / len(fills) if fills else None
             if vals is not None:
                 sel = target[a0: b0 + 1, j]
                 out[a0: b0 + 1, j][sel] = vals[sel]
@@ -748,6 +755,8 @@ class LWPCA(FillMethod):
         at least this many frames, each with its own model (0 = one model per gap).
     flank : frames either side of the gaps in a local window (None = 3 sigma_t); rows beyond
         it still train through the trial's own chunks, weighted by their true distance.
+    ensemble : with frame "local", average the fills of this many local frames (on
+        ``ref_markers``, ``ref_markers + 1``, ... neighbours); costs that many solves.
     """
 
     name = "lwpca"
@@ -771,11 +780,12 @@ class LWPCA(FillMethod):
         "ref_markers": Interval(int, 3, None, none_ok=True),
         "min_segment": Interval(int, 0, None),
         "flank": Interval(int, 0, None, none_ok=True),
+        "ensemble": Interval(int, 1, 8),
     }
 
     def __init__(self, sigma_t=400.0, sigma_s=150.0, energy=0.99999, threshold=1e-3, window=1000,
                  n_chunks=8, self_train=True, refine=True, frame=None, alpha=None, pattern=None,
-                 ramp=None, edge_frames=5, ref_markers=3, min_segment=20, flank=60):
+                 ramp=None, edge_frames=5, ref_markers=3, min_segment=20, flank=60, ensemble=1):
         self.sigma_t = sigma_t
         self.sigma_s = sigma_s
         self.energy = energy
@@ -792,6 +802,7 @@ class LWPCA(FillMethod):
         self.ref_markers = ref_markers
         self.min_segment = min_segment
         self.flank = flank
+        self.ensemble = ensemble
 
     def validate(self) -> None:
         # accept integers where floats are asked for (sigma_t=30)
@@ -808,7 +819,8 @@ class LWPCA(FillMethod):
                 preset[key] = getattr(self, key)
         return _Params(float(self.sigma_t), float(self.sigma_s), float(self.energy),
                        float(self.threshold), **preset, edge_frames=int(self.edge_frames),
-                       ref_markers=self.ref_markers, min_segment=int(self.min_segment))
+                       ref_markers=self.ref_markers, min_segment=int(self.min_segment),
+                       ensemble=int(self.ensemble))
 
     def _flank(self) -> int:
         if self.flank is not None:
