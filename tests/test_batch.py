@@ -7,6 +7,7 @@ import io
 import json
 import os
 import sys
+import time
 from pathlib import Path
 
 import numpy as np
@@ -164,13 +165,13 @@ def test_skip_resume_and_force(session, tmp_path):
     assert outputs[0].stat().st_mtime_ns > before[outputs[0]]
 
 
-def test_interrupted_batch_resumes(session, tmp_path, monkeypatch):
+def test_interrupted_batch_resumes(session, tmp_path, monkeypatch, test_methods):
     folder = tmp_path / "many"
     folder.mkdir()
-    for i in range(6):
+    for i in range(8):
         markerfill.save(_trial(30 + i), folder / f"t{i}.npz")
     out = tmp_path / "out"
-    plan = batch.plan_batch([folder], out, method="pchip")
+    plan = batch.plan_batch([folder], out, method="test-batch-slow")
     seen = []
 
     def stop_after_two(result):
@@ -179,16 +180,16 @@ def test_interrupted_batch_resumes(session, tmp_path, monkeypatch):
             raise KeyboardInterrupt
 
     with pytest.raises(KeyboardInterrupt) as info:
-        with batch.LocalExecutor(1) as ex:
+        with batch.LocalExecutor(1, initializer=_register_test_methods) as ex:
             batch.run_batch(plan, ex, on_result=stop_after_two)
     assert [r.status for r in info.value.results] == ["ok", "ok"]
     assert _no_temp_files(out) == []
     done = {p.name for p in out.glob("*.npz")}
-    assert 2 <= len(done) < 6  # the queue was dropped; trials already running may finish
+    assert 2 <= len(done) < 8  # the queue was dropped; trials already started may finish
     for name in done:  # whatever was written is whole
         assert not np.isnan(markerfill.load(out / name).positions).any()
     again = batch.plan_batch([folder], out, method="pchip")
-    assert {j.input.name for j in again.jobs} == {f"t{i}.npz" for i in range(6)} - done
+    assert {j.input.name for j in again.jobs} == {f"t{i}.npz" for i in range(8)} - done
     assert len(again.skipped) == len(done)
 
     # the command line: Ctrl-C gives exit code 130 and a summary of every trial
@@ -209,8 +210,8 @@ def test_interrupted_batch_resumes(session, tmp_path, monkeypatch):
     rc, env = _batch(folder, "-o", out, "--method", "pchip", "--workers", 1)
     assert rc == 130
     rows = _rows(out / "batch-summary.csv")
-    assert len(rows) == 6 and sum(r["status"] == "ok" for r in rows.values()) == 1
-    assert sum(r["reason"] == "interrupted before it finished" for r in rows.values()) == 5
+    assert len(rows) == 8 and sum(r["status"] == "ok" for r in rows.values()) == 1
+    assert sum(r["reason"] == "interrupted before it finished" for r in rows.values()) == 7
     monkeypatch.setattr(batch, "run_batch", real)
     rc, _ = _batch(folder, "-o", out, "--method", "pchip", "--workers", 1)
     rows = _rows(out / "batch-summary.csv")
@@ -290,9 +291,25 @@ class _CrashOnLabel(FillMethod):
         return Filled.empty(trial)
 
 
+class _SlowPchip(FillMethod):
+    """Test method: pchip after a pause of 0.3 s (to interrupt a batch mid-way)."""
+
+    name = "test-batch-slow"
+
+    def __init__(self):  # no parameters
+        pass
+
+    def fill(self, trial, gaps, training=()):
+        time.sleep(0.3)
+        return markerfill.get_method("pchip").fill(trial, gaps, training)
+
+
+_TEST_METHODS = (_MeanOfTraining, _CrashOnLabel, _SlowPchip)
+
+
 def _register_test_methods():
     """Worker initializer (and fixture body): workers are fresh processes, they import this."""
-    for cls in (_MeanOfTraining, _CrashOnLabel):
+    for cls in _TEST_METHODS:
         register(cls)
 
 
@@ -300,7 +317,7 @@ def _register_test_methods():
 def test_methods():
     _register_test_methods()
     yield
-    for cls in (_MeanOfTraining, _CrashOnLabel):
+    for cls in _TEST_METHODS:
         _REGISTRY.pop(cls.name, None)
 
 
