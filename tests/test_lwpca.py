@@ -210,3 +210,32 @@ def test_real_window_m3_error_bound():
     e_lw = _err(lw, window, mask).mean()
     assert e_lw < _err(pc, window, mask).mean()
     assert e_lw < 40.0  # mm
+
+
+def test_kabsch_returns_rotations_that_align_rigid_shapes():
+    from markerfill.methods.lwpca import _kabsch
+
+    rng = np.random.default_rng(4)
+    shape = rng.normal(size=(4, 3)) * 100.0
+    shape -= shape.mean(axis=0)
+    q, _ = np.linalg.qr(rng.normal(size=(50, 3, 3)))
+    q *= np.sign(np.linalg.det(q))[:, None, None]  # proper rotations
+    pts = np.matmul(shape[None], q.transpose(0, 2, 1))  # each frame: the shape rotated
+    rot = _kabsch(pts, shape)
+    assert np.allclose(np.matmul(rot, rot.transpose(0, 2, 1)), np.eye(3), atol=1e-10)
+    assert np.allclose(np.linalg.det(rot), 1.0)
+    assert np.allclose(np.matmul(pts, rot), shape[None], atol=1e-8)
+    rot3 = _kabsch(pts[:, :3] - pts[:, :3].mean(axis=1, keepdims=True), shape[:3] - shape[:3].mean(axis=0))
+    assert np.allclose(rot3, rot, atol=1e-8)  # three markers suffice (their plane's normal added)
+
+
+def test_ramp_removes_the_jump_at_gap_edges():
+    truth = make_trial(n_frames=600, seed=17, noise_mm=0.2)
+    other = make_trial(n_frames=600, seed=18, noise_mm=0.2)  # another motion: a biased model
+    gappy, _ = punch_gaps(truth, 4, 60, 150, rng=17)
+    gaps = list(find_gaps(gappy))
+    on, _ = fill(gappy, "lwpca", [other], self_train=False, ramp=True)
+    off, _ = fill(gappy, "lwpca", [other], self_train=False, ramp=False)
+    j_on = np.nanmean(edge_jumps(gappy.positions, on.positions, gaps))
+    j_off = np.nanmean(edge_jumps(gappy.positions, off.positions, gaps))
+    assert j_on < j_off and j_on < 10.0  # mm; the true step between frames is ~1-5 mm

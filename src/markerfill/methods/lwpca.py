@@ -123,7 +123,7 @@ def _kabsch(points: np.ndarray, template: np.ndarray) -> np.ndarray:
     good = det > 1e-9 * np.maximum(np.linalg.norm(h, axis=(1, 2)) ** 3, 1e-300)
     out = np.empty_like(h)
     x = h[good]
-    for _ in range(8):  # quadratic convergence: 8 scaled steps reach machine precision here
+    for _ in range(6):  # scaled Newton: quadratic convergence, 6 steps reach ~1e-12 here
         xi = _inv_t3(x)
         g = np.sqrt(np.sqrt(np.einsum("fij,fij->f", xi, xi) / np.einsum("fij,fij->f", x, x)))[:, None, None]
         x = 0.5 * (g * x + xi / g)
@@ -170,8 +170,8 @@ def _rigid_subset(pos: np.ndarray, ref: np.ndarray, count: int) -> np.ndarray:
 class _BodyFrame:
     """Per-frame origin and rotation fitted to reference markers (observed in every row).
 
-    ``mode``: "centroid" (origin only) or "body" (origin and Kabsch rotation onto the mean
-    reference shape of the test window).  ``to_local`` / ``to_global`` act on (F, n, 3).
+    ``mode``: "centroid" (origin only) or "body" (origin and Kabsch rotation onto the
+    reference shape of the test window's first frame).  ``to_local`` / ``to_global`` act on (F, n, 3).
     """
 
     def __init__(self, mode: str, ref: np.ndarray, test: np.ndarray):
@@ -180,12 +180,9 @@ class _BodyFrame:
         c = pts.mean(axis=1, keepdims=True)
         self.template = None
         if mode != "centroid":
-            centred = pts - c
-            tmpl = centred[0]
-            for _ in range(1):  # align to a first guess, then take the mean aligned shape
-                rot = _kabsch(centred, tmpl)
-                tmpl = np.matmul(centred, rot).mean(axis=0)
-            self.template = tmpl
+            # any fixed reference shape defines the same frame up to one constant rotation:
+            # the window's first frame (observed there, by construction)
+            self.template = (pts - c)[0]
 
     def fit(self, pos: np.ndarray) -> tuple[np.ndarray, np.ndarray | None]:
         pts = pos[:, self.ref]
