@@ -9,17 +9,17 @@ frames) and the spatial distance (shortest path on the skeleton graph between th
 marker and the gap's marker, scale ``sigma_s`` mm).  The gaps' maps are combined with
 coefficients α from a weighted least squares (Eq. 9) and applied to the gappy matrix (Eq. 10).
 
-Real trials are solved window by window: gaps whose masks overlap form a cluster, a cluster
-is cut into pieces of at most ``window`` frames, and each piece is solved in its own local
-window (the piece plus ``3 sigma_t`` frames each side) with training chunks of the same
-length, so the cost grows linearly with trial length and number of gaps.
+Real trials are solved window by window: gap samples within ``flank`` frames of each other
+form a cluster, a cluster is cut into pieces of at most ``window`` frames, and each piece is
+solved in its own local window (the piece plus ``flank`` frames each side) with training
+chunks of the same length, so the cost grows linearly with trial length and number of gaps.
 
 ``refine=False`` is the paper's method as written (global coordinates, each gap's map learnt
-with only that gap applied, α from Eq. 9).  ``refine=True`` (default) adds the measured
-refinements documented in docs/method.md: each frame expressed in a body frame fitted to the
-markers observed throughout the window, each gap's map learnt with every marker missing in the
-gap's frames removed from all training rows, every gap filled by its own map, and a
-continuity ramp.
+with only that gap applied, maps blended by α from Eq. 9).  ``refine=True`` (default) adds the
+measured refinements documented in docs/method.md: each gap (cut where the set of other
+missing markers changes) filled by its own map, learnt from every training row and window row
+where its predictors are observed, in a local frame fitted to the gap marker's three most
+rigid neighbours, and ramped to meet the observed samples at the gap's edges.
 """
 
 from __future__ import annotations
@@ -738,16 +738,20 @@ class LWPCA(FillMethod):
     threshold : eigenvalues of the residual covariance below ``threshold`` x the largest are
         raised to it before W = inverse eigenvalues (Eq. 9).
     window : longest run of gap frames solved in one local window, frames.
-    n_chunks : most training chunks (of the local window's length) used per window.
-    self_train : also train from the gappy trial itself (its complete frames and chunks).
-    refine : True = the measured refinements (body frame, row-wise gap pattern, own-map fill,
-        continuity ramp); False = the paper's method as written.
+    n_chunks : most training chunks (of the local window's length) per window, from the
+        training trials and, as many again, from the trial itself.
+
+    Defaults were chosen on the benchmark protocol (tables in docs/method.md).
+    self_train : also train from the gappy trial itself (its observed rows and chunks).
+    refine : True = the measured refinements (local frame, own map per gap piece, continuity
+        ramp); False = the paper's method as written (global frame, α of Eq. 9, no ramp).
     frame, alpha, pattern, ramp : override one part of the preset chosen by ``refine``:
-        frame "global" | "centroid" | "body"; alpha "eq9" | "own"; pattern "gap" | "span";
-        ramp True | False.  None = the preset's choice.
+        frame "global" | "centroid" | "body" | "local"; alpha "eq9" | "own"; pattern "gap" |
+        "span" ("own" with "span" is the refined solver); ramp True | False.  None = preset.
     edge_frames : observed frames next to a gap edge whose model offsets the ramp averages.
-    ref_markers : body frame fitted to this many of the most rigidly connected markers seen
-        throughout the window (None = all of them).
+    ref_markers : frame "local": fitted to this many neighbours of the gap marker (those whose
+        distance to it varies least); frame "body": to this many of the most rigidly connected
+        markers seen throughout the window (None = all of them).
     min_segment : a gap is cut where the set of other missing markers changes, into pieces of
         at least this many frames, each with its own model (0 = one model per gap).
     flank : frames either side of the gaps in a local window (None = 3 sigma_t); rows beyond
