@@ -236,6 +236,7 @@ class _Params:
     ref_markers: int | None = None
     min_segment: int = 0
     ensemble: int = 1
+    min_weight: float = 0.0
     focus: int | None = None  # frame "local": the marker whose neighbours define the frame
 
 
@@ -348,6 +349,13 @@ def _fill_piece(m, miss, x_all, r_all, obs, dist, p, j, a, b, a0, b0, rr, info):
         return None
     frac = obs[rj].mean(axis=0)
     cand &= frac >= 0.5  # a predictor the training rows rarely show would cost most rows
+    if math.isfinite(p.sigma_s) and p.min_weight > 0:
+        # markers whose spatial weight is negligible are left out (the mask zeroes them anyway):
+        # fewer columns, a much smaller eigenproblem; the nearest 4 always stay
+        near = np.exp(-(dist[j] / p.sigma_s) ** 2) >= p.min_weight
+        order = np.argsort(np.where(cand, dist[j], np.inf), kind="stable")[:4]
+        near[order] = True
+        cand &= near
     colsu = np.flatnonzero(cand | (np.arange(cand.size) == j))
     jp = int(np.searchsorted(colsu, j))
     rows = rj & obs[:, colsu].all(axis=1)
@@ -758,6 +766,8 @@ class LWPCA(FillMethod):
         it still train through the trial's own chunks, weighted by their true distance.
     ensemble : with frame "local", average the fills of this many local frames (on
         ``ref_markers``, ``ref_markers + 1``, ... neighbours); costs that many solves.
+    min_weight : refined solver: predictors whose spatial mask weight is below this are left
+        out of the regression (speed; the 4 nearest always stay).  0 = keep all.
     """
 
     name = "lwpca"
@@ -782,11 +792,12 @@ class LWPCA(FillMethod):
         "min_segment": Interval(int, 0, None),
         "flank": Interval(int, 0, None, none_ok=True),
         "ensemble": Interval(int, 1, 8),
+        "min_weight": Interval(float, 0, 1),
     }
 
     def __init__(self, sigma_t=400.0, sigma_s=150.0, energy=0.99999, threshold=1e-3, window=1000,
                  n_chunks=8, self_train=True, refine=True, frame=None, alpha=None, pattern=None,
-                 ramp=None, edge_frames=5, ref_markers=3, min_segment=20, flank=60, ensemble=1):
+                 ramp=None, edge_frames=5, ref_markers=3, min_segment=20, flank=60, ensemble=1, min_weight=1e-3):
         self.sigma_t = sigma_t
         self.sigma_s = sigma_s
         self.energy = energy
@@ -804,10 +815,11 @@ class LWPCA(FillMethod):
         self.min_segment = min_segment
         self.flank = flank
         self.ensemble = ensemble
+        self.min_weight = min_weight
 
     def validate(self) -> None:
         # accept integers where floats are asked for (sigma_t=30)
-        for pname in ("sigma_t", "sigma_s", "energy", "threshold"):
+        for pname in ("sigma_t", "sigma_s", "energy", "threshold", "min_weight"):
             v = getattr(self, pname)
             if isinstance(v, int) and not isinstance(v, bool):
                 setattr(self, pname, float(v))
@@ -821,7 +833,7 @@ class LWPCA(FillMethod):
         return _Params(float(self.sigma_t), float(self.sigma_s), float(self.energy),
                        float(self.threshold), **preset, edge_frames=int(self.edge_frames),
                        ref_markers=self.ref_markers, min_segment=int(self.min_segment),
-                       ensemble=int(self.ensemble))
+                       ensemble=int(self.ensemble), min_weight=float(self.min_weight))
 
     def _flank(self) -> int:
         if self.flank is not None:
