@@ -1,7 +1,5 @@
 """LWPCA (Kieu et al. 2022, Eq. 7-10): exactness on low-rank motion, contract, real-trial edge cases."""
 
-import time
-
 import numpy as np
 import pytest
 
@@ -9,9 +7,8 @@ import markerfill
 from markerfill import fill, find_gaps
 from markerfill.constraints import edge_jumps, linear_ramp, ramp_weights
 from markerfill.methods import get_method
-from markerfill.methods.lwpca import LWPCA, _plan, marker_distances
+from markerfill.methods.lwpca import _plan, marker_distances
 from markerfill.synthetic import low_rank_trial, make_trial, punch_gaps
-from markerfill.trial import Trial
 
 from conftest import shared_file
 
@@ -139,13 +136,14 @@ def test_plan_is_local_and_linear():
     assert sum(w1 - w0 for w0, w1, _, _ in plan) < 4000  # never the whole trial
 
 
-def test_long_trial_cost_grows_linearly():
+def test_long_trial_with_many_gaps_is_filled():
     truth = make_trial(n_frames=5000, seed=14, noise_mm=0.2)
-    gappy, _ = punch_gaps(truth, 8, 10, 600, rng=14)
-    t0 = time.perf_counter()
-    fill(gappy, "lwpca")
-    t_short = time.perf_counter() - t0
-    assert t_short < 20.0  # generous (shared CI cores); the benchmark figure is in docs/method.md
+    gappy, mask = punch_gaps(truth, 8, 10, 600, rng=14)
+    lw, report = fill(gappy, "lwpca")
+    pc, _ = fill(gappy, "pchip")
+    assert report.n_filled == report.n_gaps == 8
+    assert np.isfinite(lw.positions[mask]).all()
+    assert _err(lw, truth, mask).mean() < 0.5 * _err(pc, truth, mask).mean()
 
 
 def test_parameters_are_checked():

@@ -20,13 +20,13 @@ __all__ = ["edge_jumps", "linear_ramp", "ramp_weights"]
 
 
 def edge_jumps(observed: np.ndarray, filled: np.ndarray, gaps: Sequence[Gap]) -> np.ndarray:
-    """Jump (mm) at each edge of each gap: distance between the fill's first (last) sample and
-    the observed sample just before (after) the gap, minus nothing: a raw step.
+    """Step (mm) at each edge of each gap: distance between the fill's first (last) sample and
+    the observed sample just before (after) the gap.
 
     ``observed`` is the gappy trial (frames, markers, 3), ``filled`` the filled one.  Returns an
     array (n_gaps, 2): step into the gap and step out of it; NaN where the gap touches the
-    trial's start or end or where a neighbour is missing.  Compare with the marker's typical
-    frame-to-frame step (``typical_step``) to judge whether a jump is noticeable.
+    trial's start or end.  Compare with the marker's typical frame-to-frame step (a few mm at
+    100-120 Hz) to judge whether a jump is noticeable.
     """
     n = observed.shape[0]
     out = np.full((len(gaps), 2), np.nan)
