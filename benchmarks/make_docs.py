@@ -74,6 +74,28 @@ windows of any row.
 """
 
 
+FAITHFULNESS = """\
+How to read it: the port's gap draws are its own and cannot be reproduced here, so only
+differences well beyond the standard errors mean something.  "flat weights" is what a port that
+read the tennis file's metres without converting would compute (width 200 m, every weight ~1);
+"+ duplicates" keeps the HDM05 unlabelled copies of LFHD, CLAV and LFWT as predictors.
+"""
+
+
+def _faithfulness(out: Path, trials: int, reuse: bool) -> list[str]:
+    """pca-r2 in scenario R beside the public port's figures (benchmarks/pca_r2_faithfulness.py)."""
+    path = out / "faithfulness.md"
+    if not reuse:
+        sys.path.insert(0, str(Path(__file__).resolve().parent))
+        import pca_r2_faithfulness
+
+        path.write_text(pca_r2_faithfulness.markdown(pca_r2_faithfulness.measure(trials)) + "\n")
+    if not path.exists():
+        return []
+    return ["## pca-r2 against the public port of PCA_R2 (scenario R)", "", path.read_text().strip(), "",
+            FAITHFULNESS]
+
+
 def _run(argv: list[str]) -> str:
     env = Environment(stdout=io.StringIO(), stderr=sys.stderr)
     status = program(argv, env)
@@ -133,6 +155,7 @@ def main(argv: list[str]) -> int:
         "",
         _strip_title(summary).replace("## ", "### "),
         "",
+        *_faithfulness(out, 20, reuse),
         "## Plots",
         "",
     ]

@@ -168,11 +168,30 @@ def _wins(summary: list[dict], methods: list[str]) -> list[str]:
         if len(finite) > 1:
             worst = max(finite.values())
             last.update({m: last[m] + [key] for m, v in finite.items() if v == worst})
-    lines = ["| method | cells won (lowest e3d) | cells last | unfilled or failed in |", "|---|---:|---:|---|"]
+    # by scenario/setting, over the files of each: best and worst mean e3d among the methods
+    # that filled every scored sample of every file
+    groups: dict[str, dict[str, list[dict]]] = {}
+    for s in summary:
+        groups.setdefault(f"{s['scenario']}/{s['setting']}", {}).setdefault(s["method"], []).append(s)
+    best_in = {m: [] for m in methods}
+    worst_in = {m: [] for m in methods}
+    for g, by_method in groups.items():
+        means = {m: float(np.mean([s["e3d"] for s in ss])) for m, ss in by_method.items()
+                 if all(s["unfilled"] == 0 and s["failed"] == 0 and np.isfinite(s["e3d"]) for s in ss)}
+        if len(means) > 1:
+            lo, hi = min(means.values()), max(means.values())
+            for m, v in means.items():
+                if v == lo:
+                    best_in[m].append(g)
+                if v == hi:
+                    worst_in[m].append(g)
+    lines = ["| method | cells won (lowest e3d; ties count for each) | cells last | best in (mean over files) "
+             "| worst in (mean over files) | unfilled or failed in |", "|---|---:|---:|---|---|---|"]
     for m in methods:
         bad = sorted({f"{s['scenario']}/{s['setting']}" for s in summary
                       if s["method"] == m and (s["unfilled"] or s["failed"])})
-        lines.append(f"| {m} | {len(won[m])} of {len(cells)} | {len(last[m])} | {', '.join(bad) or '–'} |")
+        lines.append(f"| {m} | {len(won[m])} of {len(cells)} | {len(last[m])} | {', '.join(best_in[m]) or '–'} "
+                     f"| {', '.join(worst_in[m]) or '–'} | {', '.join(bad) or '–'} |")
     return lines
 
 
