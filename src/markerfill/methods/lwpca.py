@@ -237,6 +237,7 @@ class _Params:
     min_segment: int = 0
     ensemble: int = 1
     min_weight: float = 0.0
+    sigma_pose: float | None = None
     focus: int | None = None  # frame "local": the marker whose neighbours define the frame
 
 
@@ -408,6 +409,16 @@ def _fill_piece(m, miss, x_all, r_all, obs, dist, p, j, a, b, a0, b0, rr, info):
     trow = np.exp(-(dt / p.sigma_t) ** 2) if math.isfinite(p.sigma_t) else np.ones(ridx.size)
     sm = np.exp(-(dist[j, colsu] / p.sigma_s) ** 2) if math.isfinite(p.sigma_s) else np.ones(nm)
     sw = np.repeat(sm, 3)
+    if p.sigma_pose is not None:
+        # locality in pose: a training row weighs by its distance (predictors, masked
+        # coordinates) to the nearest frame of the piece, in units of the median such distance
+        keep = np.ones(d, dtype=bool)
+        keep[c3] = False
+        xt = (xc * sw)[:, keep]
+        tt = (tc[:nt] * sw)[:, keep]
+        d2 = np.maximum((xt ** 2).sum(1)[:, None] - 2.0 * xt @ tt.T + (tt ** 2).sum(1)[None, :], 0.0).min(axis=1)
+        scale = max(float(np.median(d2)), 1e-12) * p.sigma_pose ** 2
+        trow = trow * np.exp(-d2 / scale)
     use = trow > _TINY_WEIGHT
     if use.sum() < 8:
         return None
@@ -768,6 +779,8 @@ class LWPCA(FillMethod):
         ``ref_markers``, ``ref_markers + 1``, ... neighbours); costs that many solves.
     min_weight : refined solver: predictors whose spatial mask weight is below this are left
         out of the regression (speed; the 4 nearest always stay).  0 = keep all.
+    sigma_pose : refined solver: weight training rows by exp(-d²/(σ² median d²)), d = distance
+        of a row's predictors to the nearest frame of the gap (locality in pose); None = off.
     """
 
     name = "lwpca"
@@ -793,11 +806,12 @@ class LWPCA(FillMethod):
         "flank": Interval(int, 0, None, none_ok=True),
         "ensemble": Interval(int, 1, 8),
         "min_weight": Interval(float, 0, 1),
+        "sigma_pose": Interval(float, 0, None, closed="neither", none_ok=True),
     }
 
     def __init__(self, sigma_t=400.0, sigma_s=150.0, energy=0.99999, threshold=1e-3, window=1000,
                  n_chunks=8, self_train=True, refine=True, frame=None, alpha=None, pattern=None,
-                 ramp=None, edge_frames=5, ref_markers=3, min_segment=20, flank=60, ensemble=1, min_weight=1e-3):
+                 ramp=None, edge_frames=5, ref_markers=3, min_segment=20, flank=60, ensemble=1, min_weight=1e-3, sigma_pose=1.0):
         self.sigma_t = sigma_t
         self.sigma_s = sigma_s
         self.energy = energy
@@ -816,6 +830,7 @@ class LWPCA(FillMethod):
         self.flank = flank
         self.ensemble = ensemble
         self.min_weight = min_weight
+        self.sigma_pose = sigma_pose
 
     def validate(self) -> None:
         # accept integers where floats are asked for (sigma_t=30)
@@ -833,7 +848,8 @@ class LWPCA(FillMethod):
         return _Params(float(self.sigma_t), float(self.sigma_s), float(self.energy),
                        float(self.threshold), **preset, edge_frames=int(self.edge_frames),
                        ref_markers=self.ref_markers, min_segment=int(self.min_segment),
-                       ensemble=int(self.ensemble), min_weight=float(self.min_weight))
+                       ensemble=int(self.ensemble), min_weight=float(self.min_weight),
+                       sigma_pose=None if self.sigma_pose is None else float(self.sigma_pose))
 
     def _flank(self) -> int:
         if self.flank is not None:
