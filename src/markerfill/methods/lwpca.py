@@ -18,8 +18,9 @@ chunks of the same length, so the cost grows linearly with trial length and numb
 with only that gap applied, maps blended by α from Eq. 9).  ``refine=True`` (default) adds the
 measured refinements documented in docs/method.md: each gap (cut where the set of other
 missing markers changes) filled by its own map, learnt from every training row and window row
-where its predictors are observed, in a local frame fitted to the gap marker's three most
-rigid neighbours, and ramped to meet the observed samples at the gap's edges.
+where its predictors are observed (weighted by closeness in pose to the gap's frames), in a
+local frame fitted to the gap marker's three most rigid neighbours, and ramped to meet the
+observed samples at the gap's edges.
 """
 
 from __future__ import annotations
