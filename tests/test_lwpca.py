@@ -237,3 +237,10 @@ def test_ramp_removes_the_jump_at_gap_edges():
     j_on = np.nanmean(edge_jumps(gappy.positions, on.positions, gaps))
     j_off = np.nanmean(edge_jumps(gappy.positions, off.positions, gaps))
     assert j_on < j_off and j_on < 10.0  # mm; the true step between frames is ~1-5 mm
+
+
+def test_ramp_decay_fades_offsets_away_from_the_edges():
+    wb, wa = ramp_weights(200, True, True, decay=20.0)
+    lb, la = ramp_weights(200, True, True)
+    assert np.all(wb <= lb) and np.all(wa <= la)
+    assert wb[0] > 0.9 and wa[-1] > 0.9 and wb[100] < 0.01 and wa[100] < 0.01

@@ -38,7 +38,7 @@ def edge_jumps(observed: np.ndarray, filled: np.ndarray, gaps: Sequence[Gap]) ->
     return out
 
 
-def ramp_weights(length: int, before: bool, after: bool) -> tuple[np.ndarray, np.ndarray]:
+def ramp_weights(length: int, before: bool, after: bool, decay: float | None = None) -> tuple[np.ndarray, np.ndarray]:
     """Weights (length,) of the offset before and after a gap of ``length`` frames.
 
     Both sides known: the before-weight falls linearly from 1 towards 0 across the gap, the
@@ -47,19 +47,27 @@ def ramp_weights(length: int, before: bool, after: bool) -> tuple[np.ndarray, np
     """
     if before and after:
         frac = np.arange(1, length + 1, dtype=float) / (length + 1)
-        return 1.0 - frac, frac
-    return np.full(length, 1.0 if before else 0.0), np.full(length, 1.0 if after else 0.0)
+        wb, wa = 1.0 - frac, frac
+    else:
+        wb, wa = np.full(length, 1.0 if before else 0.0), np.full(length, 1.0 if after else 0.0)
+    if decay is not None:  # each offset also fades with distance from its edge (frames)
+        k = np.arange(1, length + 1, dtype=float)
+        wb = wb * np.exp(-k / decay)
+        wa = wa * np.exp(-k[::-1] / decay)
+    return wb, wa
 
 
-def linear_ramp(values: np.ndarray, before: np.ndarray | None, after: np.ndarray | None) -> np.ndarray:
+def linear_ramp(values: np.ndarray, before: np.ndarray | None, after: np.ndarray | None,
+                decay: float | None = None) -> np.ndarray:
     """``values`` (length, 3) mm of one gap, shifted so the fill meets the observations.
 
     ``before`` / ``after``: offset (3,) mm = observed minus model at the frame just before /
     after the gap, or None where that frame is not observed (gap at the trial's edge).  With
-    neither known the values are returned unchanged.  Returns a new array.
+    neither known the values are returned unchanged.  ``decay``: see :func:`ramp_weights`.
+    Returns a new array.
     """
     values = np.asarray(values, dtype=float)
-    wb, wa = ramp_weights(values.shape[0], before is not None, after is not None)
+    wb, wa = ramp_weights(values.shape[0], before is not None, after is not None, decay)
     out = values.copy()
     if before is not None:
         out += wb[:, None] * np.asarray(before, dtype=float)[None, :]

@@ -239,6 +239,7 @@ class _Params:
     ensemble: int = 1
     min_weight: float = 0.0
     sigma_pose: float | None = None
+    ramp_decay: float | None = None
     focus: int | None = None  # frame "local": the marker whose neighbours define the frame
 
 
@@ -452,7 +453,7 @@ def _fill_piece(m, miss, x_all, r_all, obs, dist, p, j, a, b, a0, b0, rr, info):
             else:
                 # a cut inside the gap: fade to 0 there; the trial's edge: one-sided
                 offs.append(np.zeros(3) if inner else None)
-        vals = linear_ramp(vals, offs[0], offs[1])
+        vals = linear_ramp(vals, offs[0], offs[1], p.ramp_decay)
     if frame is not None:
         c_t, rot = frame
         local = vals[:, None, :]
@@ -782,6 +783,8 @@ class LWPCA(FillMethod):
         out of the regression (speed; the 4 nearest always stay).  0 = keep all.
     sigma_pose : refined solver: weight training rows by exp(-d²/(σ² median d²)), d = distance
         of a row's predictors to the nearest frame of the gap (locality in pose); None = off.
+    ramp_decay : refined solver: the ramp's edge offsets also fade with distance from their
+        edge, exp(-frames / ramp_decay); None = a plain linear ramp.
     """
 
     name = "lwpca"
@@ -808,11 +811,12 @@ class LWPCA(FillMethod):
         "ensemble": Interval(int, 1, 8),
         "min_weight": Interval(float, 0, 1),
         "sigma_pose": Interval(float, 0, None, closed="neither", none_ok=True),
+        "ramp_decay": Interval(float, 0, None, closed="neither", none_ok=True),
     }
 
     def __init__(self, sigma_t=400.0, sigma_s=150.0, energy=0.99999, threshold=1e-3, window=1000,
                  n_chunks=8, self_train=True, refine=True, frame=None, alpha=None, pattern=None,
-                 ramp=None, edge_frames=5, ref_markers=3, min_segment=20, flank=60, ensemble=1, min_weight=1e-3, sigma_pose=1.0):
+                 ramp=None, edge_frames=5, ref_markers=3, min_segment=20, flank=60, ensemble=1, min_weight=1e-3, sigma_pose=1.0, ramp_decay=100.0):
         self.sigma_t = sigma_t
         self.sigma_s = sigma_s
         self.energy = energy
@@ -832,6 +836,7 @@ class LWPCA(FillMethod):
         self.ensemble = ensemble
         self.min_weight = min_weight
         self.sigma_pose = sigma_pose
+        self.ramp_decay = ramp_decay
 
     def validate(self) -> None:
         # accept integers where floats are asked for (sigma_t=30)
@@ -850,7 +855,8 @@ class LWPCA(FillMethod):
                        float(self.threshold), **preset, edge_frames=int(self.edge_frames),
                        ref_markers=self.ref_markers, min_segment=int(self.min_segment),
                        ensemble=int(self.ensemble), min_weight=float(self.min_weight),
-                       sigma_pose=None if self.sigma_pose is None else float(self.sigma_pose))
+                       sigma_pose=None if self.sigma_pose is None else float(self.sigma_pose),
+                       ramp_decay=None if self.ramp_decay is None else float(self.ramp_decay))
 
     def _flank(self) -> int:
         if self.flank is not None:
