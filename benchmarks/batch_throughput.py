@@ -69,6 +69,28 @@ def _time_batch(inputs: Path, outdir: Path, method: str, executor) -> tuple[floa
     return wall, cpu, batch.counts(results)
 
 
+def _burn(n: int) -> float:
+    """A fixed amount of pure-Python CPU work (the control: no I/O, no BLAS)."""
+    total = 0.0
+    for i in range(n):
+        total += (i % 7) * 0.5
+    return total
+
+
+def cpu_control(tasks: int = 8, n: int = 3_000_000) -> dict:
+    """Seconds for ``tasks`` equal CPU-bound tasks on 1 and on 2 local workers: what share of
+    the cores this process gets, whatever markerfill does."""
+    out = {}
+    for workers in (1, 2):
+        with batch.LocalExecutor(workers) as ex:
+            ex.submit(_burn, 1).result()  # workers started before timing
+            t0 = time.perf_counter()
+            for f in [ex.submit(_burn, n) for _ in range(tasks)]:
+                f.result()
+            out[workers] = round(time.perf_counter() - t0, 3)
+    return {"tasks": tasks, "seconds": out, "speedup": round(out[1] / out[2], 2)}
+
+
 def run(args) -> dict:
     from dask.distributed import Client, LocalCluster
 
@@ -121,6 +143,9 @@ def run(args) -> dict:
             for cluster, client in clusters.values():
                 client.close()
                 cluster.close()
+        control = cpu_control() if args.control else None
+        if control:
+            print(f"CPU control: {control}", file=sys.stderr)
         rows = []
         for (kind, workers, method), got in runs.items():
             walls = [g[0] for g in got]
@@ -148,6 +173,7 @@ def run(args) -> dict:
         "blas_threads_local": args.blas_threads,
         "format": fmt,
         "rows": rows,
+        "cpu_control": control,
     }
 
 
@@ -170,6 +196,10 @@ def markdown(doc: dict) -> str:
     for (kind, w, m), r in by.items():
         if w == 2 and (kind, 1, m) in by:
             lines.append(f"- {kind}, {m}: 1 -> 2 workers = x{r['trials_per_min'] / by[(kind, 1, m)]['trials_per_min']:.2f}")
+    ctl = doc.get("cpu_control")
+    if ctl:
+        lines.append(f"- CPU control ({ctl['tasks']} equal pure-Python tasks, no I/O): 1 worker "
+                     f"{ctl['seconds'][1]:.2f} s, 2 workers {ctl['seconds'][2]:.2f} s = x{ctl['speedup']:.2f}")
     return "\n".join(lines)
 
 
@@ -182,6 +212,8 @@ def main() -> None:
     p.add_argument("--blas-threads", type=lambda t: None if t.lower() == "none" else int(t), default=1,
                    help="BLAS threads per local worker (default 1; 'none' leaves the libraries' default)")
     p.add_argument("--local-only", action="store_true", help="skip the Dask LocalCluster runs")
+    p.add_argument("--no-control", dest="control", action="store_false",
+                   help="skip the CPU control (equal pure-Python tasks on 1 and 2 workers)")
     p.add_argument("--seed", type=int, default=0, help="base seed of the gaps (default 0)")
     p.add_argument("--json", metavar="PATH", help="also write the results as JSON")
     p.add_argument("--keep", action="store_true", help="keep the temporary folder of gappy trials and outputs")

@@ -349,10 +349,24 @@ def test_train_from_session_partners(session, tmp_path, test_methods):
     assert partners == {"a.npz": ["b.npz"], "b.npz": ["a.npz"], "other.npz": []}
 
 
+def test_max_train_keeps_the_nearest_partners():
+    folder = Path("/session")
+    names = [folder / f"t{i}.c3d" for i in range(5)]
+    sets = {p: frozenset(LABELS) for p in names}
+    sets[folder / "x.c3d"] = frozenset(["other"])
+    jobs = [batch.Job(p, Path("/out") / p.name) for p in sets]
+    got = {j.input.name: [p.name for p in j.train] for j in batch.assign_session_partners(jobs, sets, max_train=2)}
+    assert got == {"t0.c3d": ["t1.c3d", "t2.c3d"], "t1.c3d": ["t0.c3d", "t2.c3d"], "t2.c3d": ["t1.c3d", "t3.c3d"],
+                   "t3.c3d": ["t2.c3d", "t4.c3d"], "t4.c3d": ["t2.c3d", "t3.c3d"], "x.c3d": []}
+    every = {j.input.name: len(j.train) for j in batch.assign_session_partners(jobs, sets)}
+    assert every == {**{f"t{i}.c3d": 4 for i in range(5)}, "x.c3d": 0}
+
+
 def test_train_from_session_on_the_command_line(session, tmp_path):
     learners = [n for n, cls in markerfill.available_methods().items() if cls.uses_training]
     rc, env = _batch(session / "s1", "-o", tmp_path / "o1", "--method", "pchip", "--train-from-session")
     assert rc == 0 and "does not use training data" in env.stderr.getvalue()
+    assert _batch(session / "s1", "-o", tmp_path / "o3", "--method", "pchip", "--max-train", 2)[0] == 2
     if not learners:
         pytest.skip("no registered method uses training data")
     rc, env = _batch(session / "s1", "-o", tmp_path / "o2", "--method", learners[0], "--train-from-session")

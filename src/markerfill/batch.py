@@ -292,23 +292,33 @@ def read_marker_set(path: Path) -> tuple[str, frozenset[str] | None, str]:
         return str(path), None, _one_line(exc)
 
 
-def assign_session_partners(jobs: Sequence[Job], marker_sets: dict[Path, frozenset[str]]) -> list[Job]:
+def assign_session_partners(
+    jobs: Sequence[Job], marker_sets: dict[Path, frozenset[str]], max_train: int | None = None
+) -> list[Job]:
     """Give each job the other trials of its folder with the same marker set as training.
 
     ``marker_sets`` maps every readable input (skipped ones included) to its marker set;
-    trials missing from it (unreadable) train nobody.
+    trials missing from it (unreadable) train nobody.  With ``max_train``, a trial keeps the
+    ``max_train`` partners nearest to it in the folder's name order (trials of a session are
+    usually numbered in the order they were recorded), the earlier one first on a tie.
     """
     groups: dict[tuple[Path, frozenset[str]], list[Path]] = {}
     for path, key in marker_sets.items():
         groups.setdefault((Path(path).parent, key), []).append(Path(path))
+    for members in groups.values():
+        members.sort()
     out = []
     for job in jobs:
         key = marker_sets.get(job.input)
         if key is None:
             out.append(job)
             continue
-        partners = sorted(p for p in groups[(job.input.parent, key)] if p != job.input)
-        out.append(replace(job, train=tuple(partners)))
+        members = groups[(job.input.parent, key)]
+        me = members.index(job.input)
+        others = [i for i in range(len(members)) if i != me]
+        if max_train is not None:
+            others = sorted(sorted(others, key=lambda i: (abs(i - me), i))[:max_train])
+        out.append(replace(job, train=tuple(members[i] for i in others)))
     return out
 
 
@@ -614,11 +624,13 @@ def run_batch(
     executor,
     *,
     train_from_session: bool = False,
+    max_train: int | None = None,
     on_result: Callable[[TrialResult], None] | None = None,
     on_scan: Callable[[int, int], None] | None = None,
 ) -> list[TrialResult]:
     """Run the plan's jobs on ``executor`` and return every trial's result, in input order.
 
+    ``max_train`` caps each trial's session partners (see :func:`assign_session_partners`).
     ``on_result`` is called with each result as it arrives (skipped ones first);
     ``on_scan(done, total)`` as each file is read when ``train_from_session`` needs the
     marker sets first (that scan runs on the same executor).  If interrupted, the results so
@@ -636,7 +648,7 @@ def run_batch(
     jobs = list(plan.jobs)
     try:
         if train_from_session and jobs:
-            jobs = _scan_partners(plan, jobs, executor, results, on_result, on_scan)
+            jobs = _scan_partners(plan, jobs, executor, results, on_result, on_scan, max_train)
         for job, res in _stream(executor, fill_one, jobs, crashed):
             results[str(job.input)] = res
             if on_result:
@@ -647,7 +659,7 @@ def run_batch(
     return [results[k] for k in plan.order if k in results]
 
 
-def _scan_partners(plan, jobs, executor, results, on_result, on_scan) -> list[Job]:
+def _scan_partners(plan, jobs, executor, results, on_result, on_scan, max_train=None) -> list[Job]:
     """Read the marker set of every trial in the folders of the jobs; unreadable trials fail."""
     folders = {j.input.parent for j in jobs}
     to_scan = [j.input for j in jobs] + [Path(r.input) for r in plan.skipped if Path(r.input).parent in folders]
@@ -675,7 +687,7 @@ def _scan_partners(plan, jobs, executor, results, on_result, on_scan) -> list[Jo
                 on_result(res)
         else:
             runnable.append(job)
-    return assign_session_partners(runnable, sets)
+    return assign_session_partners(runnable, sets, max_train)
 
 
 # -- summary ----------------------------------------------------------------------------------

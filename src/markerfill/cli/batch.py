@@ -37,6 +37,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="a method parameter (repeatable), as for 'markerfill fill'")
     parser.add_argument("--train-from-session", action="store_true",
                         help="train each trial on the other trials of its folder with the same marker set")
+    parser.add_argument("--max-train", metavar="N", type=int,
+                        help="with --train-from-session: at most N partners per trial, the nearest "
+                             "in the folder's name order (default: all)")
     parser.add_argument("--workers", metavar="N", type=int,
                         help="local worker processes (default: the number of cores)")
     parser.add_argument("--blas-threads", metavar="N", type=int, default=1,
@@ -116,6 +119,8 @@ def run(args: argparse.Namespace, env: Environment) -> int:
     except ValueError as exc:
         raise InputError(str(exc)) from None
     train = args.train_from_session
+    if args.max_train is not None and (not train or args.max_train < 1):
+        raise UsageError("--max-train N needs --train-from-session and N >= 1")
     if train and not method.uses_training:
         env.stderr.write(f"markerfill: note: method {method.name!r} does not use training data: "
                          "--train-from-session has no effect\n")
@@ -148,6 +153,7 @@ def _run(args, env, plan, executor, method, train, outdir, summaries) -> int:
         "max_gap": args.max_gap,
         "edge": args.edge or method.default_edge,
         "train_from_session": train,
+        "max_train": args.max_train,
         "executor": executor.description,
     }
     tally = {"ok": 0, "skipped": 0, "failed": 0}
@@ -170,7 +176,8 @@ def _run(args, env, plan, executor, method, train, outdir, summaries) -> int:
 
     interrupted = False
     try:
-        results = _batch.run_batch(plan, executor, train_from_session=train, on_result=on_result, on_scan=on_scan)
+        results = _batch.run_batch(plan, executor, train_from_session=train, max_train=args.max_train,
+                                   on_result=on_result, on_scan=on_scan)
     except KeyboardInterrupt as exc:
         interrupted = True
         results = _with_unfinished(plan, getattr(exc, "results", []))
