@@ -417,7 +417,7 @@ def _fill_piece(m, miss, x_all, r_all, obs, dist, p, j, a, b, a0, b0, rr, info):
         keep = np.ones(d, dtype=bool)
         keep[c3] = False
         xt = (xc * sw)[:, keep]
-        tt = (tc[:nt] * sw)[:, keep]
+        tt = (tc[:nt: max(1, nt // 100)] * sw)[:, keep]  # ~100 frames of the piece suffice
         d2 = np.maximum((xt ** 2).sum(1)[:, None] - 2.0 * xt @ tt.T + (tt ** 2).sum(1)[None, :], 0.0).min(axis=1)
         scale = max(float(np.median(d2)), 1e-12) * p.sigma_pose ** 2
         trow = trow * np.exp(-d2 / scale)
