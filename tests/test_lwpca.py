@@ -244,3 +244,14 @@ def test_ramp_decay_fades_offsets_away_from_the_edges():
     lb, la = ramp_weights(200, True, True)
     assert np.all(wb <= lb) and np.all(wa <= la)
     assert wb[0] > 0.9 and wa[-1] > 0.9 and wb[100] < 0.01 and wa[100] < 0.01
+
+
+def test_real_whole_trial_with_eight_gaps_error_bound():
+    trial = markerfill.load(shared_file("cmu/135_02.c3d"))
+    gappy, mask = punch_gaps(trial, 8, 10, 600, rng=8)
+    lw, report = fill(gappy, "lwpca")
+    pc, _ = fill(gappy, "pchip")
+    assert report.n_filled == 8
+    e_lw = _err(lw, trial, mask).mean()
+    assert e_lw < 0.1 * _err(pc, trial, mask).mean()
+    assert e_lw < 15.0  # mm (measured ~5 mm on the benchmark's R scenario)
