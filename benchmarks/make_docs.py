@@ -96,6 +96,23 @@ def _faithfulness(out: Path, trials: int, reuse: bool) -> list[str]:
             FAITHFULNESS]
 
 
+def _time_split(out: Path) -> list[str]:
+    """Summed fill time per setting from trials.csv: what the 15-minute target depends on."""
+    import csv
+
+    total: dict[str, float] = {}
+    n = 0
+    for r in csv.DictReader(open(out / "trials.csv")):
+        key = "R (self)" if r["scenario"] == "R" else r["setting"]
+        if r["seconds"] != "nan":
+            total[key] = total.get(key, 0.0) + float(r["seconds"])
+        n += 1
+    s = sum(total.values())
+    parts = ", ".join(f"{k} {v:.0f} s ({100 * v / s:.0f} %)" for k, v in total.items())
+    return [f"Fill time summed over the {n} fills of the run above: {parts}; the wall time of the "
+            "command is given at the top (it includes loading, gap punching and scoring).", ""]
+
+
 def _run(argv: list[str]) -> str:
     env = Environment(stdout=io.StringIO(), stderr=sys.stderr)
     status = program(argv, env)
@@ -120,6 +137,12 @@ def main(argv: list[str]) -> int:
     cmd = "markerfill " + " ".join(shlex.quote(a) for a in bench_argv[:-4] + ["--out", "bench-out", "--plots", "docs/img"])
     if reuse:
         lines = (out / "commands.txt").read_text().splitlines()
+        from markerfill.bench import plots
+        from markerfill.bench.runner import load_result
+
+        for old in img.glob("*.png"):
+            old.unlink()
+        plots.draw_all(load_result(out), img)
     else:
         for old in img.glob("*.png"):
             old.unlink()
@@ -155,6 +178,7 @@ def main(argv: list[str]) -> int:
         "",
         _strip_title(summary).replace("## ", "### "),
         "",
+        *_time_split(out),
         *_faithfulness(out, 20, reuse),
         "## Plots",
         "",

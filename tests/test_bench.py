@@ -180,3 +180,16 @@ def test_cli_rejects_unknown_scenario_and_method_in_one_line(tmp_path):
         status = program(["bench", "--data", str(tmp_path), "--out", str(tmp_path / "o"), *argv], env)
         err = env.stderr.getvalue()
         assert status == 3 and err.count("\n") == 1 and "error" in err, err
+
+
+def test_a_finished_run_reads_back(quick):
+    from markerfill.bench.runner import load_result
+
+    status, out, _ = quick
+    result = load_result(out, data_dir())
+    trials = list(csv.DictReader(open(out / "trials.csv")))
+    assert len(result.rows) == len(trials) and result.seed == 0 and result.trials == bench.QUICK["trials"]
+    row = result.rows[0]
+    case = bench.rebuild_case(result, row)  # the same trial, rebuilt from its seed
+    filled, _ = markerfill.fill(case.gappy, method=row["method"])
+    assert errors(filled.positions, case.truth, case.mask)["e3d"] == pytest.approx(row["e3d"], rel=1e-9)

@@ -121,17 +121,26 @@ def trajectory_plot(result: BenchResult, out_dir: Path, row: dict | None = None,
         except Exception:  # noqa: BLE001 - a method that fails here is simply not drawn
             continue
     gap_rows = case.gappy.missing[:, col]
+    off_axes = set()
     for k, ax in enumerate(axes):
-        ax.plot(frames, case.truth[:, col, k], color="black", lw=2.0, label="ground truth")
+        ref = case.truth[:, col, k]
+        lo, hi = np.nanmin(ref), np.nanmax(ref)
+        pad = max(0.5 * (hi - lo), 100.0)  # mm: fills far off the truth leave the axes
+        ax.plot(frames, ref, color="black", lw=2.0, label="ground truth")
         for i, (label, pos) in enumerate(fills.items()):
             y = np.where(gap_rows, pos[:, k], np.nan)
+            if np.nanmax(np.abs(np.clip(y, lo - pad, hi + pad) - y), initial=0.0) > 0:
+                off_axes.add(label)
             ax.plot(frames, y, color=colours(i % 10), lw=1.2, label=label)
+        ax.set_ylim(lo - pad, hi + pad)
         for g in gaps.gaps:
             if g.marker == col:
                 ax.axvspan(frames[g.first], frames[g.last], color="0.85", zorder=0)
         ax.set_ylabel(f"{'xyz'[k]} (mm)")
         ax.grid(alpha=0.3)
-    axes[0].legend(fontsize=7, ncol=4, loc="best")
+    handles, labels = axes[0].get_legend_handles_labels()
+    labels = [f"{lab} (leaves the axes)" if lab in off_axes else lab for lab in labels]
+    axes[0].legend(handles, labels, fontsize=7, ncol=4, loc="best")
     axes[-1].set_xlabel("frame (0-based row of the trial)")
     name = case.gappy.names[col]
     fig.suptitle(f"{row['file']} {row['scenario']} {row['setting']} trial {row['trial']} (seed {row['seed']}): "

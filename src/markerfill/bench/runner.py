@@ -36,6 +36,7 @@ __all__ = [
     "discover",
     "load_truth",
     "rebuild_case",
+    "load_result",
     "QUICK",
 ]
 
@@ -285,6 +286,34 @@ def rebuild_case(result: BenchResult, row: dict) -> protocol.Case:
         partners = {k: truths[k] for k in _groups(list(truths), list(truths), truths)[key]}
     return protocol.make_case(_cached(result.paths[key]), key, row["scenario"], row["setting"],
                               int(row["trial"]), int(row["seed"]), partners)
+
+
+def load_result(out_dir: str | os.PathLike, data: str | os.PathLike | None = None) -> BenchResult:
+    """A finished run read back from ``out_dir/trials.csv`` (for plots and reports; methods by
+    name with default parameters)."""
+    import csv
+
+    data = Path(data) if data is not None else default_data_dir()
+    rows = []
+    with open(Path(out_dir) / "trials.csv", newline="") as fh:
+        for r in csv.DictReader(fh):
+            for k in (*METRICS, "seconds"):
+                r[k] = float(r[k])
+            for k in ("trial", "seed", "missing", "unfilled"):
+                r[k] = int(r[k])
+            rows.append(r)
+    if not rows:
+        raise ValueError(f"{out_dir}/trials.csv has no rows")
+    first = lambda key: list(dict.fromkeys(r[key] for r in rows))  # noqa: E731
+    paths = {_file_key(p, data): str(p) for p in discover(data)}
+    methods = first("method")
+    specs = [(m, m, {}) for m in methods]
+    seeds = {r["seed"] for r in rows if r["trial"] == 0}
+    trials = max(r["trial"] for r in rows) + 1
+    base = next((s for s in range(1000) if any(
+        protocol.trial_seed(s, rows[0]["file"], rows[0]["scenario"], rows[0]["setting"], 0) == x for x in seeds)), -1)
+    return BenchResult(rows, [], base, trials, first("file"), first("scenario"), first("setting"), methods,
+                       paths, specs)
 
 
 def run(files=None, **kwargs) -> list[dict]:
