@@ -78,7 +78,8 @@ FAITHFULNESS = """\
 How to read it: the port's gap draws are its own and cannot be reproduced here, so only
 differences well beyond the standard errors mean something.  "flat weights" is what a port that
 read the tennis file's metres without converting would compute (width 200 m, every weight ~1);
-"+ duplicates" keeps the HDM05 unlabelled copies of LFHD, CLAV and LFWT as predictors.
+"no origin" skips the moving coordinate system of step 1; "+ duplicates" keeps the HDM05
+unlabelled copies of LFHD, CLAV and LFWT as predictors.
 """
 
 

@@ -6,6 +6,7 @@ benchmark's own seeds, base seed 0).  Variants, each on the same gappy trials:
 - ``pca-r2``: the method with its published defaults, as ``markerfill bench`` runs it;
 - ``flat weights``: width 200 m instead of 200 mm (what a port fed the tennis file's metres
   without conversion would compute: every weight ~1);
+- ``no origin``: without the moving coordinate system of step 1;
 - ``+ duplicates``: HDM05 only, the three unlabelled points (duplicates of LFHD, CLAV, LFWT)
   kept as predictors, as a port that does not drop them would.
 """
@@ -42,11 +43,12 @@ def measure(trials: int = 20, data=None) -> list[dict]:
             labels = [f"DUP{i}" if not ok else lab for i, (lab, ok) in enumerate(zip(raw.labels, raw.fillable))]
             dup = Trial(raw.positions, labels, raw.rate, "mm", raw.first_frame)
             cols = np.flatnonzero(raw.fillable)
-        res = {"pca-r2": [], "flat weights": [], "+ duplicates": []}
+        res = {"pca-r2": [], "flat weights": [], "no origin": [], "+ duplicates": []}
         for i in range(trials):
             seed = protocol.trial_seed(0, key, "R", "self", i)
             case = protocol.make_case(truth, key, "R", "self", i, seed)
-            for name, method in (("pca-r2", PCAR2()), ("flat weights", PCAR2(width=2e5))):
+            for name, method in (("pca-r2", PCAR2()), ("flat weights", PCAR2(width=2e5)),
+                                 ("no origin", PCAR2(origin=False))):
                 filled, _ = markerfill.fill(case.gappy, method=method)
                 res[name].append(errors(filled.positions, case.truth, case.mask)["e3d"])
             if dup is not None:
@@ -66,12 +68,12 @@ def measure(trials: int = 20, data=None) -> list[dict]:
 
 
 def markdown(rows: list[dict]) -> str:
-    lines = ["| file | public port | pca-r2 (± s.e.) | ours / port | flat weights | + duplicates |",
-             "|---|---:|---:|---:|---:|---:|"]
+    lines = ["| file | public port | pca-r2 (± s.e.) | ours / port | flat weights | no origin | + duplicates |",
+             "|---|---:|---:|---:|---:|---:|---:|"]
     for r in rows:
         dup = "–" if not np.isfinite(r["+ duplicates"]) else f"{r['+ duplicates']:.1f}"
         lines.append(f"| {r['file']} | {r['port']:.1f} | {r['pca-r2']:.1f} ± {r['pca-r2 sem']:.1f} | "
-                     f"{r['pca-r2'] / r['port']:.2f} | {r['flat weights']:.1f} | {dup} |")
+                     f"{r['pca-r2'] / r['port']:.2f} | {r['flat weights']:.1f} | {r['no origin']:.1f} | {dup} |")
     n = rows[0]["trials"] if rows else 0
     lines += ["", f"e3d in mm, mean over {n} trials of scenario R (benchmark seeds, base seed 0); "
               "`python benchmarks/pca_r2_faithfulness.py " + str(n) + "`."]

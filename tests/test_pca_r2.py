@@ -40,7 +40,7 @@ def test_published_defaults_close_on_low_rank_data(low_rank_case):
 
 def test_defaults_are_the_published_ones():
     m = get_method("pca-r2")
-    assert (m.width, m.own_weight, m.distal, m.energy) == (200.0, 0.02, 0.5, 0.99)
+    assert (m.width, m.own_weight, m.distal, m.energy, m.origin) == (200.0, 0.02, 0.5, 0.99, True)
     assert not m.uses_training
 
 

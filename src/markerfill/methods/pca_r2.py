@@ -29,7 +29,7 @@ import numpy as np
 
 from ..gaps import Gap
 from ..trial import Trial
-from .base import FillMethod, Filled, Interval, register
+from .base import FillMethod, Filled, Interval, Options, register
 
 __all__ = ["PCAR2"]
 
@@ -53,6 +53,8 @@ class PCAR2(FillMethod):
     distal : gappy predictors farther than ``distal`` x the mean inter-marker distance are
         dropped (0.5).
     energy : cumulative singular-value fraction that sets the number of components (0.99).
+    origin : subtract the moving origin of step 1 (True, as published); False only to compare
+        with ports that skip it.
     """
 
     name = "pca-r2"
@@ -64,14 +66,16 @@ class PCAR2(FillMethod):
         "own_weight": Interval(float, 0, None, closed="neither"),
         "distal": Interval(float, 0, None, closed="neither"),
         "energy": Interval(float, 0, 1, closed="right"),
+        "origin": Options(True, False),
     }
 
     def __init__(self, width: float = 200.0, own_weight: float = 0.02, distal: float = 0.5,
-                 energy: float = 0.99):
+                 energy: float = 0.99, origin: bool = True):
         self.width = width
         self.own_weight = own_weight
         self.distal = distal
         self.energy = energy
+        self.origin = origin
 
     def fill(self, trial: Trial, gaps: Sequence[Gap], training: Sequence[Trial] = ()) -> Filled:
         self.validate()
@@ -81,7 +85,10 @@ class PCAR2(FillMethod):
         usable = trial.fillable & ~missing.all(axis=0)
         gappy = usable & missing.any(axis=0)
         complete = usable & ~gappy
-        origin = pos[:, complete].mean(axis=1) if complete.any() else np.zeros((trial.n_frames, 3))
+        if self.origin and complete.any():
+            origin = pos[:, complete].mean(axis=1)
+        else:
+            origin = np.zeros((trial.n_frames, 3))
         x = pos - origin[:, None, :]
 
         targets: dict[int, np.ndarray] = {}
