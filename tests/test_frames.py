@@ -287,3 +287,17 @@ def test_vanishing_ridge_still_finite():
     for ridge in (1e-30, 0.0):
         est = fill_whole_frames(gappy, [(80, 91)], ridge=ridge)
         assert np.isfinite(est[80:92]).all()
+
+
+def test_marker_gap_at_the_trial_edge_is_held_not_extrapolated():
+    """A long marker gap touching the first frame is bridged by holding, not by PCHIP's
+    extrapolation (which ran off by metres on 380-frame edge gaps in the benchmark)."""
+    truth = make_trial(n_frames=400, seed=3)
+    gappy = truth.copy()
+    gappy.positions[0:380, 5] = np.nan
+    filled, _ = fill(gappy, "lwpca-frames")
+    held = truth.positions[380, 5]
+    np.testing.assert_array_equal(filled.positions[0:380, 5], np.broadcast_to(held, (380, 3)))
+    # no worse than the body's own excursion over the window (metres would be far beyond it)
+    span = np.ptp(truth.positions[:, 5], axis=0).max()
+    assert np.linalg.norm(filled.positions[0:380, 5] - truth.positions[0:380, 5], axis=-1).max() <= 2 * span

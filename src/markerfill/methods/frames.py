@@ -491,8 +491,17 @@ class FrameRegressor(FillMethod):
             staged.positions[np.isfinite(out.positions)] = out.positions[np.isfinite(out.positions)]
             pieces = [Gap(int(m), int(a), int(b), trial.labels[m]) for m, a, b in _runs(rest.T)]
             bridged = Pchip().fill(staged, pieces).positions
+            # a piece at the trial's start or end holds its nearest observed sample: PCHIP's
+            # extrapolation over a long edge gap runs off by metres
+            n = trial.n_frames
+            for piece in pieces:
+                if piece.touches_edge(n) and piece.length < n:
+                    src = piece.stop if piece.first == 0 else piece.first - 1
+                    bridged[piece.first : piece.stop, piece.marker] = staged.positions[src, piece.marker]
             out.positions[rest] = bridged[rest]
-            info["other gaps"] = f"{len(pieces)} gap piece(s) outside whole-frame runs bridged by PCHIP"
+            info["other gaps"] = (
+                f"{len(pieces)} gap piece(s) outside whole-frame runs bridged by PCHIP (held at the trial's edges)"
+            )
         elif rest.any():
             info["other gaps"] = "gap samples outside whole-frame runs left missing (other='leave')"
         out.info = info
