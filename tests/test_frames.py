@@ -301,3 +301,19 @@ def test_marker_gap_at_the_trial_edge_is_held_not_extrapolated():
     # no worse than the body's own excursion over the window (metres would be far beyond it)
     span = np.ptp(truth.positions[:, 5], axis=0).max()
     assert np.linalg.norm(filled.positions[0:380, 5] - truth.positions[0:380, 5], axis=-1).max() <= 2 * span
+
+
+def test_real_gaps_next_to_whole_frames_do_not_blow_up():
+    """Eb015pr (real gaps): whole frames 393-395 next to markers whose own gaps run to the
+    window's end once gave 8 m errors (prefilled samples amplified by the predictor); the
+    bridge guard keeps the fill within millimetres of the truth, like PCHIP."""
+    from markerfill.bench import protocol
+
+    trial = markerfill.load(shared_file("gait/Eb015pr.c3d")).in_mm()
+    case = protocol.make_case(trial, "gait/Eb015pr.c3d", "F3", "self", 10, 2298072371, {})
+    scored = case.mask
+    errs = {}
+    for method in ("lwpca-frames", "pchip"):
+        filled, _ = fill(case.gappy, method)
+        errs[method] = np.linalg.norm(filled.positions[scored] - case.truth[scored], axis=-1).mean()
+    assert errs["lwpca-frames"] < 2 * errs["pchip"] + 1.0, errs

@@ -270,22 +270,16 @@ def _solve_group(gram: np.ndarray, g: _Group, p: dict) -> np.ndarray:
 
 
 def _bridge(data: np.ndarray, rows: np.ndarray) -> np.ndarray:
-    """PCHIP through each column's observed samples at ``rows`` (hold with one sample; NaN with none)."""
+    """PCHIP through each column's observed samples at ``rows``, holding the first/last observed
+    sample beyond them (PCHIP's cubic extrapolation runs off); NaN for a column with none."""
     out = np.full((rows.size, data.shape[1]), np.nan)
-    seen = np.isfinite(data).all(axis=1)
-    idx = np.flatnonzero(seen)
-    if idx.size == 1:
-        out[:] = data[idx[0]]
-    elif idx.size >= 2:
-        cols = np.isfinite(data[idx]).all(axis=0)
-        out[:, cols] = PchipInterpolator(idx.astype(float), data[idx][:, cols], axis=0, extrapolate=True)(rows)
-    # columns with extra gaps of their own: one interpolator per such column
-    for c in np.flatnonzero(~np.isfinite(out).all(axis=0)):
+    for c in range(data.shape[1]):  # columns, not frames: one interpolator per coordinate
         ok = np.flatnonzero(np.isfinite(data[:, c]))
         if ok.size == 1:
             out[:, c] = data[ok[0], c]
         elif ok.size >= 2:
-            out[:, c] = PchipInterpolator(ok.astype(float), data[ok, c], extrapolate=True)(rows)
+            inside = PchipInterpolator(ok.astype(float), data[ok, c], extrapolate=False)(rows)
+            out[:, c] = np.where(rows < ok[0], data[ok[0], c], np.where(rows > ok[-1], data[ok[-1], c], inside))
     return out
 
 
@@ -367,6 +361,17 @@ def _fill_whole_frames(trial_mm, runs, training=(), **params):
                 reason = "non-finite regression output"
                 if not np.isfinite(est[want][:, alive]).all():
                     est = None
+                else:
+                    # guard: a column whose estimate strays from its own PCHIP bridge by more
+                    # than 3x the column's excursion over the window (>= 10 mm) takes the bridge;
+                    # this catches blow-ups where the column's own gaps had to be prefilled
+                    bridge = _bridge(data, g.lo + miss_rows)
+                    excursion = 3.0 * np.maximum(np.ptp(block, axis=0), 10.0)
+                    stray = np.zeros(data.shape[1], dtype=bool)
+                    stray[alive] = (np.abs(est[:, alive] - bridge[:, alive]) > excursion).any(axis=0)
+                    if stray.any():
+                        est[:, stray] = bridge[:, stray]
+                        info["guarded_columns"] = info.get("guarded_columns", 0) + int(stray.sum())
         if est is None:
             info["bridged"] += 1
             info.setdefault("bridge_reasons", []).append(f"rows {g.lo}-{g.hi}: {reason}")
