@@ -13,7 +13,6 @@ from __future__ import annotations
 
 import os
 import warnings
-from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Callable, Mapping, Sequence
@@ -261,18 +260,33 @@ def run_benchmark(
     rows: list[dict] = []
     done = 0
     if workers == 1 or len(tasks) <= 1:
-        for t in tasks:
-            rows.extend(_run_cell(t))
-            done += len(t["indices"])
-            if progress:
-                progress(done, total)
-    else:
-        with ProcessPoolExecutor(max_workers=min(workers, len(tasks))) as ex:
-            for t, cell_rows in zip(tasks, ex.map(_run_cell, tasks)):
-                rows.extend(cell_rows)
+        from threadpoolctl import threadpool_limits
+
+        # one BLAS thread, as in the worker processes: the same figures serial or parallel,
+        # and no oversubscription of small eigenproblems
+        with threadpool_limits(limits=1, user_api="blas"):
+            for t in tasks:
+                rows.extend(_run_cell(t))
                 done += len(t["indices"])
                 if progress:
                     progress(done, total)
+    else:
+        # the batch runner's worker pool: fresh processes with one BLAS thread each (with a
+        # process per core, more threads only oversubscribe; measured several times slower)
+        from ..batch import LocalExecutor
+
+        with LocalExecutor(min(workers, len(tasks))) as ex:
+            futures = [ex.submit(_run_cell, t) for t in tasks]
+            position = {f: i for i, f in enumerate(futures)}
+            results: list[list[dict] | None] = [None] * len(tasks)
+            for f in ex.as_completed(futures):
+                i = position[f]
+                results[i] = f.result()
+                done += len(tasks[i]["indices"])
+                if progress:
+                    progress(done, total)
+        for cell_rows in results:
+            rows.extend(cell_rows)
     return BenchResult(rows, skipped, int(seed), int(trials), keys, list(scenarios), list(settings),
                        [s[0] for s in specs], {k: str(p) for k, p in pool_paths.items()}, specs)
 
