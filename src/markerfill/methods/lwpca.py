@@ -223,6 +223,21 @@ def _principal(gram: np.ndarray, energy: float) -> tuple[np.ndarray, np.ndarray,
     return vecs, vals, min(k, vals.size)
 
 
+def _mapping(ga: np.ndarray, gz: np.ndarray, gza: np.ndarray, energy: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Eigenspaces U (of ``ga`` = AᵀA) and Ũ (of ``gz`` = ÃᵀÃ), the same k for both, and the
+    k x k map T = argmin ||Ã Ũ T - A U|| (Eq. 2), from ``gza`` = ÃᵀA.
+
+    The columns of Ã Ũ are orthogonal with squared norms λ̃, so the least-squares solution is a
+    diagonal division (pseudo-inverse below 1e-12 λ̃_max): exact and as stable as lstsq.
+    """
+    u, _, ka = _principal(ga, energy)
+    ut, lam_z, kt = _principal(gz, energy)
+    k = max(ka, kt, 1)
+    u, ut, lam_z = u[:, :k], ut[:, :k], lam_z[:k]
+    inv = np.where(lam_z > 1e-12 * max(lam_z[0], 1e-300), 1.0 / np.maximum(lam_z, 1e-300), 0.0)
+    return u, ut, inv[:, None] * (ut.T @ gza @ u)
+
+
 @dataclass
 class _Params:
     sigma_t: float
@@ -432,13 +447,7 @@ def _fill_piece(m, miss, x_all, r_all, obs, dist, p, j, a, b, a0, b0, rr, info):
     keep[c3] = False
     gz = ga * keep[:, None] * keep[None, :]
     gza = ga * keep[:, None]
-    u, _, ka = _principal(ga, p.energy)
-    ut, lam_z, kt = _principal(gz, p.energy)
-    k = max(ka, kt, 1)
-    u, ut, lam_z = u[:, :k], ut[:, :k], lam_z[:k]
-    # T = argmin ||Ã_w Ũ T - A_w U||: orthogonal columns, so a diagonal division (see _solve_window)
-    inv = np.where(lam_z > 1e-12 * max(lam_z[0], 1e-300), 1.0 / np.maximum(lam_z, 1e-300), 0.0)
-    tmat = inv[:, None] * (ut.T @ gza @ u)
+    u, ut, tmat = _mapping(ga, gz, gza, p.energy)
     rj = ut @ (tmat @ u[c3].T)  # the three columns of R = Ũ T Uᵀ that give marker j
     pred = (tc * sw[None, :]) @ rj + mu[c3]
     vals = pred[:nt]
@@ -552,15 +561,7 @@ def _solve_window(m: np.ndarray, target: np.ndarray, chunks: list[tuple[np.ndarr
             hit[3 * j: 3 * j + 3] = True
             gz = ga - cin * (hit[:, None] | hit[None, :])
             gza = ga - cin * hit[:, None]
-        u, lam_a, ka = _principal(ga, p.energy)
-        ut, lam_z, kt = _principal(gz, p.energy)
-        k = max(ka, kt, 1)
-        u, ut, lam_z = u[:, :k], ut[:, :k], lam_z[:k]
-        # T^g = argmin ||Ã_w Ũ T - A_w U||: the columns of Ã_w Ũ are orthogonal with squared
-        # norms λ̃, so the least-squares solution is a diagonal division (pseudo-inverse below
-        # 1e-12 λ̃_max), exact and as stable as lstsq
-        inv = np.where(lam_z > 1e-12 * max(lam_z[0], 1e-300), 1.0 / np.maximum(lam_z, 1e-300), 0.0)
-        tmat = inv[:, None] * (ut.T @ gza @ u)
+        u, ut, tmat = _mapping(ga, gz, gza, p.energy)
         models.append((j, a, b, tw, sw, ut @ tmat @ u.T, span_miss))
 
     if p.alpha == "eq9":
