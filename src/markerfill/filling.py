@@ -14,7 +14,7 @@ from typing import Iterable, Sequence
 
 import numpy as np
 
-from .gaps import Gap, find_gaps
+from .gaps import Gap, find_gaps, gap_mask
 from .methods.base import EDGE_POLICIES, FillMethod, get_method
 from .trial import Trial, strip_prefix
 
@@ -208,9 +208,7 @@ def fill(
         values[g.first : g.stop, g.marker] = trial.positions[src, g.marker]
 
     # write the gap samples only; observed samples are never assigned
-    target = np.zeros(trial.missing.shape, dtype=bool)
-    for g in to_method + to_hold:
-        target[g.first : g.stop, g.marker] = True
+    target = gap_mask(to_method + to_hold, trial.missing.shape)
     target &= np.isfinite(values).all(axis=2)
     out.positions[target] = values[target]
     if out.residuals is not None:

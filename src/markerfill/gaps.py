@@ -12,7 +12,7 @@ import numpy as np
 
 from .trial import Trial
 
-__all__ = ["Gap", "GapReport", "find_gaps", "runs"]
+__all__ = ["Gap", "GapReport", "find_gaps", "gap_mask", "runs"]
 
 
 @dataclass(frozen=True, order=True)
@@ -60,6 +60,14 @@ def runs(flags: np.ndarray) -> np.ndarray:
     ends = np.argwhere(edges == -1)
     # argwhere sorts lexicographically, so starts[i] and ends[i] belong to the same run
     return np.concatenate([starts, ends[:, -1:] - 1], axis=1)
+
+
+def gap_mask(gaps, shape: tuple[int, int]) -> np.ndarray:
+    """Boolean (frames, markers): True at the samples of ``gaps``."""
+    mask = np.zeros(shape, dtype=bool)
+    for g in gaps:  # one slice per gap, not per frame
+        mask[g.first : g.stop, g.marker] = True
+    return mask
 
 
 @dataclass

@@ -41,7 +41,7 @@ from numpy.lib.stride_tricks import sliding_window_view
 from scipy.interpolate import PchipInterpolator
 from scipy.linalg import cho_factor, cho_solve
 
-from ..gaps import Gap, runs as _runs
+from ..gaps import Gap, gap_mask, runs as _runs
 from ..trial import Trial
 from .base import FillMethod, Filled, Interval, Options, register
 from .interpolate import Pchip
@@ -476,9 +476,7 @@ class FrameRegressor(FillMethod):
         out = Filled.empty(trial)
         if not gaps:
             return out
-        requested = np.zeros(trial.missing.shape, dtype=bool)
-        for gap in gaps:
-            requested[gap.first : gap.stop, gap.marker] = True
+        requested = gap_mask(gaps, trial.missing.shape)
         fillable = trial.fillable
         whole = trial.missing[:, fillable].all(axis=1) if fillable.any() else np.zeros(trial.n_frames, bool)
         runs = [(int(a), int(b)) for a, b in _runs(whole) if requested[a : b + 1].any()]

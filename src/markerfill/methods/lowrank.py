@@ -20,7 +20,7 @@ from typing import Sequence
 
 import numpy as np
 
-from ..gaps import Gap, runs
+from ..gaps import Gap, gap_mask, runs
 from ..trial import Trial
 from .base import FillMethod, Filled, Interval, register
 
@@ -69,13 +69,12 @@ class LowRank(FillMethod):
             return out
         n = trial.n_frames
         cols = np.flatnonzero(trial.fillable)
-        wanted = np.zeros((n, trial.n_markers), dtype=bool)  # the requested gap samples
+        wanted = gap_mask(gaps, (n, trial.n_markers))  # the requested gap samples
         reach = np.zeros(n + 1, dtype=int)  # difference array of the windows' coverage
         for g in gaps:
             pad = max(self.context, g.length)
             reach[max(g.first - pad, 0)] += 1
             reach[min(g.stop + pad, n)] -= 1
-            wanted[g.first : g.stop, g.marker] = True
         cover = np.cumsum(reach[:-1]) > 0
         iters = []
         for a, b in runs(cover[None, :])[:, 1:]:
