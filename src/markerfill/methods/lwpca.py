@@ -35,6 +35,7 @@ import scipy.linalg
 
 from ..constraints import linear_ramp
 from ..gaps import Gap, runs
+from ..skeleton import skeleton_for
 from ..trial import Trial
 from .base import FillMethod, Filled, Interval, Options, register
 
@@ -50,13 +51,8 @@ def marker_distances(trial: Trial, training: Sequence[Trial] = ()) -> np.ndarray
 
     Uses :func:`markerfill.skeleton.skeleton_for`; a marker the trial never shows (missing
     throughout) has no edges there, so its distances come from the first training trial whose
-    graph reaches it.  Without the skeleton module: the mean over (sub-sampled) frames of the
-    Euclidean distance between markers.  Unreachable pairs get a huge distance (weight 0).
+    graph reaches it.  Unreachable pairs get a huge distance (weight 0).
     """
-    try:
-        from ..skeleton import skeleton_for  # noqa: PLC0415 (optional room)
-    except ImportError:  # pragma: no cover - the skeleton room is part of the package
-        return _mean_distances([trial.positions] + [t.positions for t in training])
     d = np.array(skeleton_for(trial).distances(), dtype=float)
     n = d.shape[0]
     lost = (d >= _UNREACHABLE).sum(axis=1) >= n - 1
@@ -69,27 +65,6 @@ def marker_distances(trial: Trial, training: Sequence[Trial] = ()) -> np.ndarray
         d[:, fix] = dt[:, fix]
         lost &= ~fix
     return d
-
-
-def _mean_distances(arrays: Sequence[np.ndarray], max_frames: int = 400) -> np.ndarray:
-    """Mean Euclidean inter-marker distance (mm) over observed frames, NaN-safe, no warnings."""
-    total = None
-    count = None
-    for pos in arrays:
-        step = max(1, pos.shape[0] // max_frames)
-        p = pos[::step]
-        ok = ~np.isnan(p).any(axis=2)  # (f, n)
-        q = np.where(ok[..., None], p, 0.0)
-        d = np.linalg.norm(q[:, :, None, :] - q[:, None, :, :], axis=3)
-        both = ok[:, :, None] & ok[:, None, :]
-        s = np.where(both, d, 0.0).sum(axis=0)
-        c = both.sum(axis=0)
-        total = s if total is None else total + s
-        count = c if count is None else count + c
-    with np.errstate(invalid="ignore", divide="ignore"):
-        out = np.where(count > 0, total / np.maximum(count, 1), np.inf)
-    np.fill_diagonal(out, 0.0)
-    return out
 
 
 # -- body frames ------------------------------------------------------------------------------
