@@ -204,7 +204,7 @@ def fill(
             report.notes.extend(f"{k}: {v}" for k, v in result.info.items())
     report.seconds = time.perf_counter() - t0
     for g in to_hold:
-        src = g.stop if g.first == 0 else g.first - 1
+        src = g.held_row()
         values[g.first : g.stop, g.marker] = trial.positions[src, g.marker]
 
     # write the gap samples only; observed samples are never assigned

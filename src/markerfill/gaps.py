@@ -38,6 +38,11 @@ class Gap:
         """True if the gap includes the trial's first or last frame."""
         return self.first == 0 or self.last == n_frames - 1
 
+    def held_row(self) -> int:
+        """Row whose sample a held edge gap repeats: the one after a gap at the start, else the
+        one before it."""
+        return self.stop if self.first == 0 else self.first - 1
+
     def as_dict(self, first_frame: int = 0) -> dict:
         return {
             "marker": self.label,

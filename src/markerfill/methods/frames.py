@@ -499,7 +499,7 @@ class FrameRegressor(FillMethod):
             n = trial.n_frames
             for piece in pieces:
                 if piece.touches_edge(n) and piece.length < n:
-                    src = piece.stop if piece.first == 0 else piece.first - 1
+                    src = piece.held_row()
                     bridged[piece.first : piece.stop, piece.marker] = staged.positions[src, piece.marker]
             out.positions[rest] = bridged[rest]
             info["other gaps"] = (
