@@ -89,11 +89,20 @@ def _kabsch(points: np.ndarray, template: np.ndarray) -> np.ndarray:
     computed by the scaled Newton iteration X <- (γX + X^-T/γ)/2, vectorised over frames;
     frames where H is (near) a reflection or singular fall back to a batched SVD.
     """
-    if points.shape[1] == 3:  # three markers span a plane: add its normal as a fourth point
-        points = np.concatenate([points, _cross(points[:, 1] - points[:, 0], points[:, 2] - points[:, 0])[:, None]
-                                 / max(np.abs(template).max(), 1e-9)], axis=1)
-        template = np.concatenate([template, _cross(template[1] - template[0], template[2] - template[0])[None]
-                                   / max(np.abs(template).max(), 1e-9)], axis=0)
+    if points.shape[1] == 3:  # three markers span a plane: the closed-form plane fit, ...
+        with np.errstate(invalid="ignore", divide="ignore"):
+            out = _plane_fit(points, template)
+        bad = ~np.isfinite(out).all(axis=(1, 2))
+        if not bad.any():
+            return out
+        # ... and where a triangle is degenerate (collinear, coincident), its normal added as
+        # a fourth point for the general fit below
+        scale = max(np.abs(template).max(), 1e-9)
+        pts = points[bad]
+        pts = np.concatenate([pts, _cross(pts[:, 1] - pts[:, 0], pts[:, 2] - pts[:, 0])[:, None] / scale], axis=1)
+        tmp = np.concatenate([template, _cross(template[1] - template[0], template[2] - template[0])[None] / scale])
+        out[bad] = _kabsch(pts, tmp)
+        return out
     h = np.matmul(points.transpose(0, 2, 1), template)
     det = np.linalg.det(h)
     good = det > 1e-9 * np.maximum(np.linalg.norm(h, axis=(1, 2)) ** 3, 1e-300)
@@ -111,6 +120,39 @@ def _kabsch(points: np.ndarray, template: np.ndarray) -> np.ndarray:
         u[:, :, 2] *= d[:, None]
         out[~good] = u @ vt
     return out
+
+
+def _plane_fit(points: np.ndarray, template: np.ndarray) -> np.ndarray:
+    """Rotations (F, 3, 3), (points[f] - mean) @ R[f] ≈ template - mean, for three points.
+
+    Three points span a plane: R carries the points' plane normal onto the template's and,
+    in that plane, turns by the angle that fits the three points best in least squares (the
+    2-D Kabsch angle, closed form).  Symmetric in the points, exact for a rigid triangle, and
+    an order of magnitude cheaper than a polar decomposition per frame.
+    """
+    def basis(q):  # orthonormal (e1, e2, n) of the plane of q (..., 3 points, 3)
+        u = q[..., 1, :] - q[..., 0, :]
+        v = q[..., 2, :] - q[..., 0, :]
+        n = _cross(u, v)
+        n = n / np.linalg.norm(n, axis=-1, keepdims=True)
+        e1 = u / np.linalg.norm(u, axis=-1, keepdims=True)
+        return e1, _cross(n, e1), n
+
+    pc = points - points.mean(axis=1, keepdims=True)
+    tc = template - template.mean(axis=0)
+    a1, a2, an = basis(pc)
+    b1, b2, bn = basis(tc)
+    px, py = np.einsum("fpi,fi->fp", pc, a1), np.einsum("fpi,fi->fp", pc, a2)
+    tx, ty = tc @ b1, tc @ b2
+    # angle θ maximising Σ t·rot(θ)p over the three points
+    cs = px @ tx + py @ ty
+    sn = px @ ty - py @ tx
+    r = np.hypot(cs, sn)
+    cs, sn = np.where(r > 0, cs / np.where(r > 0, r, 1.0), 1.0), np.where(r > 0, sn / np.where(r > 0, r, 1.0), 0.0)
+    # in-plane axes turned by θ, then R maps (a1', a2', an) onto (b1, b2, bn): R = Σ a_k' b_kᵀ
+    c1 = cs[:, None] * a1 - sn[:, None] * a2
+    c2 = sn[:, None] * a1 + cs[:, None] * a2
+    return c1[:, :, None] * b1[None, None, :] + c2[:, :, None] * b2[None, None, :] + an[:, :, None] * bn[None, None, :]
 
 
 def _neighbours(x: np.ndarray, ref: np.ndarray, j: int, count: int) -> np.ndarray:
@@ -141,6 +183,38 @@ def _rigid_subset(pos: np.ndarray, ref: np.ndarray, count: int) -> np.ndarray:
     out = np.zeros_like(ref)
     out[chosen] = True
     return out
+
+
+class _RowFrames:
+    """Local frames of every training and window row (``x_all``), fitted once per set of
+    reference markers and shared by every gap piece that uses the same set.
+
+    A frame depends only on its row and its reference markers, so the pieces of one gap, and
+    gaps whose markers share neighbours, reuse one fit instead of refitting their rows.  The
+    template (any fixed shape of the set: its first complete row) only fixes a constant
+    rotation of the frame, which the regression is invariant to.
+    """
+
+    def __init__(self, x_all: np.ndarray, obs: np.ndarray, window_start: int):
+        self.x_all, self.obs, self.window_start = x_all, obs, window_start
+        self._cache: dict[tuple[int, ...], tuple[np.ndarray, np.ndarray]] = {}
+
+    def frames(self, markers: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(centroids (N, 1, 3), rotations (N, 3, 3)) of all rows on ``markers`` (indices);
+        NaN on rows where one of them is missing."""
+        key = tuple(int(k) for k in markers)
+        if key not in self._cache:
+            pts = self.x_all[:, list(key)]
+            ok = self.obs[:, list(key)].all(axis=1)
+            c = np.full((pts.shape[0], 1, 3), np.nan)
+            rot = np.full((pts.shape[0], 3, 3), np.nan)
+            if ok.any():
+                p = pts[ok]
+                cc = p.mean(axis=1, keepdims=True)
+                c[ok] = cc
+                rot[ok] = _kabsch(p - cc, p[0] - cc[0])
+            self._cache[key] = (c, rot)
+        return self._cache[key]
 
 
 class _BodyFrame:
@@ -311,7 +385,7 @@ def _solve_own(m: np.ndarray, target: np.ndarray, chunks: list[tuple[np.ndarray,
     x_all = np.concatenate(xs)
     r_all = np.concatenate(rs)
     obs = ~np.isnan(x_all).any(axis=2)
-    rr = np.arange(L)
+    rows_frames = _RowFrames(x_all, obs, x_all.shape[0] - L)
     for j, a, b in runs(miss.T):
         if not target[a: b + 1, j].any():
             continue
@@ -322,7 +396,7 @@ def _solve_own(m: np.ndarray, target: np.ndarray, chunks: list[tuple[np.ndarray,
             # ensemble > 1: the mean of fills in local frames on 3, 4, ... rigid neighbours
             fills = [_fill_piece(m, miss, x_all, r_all, obs, dist,
                                  dataclasses.replace(p, ref_markers=(p.ref_markers or 3) + e),
-                                 j, a, b, a0, b0, rr, info)
+                                 j, a, b, a0, b0, rows_frames, info)
                      for e in range(p.ensemble if p.frame == "local" else 1)]
             fills = [f for f in fills if f is not None]
             vals = sum(fills) / len(fills) if fills else None
@@ -332,7 +406,7 @@ def _solve_own(m: np.ndarray, target: np.ndarray, chunks: list[tuple[np.ndarray,
     return out
 
 
-def _fill_piece(m, miss, x_all, r_all, obs, dist, p, j, a, b, a0, b0, rr, info):
+def _fill_piece(m, miss, x_all, r_all, obs, dist, p, j, a, b, a0, b0, rows_frames, info):
     """Fill rows a0..b0 of marker j (a piece of the gap a..b); (b0-a0+1, 3) mm or None."""
     L = m.shape[0]
     cand = ~miss[a0: b0 + 1].any(axis=0)  # predictors: observed through the whole piece
@@ -354,7 +428,7 @@ def _fill_piece(m, miss, x_all, r_all, obs, dist, p, j, a, b, a0, b0, rr, info):
     rows = rj & obs[:, colsu].all(axis=1)
     if rows.sum() < 8:
         return None
-    x = x_all[rows][:, colsu]
+    x = x_all[np.ix_(np.flatnonzero(rows), colsu)]
     ridx = r_all[rows]
     seg = m[a0: b0 + 1, colsu]
     # edge rows (observed j next to the gap) for the ramp: only at the gap's real edges
@@ -380,7 +454,15 @@ def _fill_piece(m, miss, x_all, r_all, obs, dist, p, j, a, b, a0, b0, rr, info):
             ref = _neighbours(x, ref, jp, p.ref_markers or 3)
         elif p.ref_markers is not None and ref.sum() > p.ref_markers:
             ref = _rigid_subset(np.where(np.isnan(seg), 0.0, seg), ref, p.ref_markers)
-        if ref.sum() >= need:
+        if ref.sum() >= need and p.frame == "local":
+            c_all, rot_all = rows_frames.frames(colsu[ref])
+            t_rows = np.concatenate([np.arange(a0, b0 + 1), np.asarray(erows, dtype=int)])
+            t_rows += rows_frames.window_start
+            x_rows = np.flatnonzero(rows)
+            frame = (c_all[t_rows], rot_all[t_rows])
+            x = _BodyFrame.to_local(x, (c_all[x_rows], rot_all[x_rows]))
+            test = _BodyFrame.to_local(test, frame)
+        elif ref.sum() >= need:
             bf = _BodyFrame("centroid" if p.frame == "centroid" else "body", ref, test[:nt])
             frame_t = bf.fit(test)
             x = bf.to_local(x, bf.fit(x))
