@@ -25,8 +25,9 @@ observed samples at the gap's edges.
 
 from __future__ import annotations
 
-import dataclasses
+import itertools
 import math
+import dataclasses
 from dataclasses import dataclass
 from typing import Sequence
 
@@ -43,28 +44,18 @@ __all__ = ["LWPCA", "marker_distances"]
 
 _TINY_WEIGHT = 1e-8  # training rows whose temporal weight is below this are skipped
 _UNREACHABLE = 1e5  # mm: skeleton distances from this on mean "no path"
+_POSE_FRAMES = 50  # frames of a gap piece (evenly spaced) that pose distances are measured to
 
 
 # -- spatial distances ------------------------------------------------------------------------
 def marker_distances(trial: Trial, training: Sequence[Trial] = ()) -> np.ndarray:
     """(markers, markers) mm: shortest-path distances on the trial's skeleton graph.
 
-    Uses :func:`markerfill.skeleton.skeleton_for`; a marker the trial never shows (missing
-    throughout) has no edges there, so its distances come from the first training trial whose
-    graph reaches it.  Unreachable pairs get a huge distance (weight 0).
+    Uses :func:`markerfill.skeleton.skeleton_for`, with the training trials for the marker
+    pairs the trial never shows together (a marker missing throughout gets its edges from
+    them).  Unreachable pairs get a huge distance (weight 0).
     """
-    d = np.array(skeleton_for(trial).distances(), dtype=float)
-    n = d.shape[0]
-    lost = (d >= _UNREACHABLE).sum(axis=1) >= n - 1
-    for tr in training:
-        if not lost.any():
-            break
-        dt = np.asarray(skeleton_for(tr).distances(), dtype=float)
-        fix = lost & ((dt < _UNREACHABLE).sum(axis=1) > 1)
-        d[fix, :] = dt[fix, :]
-        d[:, fix] = dt[:, fix]
-        lost &= ~fix
-    return d
+    return np.array(skeleton_for(trial, training=training).distances(), dtype=float)
 
 
 # -- body frames ------------------------------------------------------------------------------
@@ -103,7 +94,11 @@ def _kabsch(points: np.ndarray, template: np.ndarray) -> np.ndarray:
         tmp = np.concatenate([template, _cross(template[1] - template[0], template[2] - template[0])[None] / scale])
         out[bad] = _kabsch(pts, tmp)
         return out
-    h = np.matmul(points.transpose(0, 2, 1), template)
+    return _polar(np.matmul(points.transpose(0, 2, 1), template))
+
+
+def _polar(h: np.ndarray) -> np.ndarray:
+    """Orthogonal polar factors (F, 3, 3) of a stack of 3x3 matrices, rotations (det +1)."""
     det = np.linalg.det(h)
     good = det > 1e-9 * np.maximum(np.linalg.norm(h, axis=(1, 2)) ** 3, 1e-300)
     out = np.empty_like(h)
@@ -127,43 +122,49 @@ def _plane_fit(points: np.ndarray, template: np.ndarray) -> np.ndarray:
 
     Three points span a plane: R carries the points' plane normal onto the template's and,
     in that plane, turns by the angle that fits the three points best in least squares (the
-    2-D Kabsch angle, closed form).  Symmetric in the points, exact for a rigid triangle, and
-    an order of magnitude cheaper than a polar decomposition per frame.
+    2-D Kabsch angle, closed form).  The same rotation as the least-squares fit with the
+    normal as a fourth point, symmetric in the points, and several times cheaper than a polar
+    decomposition per frame.  NaN where a triangle is degenerate.
     """
-    def basis(q):  # orthonormal (e1, e2, n) of the plane of q (..., 3 points, 3)
-        u = q[..., 1, :] - q[..., 0, :]
-        v = q[..., 2, :] - q[..., 0, :]
-        n = _cross(u, v)
-        n = n / np.linalg.norm(n, axis=-1, keepdims=True)
-        e1 = u / np.linalg.norm(u, axis=-1, keepdims=True)
-        return e1, _cross(n, e1), n
-
     pc = points - points.mean(axis=1, keepdims=True)
     tc = template - template.mean(axis=0)
-    a1, a2, an = basis(pc)
-    b1, b2, bn = basis(tc)
-    px, py = np.einsum("fpi,fi->fp", pc, a1), np.einsum("fpi,fi->fp", pc, a2)
+    u = pc[:, 1] - pc[:, 0]
+    n = _cross(u, pc[:, 2] - pc[:, 0])
+    n /= np.sqrt(np.einsum("fi,fi->f", n, n))[:, None]
+    e1 = u / np.sqrt(np.einsum("fi,fi->f", u, u))[:, None]
+    e2 = _cross(n, e1)
+    tu = tc[1] - tc[0]
+    bn = np.cross(tu, tc[2] - tc[0])
+    bn /= np.linalg.norm(bn)
+    b1 = tu / np.linalg.norm(tu)
+    b2 = np.cross(bn, b1)
+    px, py = np.einsum("fpi,fi->fp", pc, e1), np.einsum("fpi,fi->fp", pc, e2)
     tx, ty = tc @ b1, tc @ b2
-    # angle θ maximising Σ t·rot(θ)p over the three points
+    # the angle θ maximising Σ t·rot(θ)p over the three points, as (cos θ, sin θ)
     cs = px @ tx + py @ ty
     sn = px @ ty - py @ tx
     r = np.hypot(cs, sn)
-    cs, sn = np.where(r > 0, cs / np.where(r > 0, r, 1.0), 1.0), np.where(r > 0, sn / np.where(r > 0, r, 1.0), 0.0)
-    # in-plane axes turned by θ, then R maps (a1', a2', an) onto (b1, b2, bn): R = Σ a_k' b_kᵀ
-    c1 = cs[:, None] * a1 - sn[:, None] * a2
-    c2 = sn[:, None] * a1 + cs[:, None] * a2
-    return c1[:, :, None] * b1[None, None, :] + c2[:, :, None] * b2[None, None, :] + an[:, :, None] * bn[None, None, :]
+    cs /= r
+    sn /= r
+    # the in-plane axes turned by θ, and the normal, onto the template's (b1, b2, bn)
+    c1 = cs[:, None] * e1 - sn[:, None] * e2
+    c2 = sn[:, None] * e1 + cs[:, None] * e2
+    return np.stack([c1, c2, n], axis=2) @ np.stack([b1, b2, bn])
 
 
-def _neighbours(x: np.ndarray, ref: np.ndarray, j: int, count: int) -> np.ndarray:
-    """The ``count`` reference markers whose distance to marker ``j`` varies least over the
-    training rows ``x`` (F, n, 3): the markers of j's own segment and its neighbours."""
+def _rigid_order(x: np.ndarray, ref: np.ndarray, j: int) -> np.ndarray:
+    """Reference markers (indices into ``ref``) by how little their distance to marker ``j``
+    varies over the training rows ``x`` (F, n, 3), most rigid first: j's own segment first."""
     idx = np.flatnonzero(ref & (np.arange(ref.size) != j))
     step = max(1, x.shape[0] // 400)
     dist = np.linalg.norm(x[::step, idx] - x[::step, j: j + 1], axis=2)
-    chosen = idx[np.argsort(dist.std(axis=0), kind="stable")[:count]]
+    return idx[np.argsort(dist.std(axis=0), kind="stable")]
+
+
+def _neighbours(x: np.ndarray, ref: np.ndarray, j: int, count: int) -> np.ndarray:
+    """Mask of the ``count`` most rigid reference markers of marker ``j`` (:func:`_rigid_order`)."""
     out = np.zeros_like(ref)
-    out[chosen] = True
+    out[_rigid_order(x, ref, j)[:count]] = True
     return out
 
 
@@ -393,13 +394,7 @@ def _solve_own(m: np.ndarray, target: np.ndarray, chunks: list[tuple[np.ndarray,
         for _, a0, b0 in pieces:
             if not target[a0: b0 + 1, j].any():
                 continue
-            # ensemble > 1: the mean of fills in local frames on 3, 4, ... rigid neighbours
-            fills = [_fill_piece(m, miss, x_all, r_all, obs, dist,
-                                 dataclasses.replace(p, ref_markers=(p.ref_markers or 3) + e),
-                                 j, a, b, a0, b0, rows_frames, info)
-                     for e in range(p.ensemble if p.frame == "local" else 1)]
-            fills = [f for f in fills if f is not None]
-            vals = sum(fills) / len(fills) if fills else None
+            vals = _fill_piece(m, miss, x_all, r_all, obs, dist, p, j, a, b, a0, b0, rows_frames, info)
             if vals is not None:
                 sel = target[a0: b0 + 1, j]
                 out[a0: b0 + 1, j][sel] = vals[sel]
@@ -445,86 +440,117 @@ def _fill_piece(m, miss, x_all, r_all, obs, dist, p, j, a, b, a0, b0, rows_frame
     test = np.concatenate([seg, m[erows][:, colsu]]) if erows else seg
     nt = seg.shape[0]
 
-    frame = None
-    if p.frame != "global":
-        ref = np.ones(colsu.size, dtype=bool)
-        ref[jp] = False
-        need = 1 if p.frame == "centroid" else 3
-        if p.frame == "local":
-            ref = _neighbours(x, ref, jp, p.ref_markers or 3)
-        elif p.ref_markers is not None and ref.sum() > p.ref_markers:
-            ref = _rigid_subset(np.where(np.isnan(seg), 0.0, seg), ref, p.ref_markers)
-        if ref.sum() >= need and p.frame == "local":
-            c_all, rot_all = rows_frames.frames(colsu[ref])
-            t_rows = np.concatenate([np.arange(a0, b0 + 1), np.asarray(erows, dtype=int)])
-            t_rows += rows_frames.window_start
-            x_rows = np.flatnonzero(rows)
-            frame = (c_all[t_rows], rot_all[t_rows])
-            x = _BodyFrame.to_local(x, (c_all[x_rows], rot_all[x_rows]))
-            test = _BodyFrame.to_local(test, frame)
-        elif ref.sum() >= need:
-            bf = _BodyFrame("centroid" if p.frame == "centroid" else "body", ref, test[:nt])
-            frame_t = bf.fit(test)
-            x = bf.to_local(x, bf.fit(x))
-            test = bf.to_local(test, frame_t)
-            frame = frame_t
-        else:
-            info.setdefault("frame", []).append("too few predictors for a body frame: global frame")
+    x_rows = np.flatnonzero(rows)
+    t_rows = np.concatenate([np.arange(a0, b0 + 1), np.asarray(erows, dtype=int)])
+    members = _piece_frames(x, test, nt, jp, colsu, x_rows, t_rows, rows_frames, p, info)
 
     nm = colsu.size
     d = 3 * nm
-    xf = x.reshape(-1, d)
-    mu = xf.mean(axis=0)
-    xc = xf - mu
     c3 = slice(3 * jp, 3 * jp + 3)
-    tc = test.reshape(-1, d) - mu
-    tc[:, c3] = 0.0
+    keep = np.ones(d, dtype=bool)  # every coordinate but marker j's
+    keep[c3] = False
     dt = np.maximum(np.maximum(a0 - ridx, ridx - b0), 0).astype(float)
-    trow = np.exp(-(dt / p.sigma_t) ** 2) if math.isfinite(p.sigma_t) else np.ones(ridx.size)
+    trow_t = np.exp(-(dt / p.sigma_t) ** 2) if math.isfinite(p.sigma_t) else np.ones(ridx.size)
     sm = np.exp(-(dist[j, colsu] / p.sigma_s) ** 2) if math.isfinite(p.sigma_s) else np.ones(nm)
     sw = np.repeat(sm, 3)
-    if p.sigma_pose is not None:
-        # locality in pose: a training row weighs by its distance (predictors, masked
-        # coordinates) to the nearest frame of the piece, in units of the median such distance
-        keep = np.ones(d, dtype=bool)
-        keep[c3] = False
-        xt = (xc * sw)[:, keep]
-        tt = (tc[:nt: max(1, nt // 100)] * sw)[:, keep]  # ~100 frames of the piece suffice
-        d2 = np.maximum((xt ** 2).sum(1)[:, None] - 2.0 * xt @ tt.T + (tt ** 2).sum(1)[None, :], 0.0).min(axis=1)
-        scale = max(float(np.median(d2)), 1e-12) * p.sigma_pose ** 2
-        trow = trow * np.exp(-d2 / scale)
-    use = trow > _TINY_WEIGHT
-    if use.sum() < 8:
-        return None
-    xu, t2 = xc[use], trow[use] ** 2
-    # Grams of A_w = T X S and Ã_w = T Z S (Z: X with marker j zeroed) from C = Xᵀ T² X
-    c = (xu * t2[:, None]).T @ xu
-    ga = c * sw[:, None] * sw[None, :]
-    keep = np.ones(d, dtype=bool)
-    keep[c3] = False
-    gz = ga * keep[:, None] * keep[None, :]
-    gza = ga * keep[:, None]
-    u, ut, tmat = _mapping(ga, gz, gza, p.energy)
-    rj = ut @ (tmat @ u[c3].T)  # the three columns of R = Ũ T Uᵀ that give marker j
-    pred = (tc * sw[None, :]) @ rj + mu[c3]
-    vals = pred[:nt]
-    if p.ramp:
-        offs = []
-        pos = nt
-        for er, inner in edges:
-            if er:
-                obs_local = test[pos: pos + len(er), jp]
-                offs.append((obs_local - pred[pos: pos + len(er)]).mean(axis=0))
-                pos += len(er)
-            else:
-                # a cut inside the gap: fade to 0 there; the trial's edge: one-sided
-                offs.append(np.zeros(3) if inner else None)
-        vals = linear_ramp(vals, offs[0], offs[1], p.ramp_decay)
-    if frame is not None:
-        c_t, rot = frame
-        local = vals[:, None, :]
-        vals = _BodyFrame.to_global(local, (c_t[:nt], None if rot is None else rot[:nt]))[:, 0]
-    return vals
+    fills = []
+    pose_w = None
+    for x_l, test_l, frame in members:
+        xf = x_l.reshape(-1, d)
+        mu = xf.mean(axis=0)
+        xc = xf - mu
+        tc = test_l.reshape(-1, d) - mu
+        tc[:, c3] = 0.0
+        trow = trow_t
+        if p.sigma_pose is not None:
+            if pose_w is None:  # measured in the first member's frame, shared by the others
+                pose_w = _pose_weights((xc * sw)[:, keep], (tc[:nt: max(1, nt // _POSE_FRAMES)] * sw)[:, keep], p.sigma_pose)
+            trow = trow_t * pose_w
+        use = trow > _TINY_WEIGHT
+        if use.sum() < 8:
+            continue
+        xu, t2 = xc[use], trow[use] ** 2
+        # Grams of A_w = T X S and Ã_w = T Z S (Z: X with marker j zeroed) from C = Xᵀ T² X
+        c = (xu * t2[:, None]).T @ xu
+        ga = c * sw[:, None] * sw[None, :]
+        gz = ga * keep[:, None] * keep[None, :]
+        gza = ga * keep[:, None]
+        u, ut, tmat = _mapping(ga, gz, gza, p.energy)
+        rj = ut @ (tmat @ u[c3].T)  # the three columns of R = Ũ T Uᵀ that give marker j
+        pred = (tc * sw[None, :]) @ rj + mu[c3]
+        vals = pred[:nt]
+        if p.ramp:
+            offs = []
+            pos = nt
+            for er, inner in edges:
+                if er:
+                    obs_local = test_l[pos: pos + len(er), jp]
+                    offs.append((obs_local - pred[pos: pos + len(er)]).mean(axis=0))
+                    pos += len(er)
+                else:
+                    # a cut inside the gap: fade to 0 there; the trial's edge: one-sided
+                    offs.append(np.zeros(3) if inner else None)
+            vals = linear_ramp(vals, offs[0], offs[1], p.ramp_decay)
+        if frame is not None:
+            c_t, rot = frame
+            vals = _BodyFrame.to_global(vals[:, None, :], (c_t[:nt], None if rot is None else rot[:nt]))[:, 0]
+        fills.append(vals)
+    return sum(fills) / len(fills) if fills else None
+
+
+def _pose_weights(xt: np.ndarray, tt: np.ndarray, sigma: float) -> np.ndarray:
+    """Locality in pose: each training row (``xt``, masked, weighted coordinates) weighs
+    exp(-d²/(σ² median d²)), d = its distance to the nearest frame of the piece (``tt``)."""
+    # min over the piece's frames of |x - t|² = |x|² + min(|t|² - 2 x·t), one pass over (rows, frames)
+    g = xt @ tt.T
+    g *= -2.0
+    g += np.einsum("ij,ij->i", tt, tt)[None, :]
+    d2 = np.maximum(g.min(axis=1) + np.einsum("ij,ij->i", xt, xt), 0.0)
+    return np.exp(-d2 / (max(float(np.median(d2)), 1e-12) * sigma ** 2))
+
+
+def _subsets(available: int, size: int, count: int) -> list[tuple[int, ...]]:
+    """The first ``count`` sets of ``size`` ranks out of ``available``, most rigid first:
+    (0, 1, 2), then the sets that add rank 3 ((0, 1, 3), (0, 2, 3), (1, 2, 3)), then rank 4, ..."""
+    out: list[tuple[int, ...]] = []
+    for top in range(size - 1, available):
+        for rest in itertools.combinations(range(top), size - 1):
+            out.append((*rest, top))
+            if len(out) == count:
+                return out
+    return out
+
+
+def _piece_frames(x, test, nt, jp, colsu, x_rows, t_rows, rows_frames, p, info):
+    """The members of a piece's fill: [(training rows, test rows, frame of the test rows)],
+    rows (F, markers, 3) in the member's frame.  One member per frame: the global frame, the
+    "body" or "centroid" frame, or, for "local", one per set of the gap marker's rigid
+    neighbours (``p.ref_markers`` of them; ``p.ensemble`` sets, see :func:`_subsets`)."""
+    if p.frame == "global":
+        return [(x, test, None)]
+    ref = np.arange(colsu.size) != jp
+    if p.frame == "local":
+        order = _rigid_order(x, ref, jp)
+        size = p.ref_markers or 3
+        members = []
+        for ranks in _subsets(order.size, size, p.ensemble):
+            markers = colsu[np.sort(order[list(ranks)])]
+            c_all, rot_all = rows_frames.frames(markers)
+            frame = (c_all[t_rows + rows_frames.window_start], rot_all[t_rows + rows_frames.window_start])
+            members.append((_BodyFrame.to_local(x, (c_all[x_rows], rot_all[x_rows])),
+                            _BodyFrame.to_local(test, frame), frame))
+        if members:
+            return members
+    else:
+        need = 1 if p.frame == "centroid" else 3
+        if p.ref_markers is not None and ref.sum() > p.ref_markers:
+            ref = _rigid_subset(np.where(np.isnan(test[:nt]), 0.0, test[:nt]), ref, p.ref_markers)
+        if ref.sum() >= need:
+            bf = _BodyFrame("centroid" if p.frame == "centroid" else "body", ref, test[:nt])
+            frame = bf.fit(test)
+            return [(bf.to_local(x, bf.fit(x)), bf.to_local(test, frame), frame)]
+    info.setdefault("frame", []).append("too few predictors for a body frame: global frame")
+    return [(x, test, None)]
 
 
 def _solve_window(m: np.ndarray, target: np.ndarray, chunks: list[tuple[np.ndarray, int]],
@@ -835,8 +861,9 @@ class LWPCA(FillMethod):
         at least this many frames, each with its own model (0 = one model per gap).
     flank : frames either side of the gaps in a local window (None = 3 sigma_t); rows beyond
         it still train through the trial's own chunks, weighted by their true distance.
-    ensemble : with frame "local", average the fills of this many local frames (on
-        ``ref_markers``, ``ref_markers + 1``, ... neighbours); costs that many solves.
+    ensemble : with frame "local", average the fills of this many local frames, each on a set
+        of ``ref_markers`` of the gap marker's most rigid neighbours (ranks (0, 1, 2), then
+        (0, 1, 3), (0, 2, 3), ...); the pose weights are shared, the rest costs that many solves.
     min_weight : refined solver: predictors whose spatial mask weight is below this are left
         out of the regression (speed; the 4 nearest always stay).  0 = keep all.
     sigma_pose : refined solver: weight training rows by exp(-d²/(σ² median d²)), d = distance
@@ -874,7 +901,7 @@ class LWPCA(FillMethod):
 
     def __init__(self, sigma_t=400.0, sigma_s=150.0, energy=0.99999, threshold=1e-3, window=1000,
                  n_chunks=8, self_train=True, refine=True, frame=None, alpha=None, pattern=None,
-                 ramp=None, edge_frames=5, ref_markers=3, min_segment=20, flank=60, ensemble=1, min_weight=1e-3, sigma_pose=1.0, ramp_decay=100.0):
+                 ramp=None, edge_frames=5, ref_markers=3, min_segment=30, flank=60, ensemble=2, min_weight=1e-3, sigma_pose=1.0, ramp_decay=100.0):
         self.sigma_t = sigma_t
         self.sigma_s = sigma_s
         self.energy = energy
@@ -963,6 +990,6 @@ class LWPCA(FillMethod):
             sel = tw & ~np.isnan(vals).any(axis=2)
             block = out.positions[w0:w1]
             block[sel] = vals[sel]
-        info = {k: (v if isinstance(v, str) else "; ".join(sorted(set(v)))) for k, v in info.items()}
+        info = {k: (v if isinstance(v, str) else "; ".join(sorted(set(v)))) for k, v in info.items() if not k.startswith("_")}
         out.info = info or None
         return out
