@@ -276,3 +276,29 @@ def test_cli_prints_json(tmp_path):
     assert program(["skeleton", str(path)], Environment(out, err)) == 0
     assert out.getvalue().startswith("skeleton inferred:") and " mm" in out.getvalue()
     assert program(["skeleton", str(path), "--preset", "bogus"], Environment(io.StringIO(), err)) == 3
+
+
+def test_distance_stats_on_a_subset_of_pairs_is_bit_identical_to_all_pairs():
+    trial = make_trial(n_frames=300, seed=8)
+    pos = trial.positions.copy()
+    pos[::3, 4] = np.nan  # gaps change the counts per pair
+    rng = np.random.default_rng(8)
+    subset = np.triu(rng.random((trial.n_markers, trial.n_markers)) < 0.2, 1)
+    full = distance_stats(pos)
+    part = distance_stats(pos, pairs=subset)
+    both = subset | subset.T
+    for f, q in zip(full, part):
+        np.testing.assert_array_equal(q[both], f[both])
+        np.testing.assert_array_equal(np.diag(q), np.diag(f))
+    assert (part[2][~both & ~np.eye(trial.n_markers, dtype=bool)] == 0).all()
+
+
+def test_preset_skeleton_lengths_are_the_mean_distances_over_all_frames():
+    # the preset path computes only its own pairs when they join every marker: the lengths
+    # must be exactly those of the all-pairs statistics
+    trial = make_trial(n_frames=250, seed=9)
+    skel = skeleton_for(trial)
+    assert skel.name == "cmu41"
+    mean, _, _ = distance_stats(trial.positions)
+    assert all(w == mean[i, j] for i, j, w in skel.edges)
+    assert len(set(skel.components())) == 1

@@ -161,7 +161,7 @@ def match_preset(labels) -> str | None:
 # -- statistics of inter-marker distances ----------------------------------------------------
 
 
-def distance_stats(positions: np.ndarray, *, chunk: int | None = None):
+def distance_stats(positions: np.ndarray, *, chunk: int | None = None, pairs: np.ndarray | None = None):
     """Mean, standard deviation and count of every inter-marker distance over frames.
 
     Parameters
@@ -170,6 +170,8 @@ def distance_stats(positions: np.ndarray, *, chunk: int | None = None):
         Positions in mm, NaN = missing.
     chunk : int, optional
         Frames per block (memory bound); chosen automatically.
+    pairs : ndarray of bool, shape (markers, markers), optional
+        Only these pairs (either triangle); the others get count 0 and NaN.  Default: all.
 
     Returns
     -------
@@ -183,9 +185,13 @@ def distance_stats(positions: np.ndarray, *, chunk: int | None = None):
     n_frames, n_markers = pos.shape[:2]
     observed = ~np.isnan(pos).any(axis=2)
     filled = np.where(observed[..., None], pos, 0.0)
-    a, b = np.triu_indices(n_markers, 1)  # each pair once
-    if chunk is None:  # blocks of ~0.5 MB per (frames, pairs) slab: cache friendly
-        chunk = max(1, 2**16 // max(1, a.size))
+    if pairs is None:
+        a, b = np.triu_indices(n_markers, 1)  # each pair once
+    else:
+        a, b = np.nonzero(np.triu(pairs | pairs.T, 1))
+    if chunk is None:  # blocks of ~0.5 MB per (frames, all pairs) slab: cache friendly; the
+        # same blocks for a subset of pairs, so each pair's sums are the same to the last bit
+        chunk = max(1, 2**16 // max(1, n_markers * (n_markers - 1) // 2))
     weight = observed.astype(np.float64)
     pairs = np.zeros(a.size)
     total = np.zeros(a.size)
@@ -406,19 +412,21 @@ def _aligned(trial: Trial, other: Trial) -> np.ndarray:
     return out
 
 
-def _trial_stats(trial: Trial, training=()):
+def _trial_stats(trial: Trial, training=(), pairs: np.ndarray | None = None):
     """Distance statistics of the trial; pairs it never shows together are taken from training.
 
     The trial's own statistics come first (its subject, its marker placement); training trials
     (matched by label) only fill the pairs with fewer than MIN_COMMON_FRAMES common frames, e.g.
-    a marker missing throughout the trial.
+    a marker missing throughout the trial.  ``pairs``: only these pairs (and the diagonal).
     """
     labels, pos = _positions_mm(trial)
-    mean, std, count = distance_stats(pos)
+    mean, std, count = distance_stats(pos, pairs=pairs)
     lacking = count < MIN_COMMON_FRAMES
+    if pairs is not None:
+        lacking &= pairs | pairs.T | np.eye(len(labels), dtype=bool)
     if training and lacking.any():
         stacked = np.concatenate([_aligned(trial, t) for t in training], axis=0)
-        t_mean, t_std, t_count = distance_stats(stacked)
+        t_mean, t_std, t_count = distance_stats(stacked, pairs=pairs)
         fill = lacking & (t_count >= MIN_COMMON_FRAMES)
         mean = np.where(fill, t_mean, mean)
         std = np.where(fill, t_std, std)
@@ -453,21 +461,38 @@ def preset_skeleton(trial: Trial, preset: str, *, training=(), n_extra: int = 2)
     name = _ALIASES.get(preset.lower(), preset.lower())
     if name not in PRESETS:
         raise ValueError(f"unknown skeleton preset {preset!r} (known: {', '.join(PRESETS)}, inferred)")
-    labels, mean, std, count = _trial_stats(trial, training)
-    ok = _eligible(labels, count)
+    labels = list(trial.labels)
     keys = _label_keys(labels)
     column = {k: i for i, k in enumerate(keys) if k is not None}
     n = len(labels)
-    fixed = np.zeros((n, n), dtype=bool)
+    group_pairs = np.zeros((n, n), dtype=bool)
     for group in PRESETS[name]:
         idx = [column[m] for m in group if m in column]
         for a in idx:
             for b in idx:
-                fixed[a, b] = a != b
-    fixed &= ok[:, None] & ok[None, :]
+                group_pairs[a, b] = a != b
     in_preset = np.array([k in set(_preset_labels(name)) for k in keys], dtype=bool)
+    # First the preset's own pairs only: when every usable marker is in the preset and its
+    # edges join them all, the spanning forest and the extra links add nothing, and the
+    # statistics of all other pairs (most of the cost on long trials) are never needed.
+    _, mean, std, count = _trial_stats(trial, training, pairs=group_pairs)
+    ok = _eligible(labels, count)
+    fixed = group_pairs & ok[:, None] & ok[None, :]
+    if not (ok & ~in_preset).any() and _joins_all(fixed & np.isfinite(mean), ok):
+        return _build(labels, name, mean, std, fixed, np.full((n, n), np.inf), ok & ~in_preset, n_extra)
+    labels, mean, std, count = _trial_stats(trial, training)
+    ok = _eligible(labels, count)
+    fixed = group_pairs & ok[:, None] & ok[None, :]
     cost = _rigidity(mean, std, ok)
     return _build(labels, name, mean, std, fixed, cost, ok & ~in_preset, n_extra)
+
+
+def _joins_all(edges: np.ndarray, nodes: np.ndarray) -> bool:
+    """True when the graph ``edges`` (bool, n x n) connects every marker of ``nodes``."""
+    if nodes.sum() <= 1:
+        return True
+    _, comp = connected_components(csr_matrix(edges | edges.T), directed=False)
+    return np.unique(comp[nodes]).size == 1
 
 
 def skeleton_for(trial: Trial, preset: str | None = None, *, training=()) -> Skeleton:

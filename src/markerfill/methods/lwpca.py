@@ -126,7 +126,7 @@ def _plane_fit(points: np.ndarray, template: np.ndarray) -> np.ndarray:
     normal as a fourth point, symmetric in the points, and several times cheaper than a polar
     decomposition per frame.  NaN where a triangle is degenerate.
     """
-    pc = points - points.mean(axis=1, keepdims=True)
+    pc = points - ((points[:, 0] + points[:, 1] + points[:, 2]) / 3.0)[:, None]  # (sum: faster than mean)
     tc = template - template.mean(axis=0)
     u = pc[:, 1] - pc[:, 0]
     n = _cross(u, pc[:, 2] - pc[:, 0])
@@ -134,11 +134,12 @@ def _plane_fit(points: np.ndarray, template: np.ndarray) -> np.ndarray:
     e1 = u / np.sqrt(np.einsum("fi,fi->f", u, u))[:, None]
     e2 = _cross(n, e1)
     tu = tc[1] - tc[0]
-    bn = np.cross(tu, tc[2] - tc[0])
+    bn = _cross(tu, tc[2] - tc[0])
     bn /= np.linalg.norm(bn)
     b1 = tu / np.linalg.norm(tu)
-    b2 = np.cross(bn, b1)
-    px, py = np.einsum("fpi,fi->fp", pc, e1), np.einsum("fpi,fi->fp", pc, e2)
+    b2 = _cross(bn, b1)
+    px = pc[:, :, 0] * e1[:, None, 0] + pc[:, :, 1] * e1[:, None, 1] + pc[:, :, 2] * e1[:, None, 2]
+    py = pc[:, :, 0] * e2[:, None, 0] + pc[:, :, 1] * e2[:, None, 1] + pc[:, :, 2] * e2[:, None, 2]
     tx, ty = tc @ b1, tc @ b2
     # the angle θ maximising Σ t·rot(θ)p over the three points, as (cos θ, sin θ)
     cs = px @ tx + py @ ty
@@ -149,7 +150,8 @@ def _plane_fit(points: np.ndarray, template: np.ndarray) -> np.ndarray:
     # the in-plane axes turned by θ, and the normal, onto the template's (b1, b2, bn)
     c1 = cs[:, None] * e1 - sn[:, None] * e2
     c2 = sn[:, None] * e1 + cs[:, None] * e2
-    return np.stack([c1, c2, n], axis=2) @ np.stack([b1, b2, bn])
+    cols = np.stack([c1, c2, n], axis=2)  # (F, 3, 3): the turned axes as columns
+    return (cols.reshape(-1, 3) @ np.stack([b1, b2, bn])).reshape(cols.shape)
 
 
 def _rigid_order(x: np.ndarray, ref: np.ndarray, j: int) -> np.ndarray:
@@ -211,7 +213,7 @@ class _RowFrames:
             rot = np.full((pts.shape[0], 3, 3), np.nan)
             if ok.any():
                 p = pts[ok]
-                cc = p.mean(axis=1, keepdims=True)
+                cc = (p.sum(axis=1) / p.shape[1])[:, None]
                 c[ok] = cc
                 rot[ok] = _kabsch(p - cc, p[0] - cc[0])
             self._cache[key] = (c, rot)
