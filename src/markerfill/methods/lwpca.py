@@ -32,7 +32,6 @@ from dataclasses import dataclass
 from typing import Sequence
 
 import numpy as np
-import scipy.linalg
 
 from ..constraints import linear_ramp
 from ..gaps import Gap, runs
@@ -213,7 +212,7 @@ class _RowFrames:
             rot = np.full((pts.shape[0], 3, 3), np.nan)
             if ok.any():
                 p = pts[ok]
-                cc = (p.sum(axis=1) / p.shape[1])[:, None]
+                cc = (sum(p[:, k] for k in range(p.shape[1])) / p.shape[1])[:, None]  # (mean: slow on small axes)
                 c[ok] = cc
                 rot[ok] = _kabsch(p - cc, p[0] - cc[0])
             self._cache[key] = (c, rot)
@@ -262,11 +261,11 @@ def _principal(gram: np.ndarray, energy: float) -> tuple[np.ndarray, np.ndarray,
     """Eigenvectors and eigenvalues of a Gram matrix (3n x 3n), descending, and the k whose
     eigenvalues reach ``energy`` of their sum.
 
-    The eigen-decomposition of the small symmetric Gram matrix (LAPACK evd) rather than an SVD
+    The eigen-decomposition of the small symmetric Gram matrix (LAPACK syevd) rather than an SVD
     of the tall data: only the leading, well-separated directions are kept, so the squared
     conditioning does not reach them, and it is several times faster.
     """
-    vals, vecs = scipy.linalg.eigh(gram, driver="evd", check_finite=False)
+    vals, vecs = np.linalg.eigh(gram)  # LAPACK syevd, with less call overhead than scipy's
     vals, vecs = np.clip(vals[::-1], 0.0, None), vecs[:, ::-1]
     total = vals.sum()
     if total <= 0:
@@ -308,6 +307,8 @@ class _Params:
     sigma_pose: float | None = None
     ramp_decay: float | None = None
     focus: int | None = None  # frame "local": the marker whose neighbours define the frame
+    sigma_s_rich: float | None = None
+    rich_rows: int = 0
 
 
 def _segments(mmiss: np.ndarray, j: int, a: int, b: int, min_len: int) -> list[tuple[int, int, int]]:
@@ -413,6 +414,9 @@ def _fill_piece(m, miss, x_all, r_all, obs, dist, p, j, a, b, a0, b0, rows_frame
         return None
     frac = obs[rj].mean(axis=0)
     cand &= frac >= 0.5  # a predictor the training rows rarely show would cost most rows
+    if p.sigma_s_rich is not None and rj.sum() >= p.rich_rows:
+        # enough training rows for the marker afford more predictors: a wider spatial mask
+        p = dataclasses.replace(p, sigma_s=p.sigma_s_rich)
     if math.isfinite(p.sigma_s) and p.min_weight > 0:
         # markers whose spatial weight is negligible are left out (the mask zeroes them anyway):
         # fewer columns, a much smaller eigenproblem; the nearest 4 always stay
@@ -870,6 +874,11 @@ class LWPCA(FillMethod):
         out of the regression (speed; the 4 nearest always stay).  0 = keep all.
     sigma_pose : refined solver: weight training rows by exp(-d²/(σ² median d²)), d = distance
         of a row's predictors to the nearest frame of the gap (locality in pose); None = off.
+    sigma_s_rich : refined solver: the spatial scale (mm) used instead of ``sigma_s`` for a gap
+        whose marker is observed in at least ``rich_rows`` training rows (training trials and
+        the trial itself): more data affords more predictors; a few rows want few.  None =
+        ``sigma_s`` throughout.
+    rich_rows : see ``sigma_s_rich``.
     ramp_decay : refined solver: the ramp's edge offsets also fade with distance from their
         edge, exp(-frames / ramp_decay); None = a plain linear ramp.
     """
@@ -899,11 +908,14 @@ class LWPCA(FillMethod):
         "min_weight": Interval(float, 0, 1),
         "sigma_pose": Interval(float, 0, None, closed="neither", none_ok=True),
         "ramp_decay": Interval(float, 0, None, closed="neither", none_ok=True),
+        "sigma_s_rich": Interval(float, 0, None, closed="neither", none_ok=True),
+        "rich_rows": Interval(int, 0, None),
     }
 
     def __init__(self, sigma_t=400.0, sigma_s=150.0, energy=0.99999, threshold=1e-3, window=1000,
                  n_chunks=8, self_train=True, refine=True, frame=None, alpha=None, pattern=None,
-                 ramp=None, edge_frames=5, ref_markers=3, min_segment=30, flank=60, ensemble=2, min_weight=1e-3, sigma_pose=1.0, ramp_decay=100.0):
+                 ramp=None, edge_frames=5, ref_markers=3, min_segment=30, flank=60, ensemble=2,
+                 min_weight=1e-3, sigma_pose=1.0, ramp_decay=100.0, sigma_s_rich=250.0, rich_rows=400):
         self.sigma_t = sigma_t
         self.sigma_s = sigma_s
         self.energy = energy
@@ -924,10 +936,12 @@ class LWPCA(FillMethod):
         self.min_weight = min_weight
         self.sigma_pose = sigma_pose
         self.ramp_decay = ramp_decay
+        self.sigma_s_rich = sigma_s_rich
+        self.rich_rows = rich_rows
 
     def validate(self) -> None:
         # accept integers where floats are asked for (sigma_t=30)
-        for pname in ("sigma_t", "sigma_s", "energy", "threshold", "min_weight"):
+        for pname in ("sigma_t", "sigma_s", "energy", "threshold", "min_weight", "sigma_s_rich"):
             v = getattr(self, pname)
             if isinstance(v, int) and not isinstance(v, bool):
                 setattr(self, pname, float(v))
@@ -943,7 +957,9 @@ class LWPCA(FillMethod):
                        ref_markers=self.ref_markers, min_segment=int(self.min_segment),
                        ensemble=int(self.ensemble), min_weight=float(self.min_weight),
                        sigma_pose=None if self.sigma_pose is None else float(self.sigma_pose),
-                       ramp_decay=None if self.ramp_decay is None else float(self.ramp_decay))
+                       ramp_decay=None if self.ramp_decay is None else float(self.ramp_decay),
+                       sigma_s_rich=None if self.sigma_s_rich is None else float(self.sigma_s_rich),
+                       rich_rows=int(self.rich_rows))
 
     def _flank(self) -> int:
         if self.flank is not None:
