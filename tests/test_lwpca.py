@@ -7,7 +7,7 @@ import markerfill
 from markerfill import fill, find_gaps
 from markerfill.constraints import edge_jumps, linear_ramp, ramp_weights
 from markerfill.methods import get_method
-from markerfill.methods.lwpca import _plan, marker_distances
+from markerfill.methods.lwpca import _chunks_for, _plan, marker_distances
 from markerfill.synthetic import low_rank_trial, make_trial, punch_gaps
 
 from conftest import shared_file
@@ -277,3 +277,17 @@ def test_real_whole_trial_with_eight_gaps_error_bound():
     e_lw = _err(lw, trial, mask).mean()
     assert e_lw < 0.1 * _err(pc, trial, mask).mean()
     assert e_lw < 15.0  # mm (measured ~5 mm on the benchmark's R scenario)
+
+
+def test_training_chunks_thinned_by_train_step_keep_their_window_rows():
+    rng = np.random.default_rng(5)
+    train = rng.normal(size=(50, 4, 3))
+    self_pos = rng.normal(size=(200, 4, 3))
+    chunks = _chunks_for(20, 100, 120, [train], self_pos, np.array([0, 1]), 2, True, step=4)
+    arr, rows = chunks[0]  # a training trial's chunk: every 4th frame, on window rows 0, 4, ...
+    assert np.array_equal(rows, np.arange(0, 20, 4))
+    assert np.array_equal(arr, train[0:20][::4])
+    for arr, rows in chunks[2:]:  # the trial's own chunks: every frame, at their true offset
+        assert rows.size == arr.shape[0] and np.all(np.diff(rows) == 1)
+        start = rows[0] + 100
+        assert np.array_equal(arr, self_pos[start: start + rows.size])

@@ -309,6 +309,7 @@ class _Params:
     focus: int | None = None  # frame "local": the marker whose neighbours define the frame
     sigma_s_rich: float | None = None
     rich_rows: int = 0
+    train_step: int = 1
 
 
 def _segments(mmiss: np.ndarray, j: int, a: int, b: int, min_len: int) -> list[tuple[int, int, int]]:
@@ -345,8 +346,7 @@ def _assemble(m: np.ndarray, miss: np.ndarray, chunks):
     """
     L = m.shape[0]
     rows_x, rows_i = [], []
-    for arr, off in chunks:
-        idx = np.arange(arr.shape[0]) + off
+    for arr, idx in chunks:
         keep = (idx >= 0) & (idx < L)
         rows_x.append(arr[keep])
         rows_i.append(idx[keep])
@@ -381,13 +381,17 @@ def _solve_own(m: np.ndarray, target: np.ndarray, chunks: list[tuple[np.ndarray,
     out = np.full(m.shape, np.nan)
     miss = np.isnan(m).any(axis=2)
     xs, rs = [], []
-    for arr, off in chunks:  # rows keep their offset: self chunks lie outside the window
+    frames_per_row = []  # frames of training data each row stands for (thinned chunks: the step)
+    for arr, idx in chunks:  # rows keep their window row: self chunks lie outside the window
         xs.append(arr)
-        rs.append(np.arange(arr.shape[0]) + off)
+        rs.append(idx)
+        frames_per_row.append(np.full(idx.size, idx[1] - idx[0] if idx.size > 1 else 1))
     xs.append(m)
     rs.append(np.arange(L))
+    frames_per_row.append(np.ones(L, dtype=int))
     x_all = np.concatenate(xs)
     r_all = np.concatenate(rs)
+    n_frames_row = np.concatenate(frames_per_row)
     obs = ~np.isnan(x_all).any(axis=2)
     rows_frames = _RowFrames(x_all, obs, x_all.shape[0] - L)
     for j, a, b in runs(miss.T):
@@ -397,14 +401,14 @@ def _solve_own(m: np.ndarray, target: np.ndarray, chunks: list[tuple[np.ndarray,
         for _, a0, b0 in pieces:
             if not target[a0: b0 + 1, j].any():
                 continue
-            vals = _fill_piece(m, miss, x_all, r_all, obs, dist, p, j, a, b, a0, b0, rows_frames, info)
+            vals = _fill_piece(m, miss, x_all, r_all, obs, n_frames_row, dist, p, j, a, b, a0, b0, rows_frames, info)
             if vals is not None:
                 sel = target[a0: b0 + 1, j]
                 out[a0: b0 + 1, j][sel] = vals[sel]
     return out
 
 
-def _fill_piece(m, miss, x_all, r_all, obs, dist, p, j, a, b, a0, b0, rows_frames, info):
+def _fill_piece(m, miss, x_all, r_all, obs, n_frames_row, dist, p, j, a, b, a0, b0, rows_frames, info):
     """Fill rows a0..b0 of marker j (a piece of the gap a..b); (b0-a0+1, 3) mm or None."""
     L = m.shape[0]
     cand = ~miss[a0: b0 + 1].any(axis=0)  # predictors: observed through the whole piece
@@ -414,7 +418,7 @@ def _fill_piece(m, miss, x_all, r_all, obs, dist, p, j, a, b, a0, b0, rows_frame
         return None
     frac = obs[rj].mean(axis=0)
     cand &= frac >= 0.5  # a predictor the training rows rarely show would cost most rows
-    if p.sigma_s_rich is not None and rj.sum() >= p.rich_rows:
+    if p.sigma_s_rich is not None and n_frames_row[rj].sum() >= p.rich_rows:
         # enough training rows for the marker afford more predictors: a wider spatial mask
         p = dataclasses.replace(p, sigma_s=p.sigma_s_rich)
     if math.isfinite(p.sigma_s) and p.min_weight > 0:
@@ -770,8 +774,9 @@ def _plan(target: np.ndarray, flank: int, window: int) -> list[tuple[int, int, i
 
 
 def _chunks_for(length: int, w0: int, w1: int, sources: list[np.ndarray], self_pos: np.ndarray | None,
-                cols_needed: np.ndarray, n_chunks: int, true_offsets: bool) -> list[tuple[np.ndarray, int]]:
-    """Training chunks (array, window row of its row 0) for the window rows w0:w1.
+                cols_needed: np.ndarray, n_chunks: int, true_offsets: bool,
+                step: int = 1) -> list[tuple[np.ndarray, np.ndarray]]:
+    """Training chunks (array, the window row each of its rows stands for) for rows w0:w1.
 
     Training trials: consecutive chunks of ``length`` frames (a shorter trial whole), the
     ``n_chunks`` where the window's target markers are observed most often, placed on the
@@ -791,7 +796,8 @@ def _chunks_for(length: int, w0: int, w1: int, sources: list[np.ndarray], self_p
             if score > 0:
                 cands.append((-score, order, st, arr))
     cands.sort(key=lambda c: c[:3])
-    out = [(arr, 0) for *_, arr in cands[:n_chunks]]
+    # every ``step``-th frame of a training trial's chunk (consecutive frames are near copies)
+    out = [(arr[::step], np.arange(0, arr.shape[0], step)) for *_, arr in cands[:n_chunks]]
     if self_pos is not None:
         f = self_pos.shape[0]
         near = []
@@ -801,7 +807,7 @@ def _chunks_for(length: int, w0: int, w1: int, sources: list[np.ndarray], self_p
                 if en - st >= 8:
                     near.append((k, st, en))
         for _, st, en in sorted(near)[:n_chunks]:
-            out.append((self_pos[st:en], st - w0 if true_offsets else 0))
+            out.append((self_pos[st:en], np.arange(en - st) + (st - w0 if true_offsets else 0)))
     return out
 
 
@@ -878,7 +884,11 @@ class LWPCA(FillMethod):
         whose marker is observed in at least ``rich_rows`` training rows (training trials and
         the trial itself): more data affords more predictors; a few rows want few.  None =
         ``sigma_s`` throughout.
-    rich_rows : see ``sigma_s_rich``.
+    rich_rows : see ``sigma_s_rich`` (counted in frames of training data).
+    train_step : refined solver: every ``train_step``-th frame of the training trials' chunks
+        trains (frames, not seconds; the gappy trial's own rows are all kept).  Consecutive
+        frames are near copies: thinning them lets the window's own rows weigh more and
+        cuts the cost; 1 = every frame.
     ramp_decay : refined solver: the ramp's edge offsets also fade with distance from their
         edge, exp(-frames / ramp_decay); None = a plain linear ramp.
     """
@@ -910,12 +920,14 @@ class LWPCA(FillMethod):
         "ramp_decay": Interval(float, 0, None, closed="neither", none_ok=True),
         "sigma_s_rich": Interval(float, 0, None, closed="neither", none_ok=True),
         "rich_rows": Interval(int, 0, None),
+        "train_step": Interval(int, 1, None),
     }
 
     def __init__(self, sigma_t=400.0, sigma_s=150.0, energy=0.99999, threshold=1e-3, window=1000,
                  n_chunks=8, self_train=True, refine=True, frame=None, alpha=None, pattern=None,
-                 ramp=None, edge_frames=5, ref_markers=3, min_segment=30, flank=60, ensemble=2,
-                 min_weight=1e-3, sigma_pose=1.0, ramp_decay=100.0, sigma_s_rich=250.0, rich_rows=400):
+                 ramp=None, edge_frames=5, ref_markers=3, min_segment=30, flank=60, ensemble=3,
+                 min_weight=1e-3, sigma_pose=1.0, ramp_decay=100.0, sigma_s_rich=250.0, rich_rows=400,
+                 train_step=4):
         self.sigma_t = sigma_t
         self.sigma_s = sigma_s
         self.energy = energy
@@ -938,6 +950,7 @@ class LWPCA(FillMethod):
         self.ramp_decay = ramp_decay
         self.sigma_s_rich = sigma_s_rich
         self.rich_rows = rich_rows
+        self.train_step = train_step
 
     def validate(self) -> None:
         # accept integers where floats are asked for (sigma_t=30)
@@ -959,7 +972,7 @@ class LWPCA(FillMethod):
                        sigma_pose=None if self.sigma_pose is None else float(self.sigma_pose),
                        ramp_decay=None if self.ramp_decay is None else float(self.ramp_decay),
                        sigma_s_rich=None if self.sigma_s_rich is None else float(self.sigma_s_rich),
-                       rich_rows=int(self.rich_rows))
+                       rich_rows=int(self.rich_rows), train_step=int(self.train_step))
 
     def _flank(self) -> int:
         if self.flank is not None:
@@ -1002,7 +1015,8 @@ class LWPCA(FillMethod):
             tw[p0 - w0: p1 - w0] = target[p0:p1]
             needed = np.flatnonzero(tw.any(axis=0))
             refined = p.alpha == "own" and p.pattern == "span"
-            chunks = _chunks_for(w1 - w0, w0, w1, sources, self_pos, needed, self.n_chunks, refined)
+            chunks = _chunks_for(w1 - w0, w0, w1, sources, self_pos, needed, self.n_chunks, refined,
+                                 p.train_step if refined else 1)
             solve = _solve_own if refined else _solve_window
             vals = solve(pos[w0:w1], tw, chunks, dist, p, info)
             sel = tw & ~np.isnan(vals).any(axis=2)
