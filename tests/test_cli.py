@@ -458,3 +458,31 @@ def test_inspect_real_trials():
     s = info["summary"]
     assert (s["unit"], s["rate_hz"], s["frames"]) == ("m", 50.0, 1092)
     assert s["duration_s"] == pytest.approx(1092 / 50)
+
+
+def test_fill_writes_the_estimated_error_of_every_filled_sample(tmp_path):
+    trial = make_trial(n_frames=300, seed=4)
+    gappy, mask = punch_gaps(trial, 4, 20, 60, rng=4)
+    markerfill.save(gappy, tmp_path / "g.npz")
+    code, stdout, err = run("fill", tmp_path / "g.npz", "-o", tmp_path / "o.npz", "--report",
+                            "--confidence", tmp_path / "conf.csv")
+    assert code == 0, err
+    assert "est. error mm" in stdout and "wrote confidence" in stdout
+    lines = (tmp_path / "conf.csv").read_text().splitlines()
+    assert lines[0] == "frame,marker,expected_error_mm"
+    assert len(lines) - 1 == mask.sum()  # one row per filled sample
+    frame, label, value = lines[1].split(",")
+    assert label in trial.labels and float(value) > 0
+    assert int(frame) - trial.first_frame in np.flatnonzero(mask[:, trial.labels.index(label)])
+    report = json.loads((tmp_path / "o.fill.json").read_text())
+    assert all(d["expected_error_mm"] > 0 for d in report["details"])
+    assert all("expected_error_mm" in r for r in report["per_marker"].values())
+    # an interpolator estimates nothing: only the header, and no column
+    code, stdout, _ = run("fill", tmp_path / "g.npz", "-o", tmp_path / "p.npz", "--method", "pchip",
+                          "--confidence", tmp_path / "p.csv")
+    assert code == 0 and "est. error" not in stdout
+    assert (tmp_path / "p.csv").read_text().splitlines() == ["frame,marker,expected_error_mm"]
+    # never over a trial file
+    before = (tmp_path / "g.npz").read_bytes()
+    code, _, err = run("fill", tmp_path / "g.npz", "-o", tmp_path / "q.npz", "--confidence", tmp_path / "g.npz")
+    assert code == 2 and "--confidence" in err and (tmp_path / "g.npz").read_bytes() == before

@@ -291,3 +291,30 @@ def test_training_chunks_thinned_by_train_step_keep_their_window_rows():
         assert rows.size == arr.shape[0] and np.all(np.diff(rows) == 1)
         start = rows[0] + 100
         assert np.array_equal(arr, self_pos[start: start + rows.size])
+
+
+def test_confidence_is_given_for_every_filled_sample_and_ranks_gaps_by_their_error():
+    from scipy.stats import spearmanr
+
+    from markerfill.bench import protocol
+    from markerfill.bench.runner import load_truth
+
+    truth = load_truth(shared_file("cmu/135_02.c3d"))
+    est, actual = [], []
+    for i in range(4):
+        seed = protocol.trial_seed(3, "cmu/135_02.c3d", "M9", "within", i)
+        case = protocol.make_case(truth, "cmu/135_02.c3d", "M9", "within", i, seed)
+        filled, report = fill(case.gappy, "lwpca", case.training)
+        conf = report.confidence
+        assert conf.shape == case.mask.shape
+        assert np.all(np.isfinite(conf[case.mask]) & (conf[case.mask] > 0))
+        assert np.isnan(conf[~case.gappy.missing]).all()  # nothing estimated where observed
+        err = np.linalg.norm(filled.positions - case.truth, axis=2)
+        for o in report.outcomes:
+            rows = slice(o.gap.first, o.gap.stop)
+            est.append(o.expected_error)
+            actual.append(float(np.sqrt(np.mean(err[rows, o.gap.marker] ** 2))))
+    rho = spearmanr(est, actual)[0]
+    assert rho > 0.5, rho  # 36 gaps; 0.92 over 3 960 gaps in docs/confidence.md
+    ratio = np.median(np.array(actual) / np.array(est))
+    assert 0.4 < ratio < 2.5, ratio

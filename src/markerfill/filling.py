@@ -26,10 +26,16 @@ class GapOutcome:
     gap: Gap
     status: str  # "filled", "partial", "left: <reason>"
     filled: int  # frames filled
+    #: the method's estimated error over the gap's filled frames (mm, RMS and largest), if any
+    expected_error: float | None = None
+    expected_error_max: float | None = None
 
     def as_dict(self, first_frame: int) -> dict:
         d = self.gap.as_dict(first_frame)
         d.update(status=self.status, filled_frames=self.filled)
+        if self.expected_error is not None:
+            d.update(expected_error_mm=round(self.expected_error, 2),
+                     expected_error_max_mm=round(self.expected_error_max, 2))
         return d
 
 
@@ -62,13 +68,23 @@ class FillReport:
         return sum(o.filled for o in self.outcomes)
 
     def per_marker(self) -> dict[str, dict]:
+        """Per marker label: gaps, filled gaps, frames filled and left, and, where the method
+        estimates its error, ``expected_error_mm`` (RMS over the marker's estimated frames)."""
         out: dict[str, dict] = {}
+        sq: dict[str, list[float]] = {}
         for o in self.outcomes:
             row = out.setdefault(o.gap.label, {"gaps": 0, "filled_gaps": 0, "filled_frames": 0, "left_frames": 0})
             row["gaps"] += 1
             row["filled_gaps"] += o.status == "filled"
             row["filled_frames"] += o.filled
             row["left_frames"] += o.gap.length - o.filled
+            if o.expected_error is not None:
+                acc = sq.setdefault(o.gap.label, [0.0, 0])
+                acc[0] += o.expected_error ** 2 * o.filled
+                acc[1] += o.filled
+        for label, (total, count) in sq.items():
+            if count:
+                out[label]["expected_error_mm"] = round(float(np.sqrt(total / count)), 2)
         return out
 
     def as_dict(self) -> dict:
@@ -229,7 +245,14 @@ def fill(
             status = "left: missing throughout and no training trial has it"
         else:
             status = "left: the method could not fill it"
-        report.outcomes.append(GapOutcome(g, status, k))
+        outcome = GapOutcome(g, status, k)
+        if report.confidence is not None and k:
+            est = report.confidence[g.first: g.stop, g.marker]
+            est = est[np.isfinite(est)]
+            if est.size:
+                outcome.expected_error = float(np.sqrt(np.mean(est ** 2)))
+                outcome.expected_error_max = float(est.max())
+        report.outcomes.append(outcome)
     for label in gaps.missing_throughout:
         if not target[:, trial.index(label)].any():
             report.notes.append(f"marker {strip_prefix(label)} is missing throughout: left missing")

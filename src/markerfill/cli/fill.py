@@ -41,6 +41,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--in-place", action="store_true", help="overwrite IN with the filled trial")
     parser.add_argument("--report", metavar="PATH", nargs="?", const=True, default=None,
                         help="write a JSON report (default path: OUT with suffix .fill.json)")
+    parser.add_argument("--confidence", metavar="PATH",
+                        help="write the method's estimated error of every filled sample as CSV "
+                             "(frame, marker, expected_error_mm); methods that estimate none write only the header")
     parser.add_argument("-q", "--quiet", action="store_true", help="print nothing but errors")
 
 
@@ -138,10 +141,16 @@ def run(args: argparse.Namespace, env: Environment) -> int:
     if report_path is not None and any(report_path.resolve() == x.resolve() or _same_file(report_path, x)
                                        for x in (src, out, *map(Path, args.train))):
         raise UsageError(f"--report {report_path} would overwrite a trial file: give another path")
-    if report_path is not None:
-        folder = report_path.parent if str(report_path.parent) else Path(".")
+    conf_path = Path(args.confidence) if args.confidence else None
+    for what, path in (("report", report_path), ("confidence", conf_path)):
+        if path is None:
+            continue
+        if what == "confidence" and any(path.resolve() == x.resolve() or _same_file(path, x)
+                                        for x in (src, out, *map(Path, args.train))):
+            raise UsageError(f"--confidence {path} would overwrite a trial file: give another path")
+        folder = path.parent if str(path.parent) else Path(".")
         if not folder.is_dir():
-            raise InputError(f"{report_path}: report folder {folder} does not exist")
+            raise InputError(f"{path}: {what} folder {folder} does not exist")
 
     trial = load(src)
     training = [load(p) for p in args.train]
@@ -166,9 +175,11 @@ def run(args: argparse.Namespace, env: Environment) -> int:
             **report.as_dict(),
         }
         _write_json(data, report_path)
+    if conf_path is not None:
+        _write_confidence(report, trial, conf_path)
 
     if not args.quiet:
-        _print_summary(env, src, out, trial, gaps, report, method, edge, args.max_gap, report_path)
+        _print_summary(env, src, out, trial, gaps, report, method, edge, args.max_gap, report_path, conf_path)
     return ExitStatus.OK
 
 
@@ -178,7 +189,23 @@ def _write_json(data: dict, path: Path) -> None:
     os.replace(tmp, path)
 
 
-def _print_summary(env, src, out, trial, gaps, report, method, edge, max_gap, report_path) -> None:
+def _write_confidence(report, trial, path: Path) -> None:
+    """One row per filled sample with an estimate: frame number, marker label, mm."""
+    import numpy as np
+
+    lines = ["frame,marker,expected_error_mm"]
+    if report.confidence is not None:
+        rows, cols = np.nonzero(np.isfinite(report.confidence))
+        order = np.lexsort((rows, cols))  # marker by marker, frames in order
+        names = trial.labels
+        lines += [f"{trial.first_frame + r},{names[c]},{report.confidence[r, c]:.2f}"
+                  for r, c in zip(rows[order], cols[order])]
+    tmp = path.with_name(f".{path.name}.tmp")
+    tmp.write_text("\n".join(lines) + "\n", encoding="utf-8")
+    os.replace(tmp, path)
+
+
+def _print_summary(env, src, out, trial, gaps, report, method, edge, max_gap, report_path, conf_path=None) -> None:
     p = env.print
     p(f"{src}: {trial.n_frames} frames x {trial.n_markers} markers at {trial.rate:g} Hz ({trial.unit})")
     if len(gaps) == 0:
@@ -192,11 +219,19 @@ def _print_summary(env, src, out, trial, gaps, report, method, edge, max_gap, re
           f"{report.frames_filled} frames filled in {report.seconds:.2f} s")
         rows = report.per_marker()
         width = max(6, *(len(k) for k in rows))
-        p(f"  {'marker':<{width}}  {'gaps':>4}  {'filled':>6}  {'frames filled':>13}  {'frames left':>11}")
+        est = any("expected_error_mm" in r for r in rows.values())
+        head = f"  {'marker':<{width}}  {'gaps':>4}  {'filled':>6}  {'frames filled':>13}  {'frames left':>11}"
+        p(head + ("  est. error mm" if est else ""))
         for label, r in rows.items():
-            p(f"  {label:<{width}}  {r['gaps']:>4}  {r['filled_gaps']:>6}  {r['filled_frames']:>13}  {r['left_frames']:>11}")
+            line = f"  {label:<{width}}  {r['gaps']:>4}  {r['filled_gaps']:>6}  {r['filled_frames']:>13}  {r['left_frames']:>11}"
+            if est:
+                e = r.get("expected_error_mm")
+                line += f"  {e:>13.1f}" if e is not None else f"  {'-':>13}"
+            p(line)
     for note in report.notes:
         p(f"note: {note}")
     p(f"wrote {out}" + ("" if len(gaps) else " (a copy of the input)"))
     if report_path is not None:
         p(f"wrote report {report_path}")
+    if conf_path is not None:
+        p(f"wrote confidence {conf_path}")

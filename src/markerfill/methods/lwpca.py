@@ -366,8 +366,8 @@ def _assemble(m: np.ndarray, miss: np.ndarray, chunks):
     return x[good][:, cols], ridx[good], cols
 
 
-def _solve_own(m: np.ndarray, target: np.ndarray, chunks: list[tuple[np.ndarray, int]],
-               dist: np.ndarray, p: _Params, info: dict) -> np.ndarray:
+def _solve_own(m: np.ndarray, target: np.ndarray, chunks: list[tuple[np.ndarray, np.ndarray]],
+               dist: np.ndarray, p: _Params, info: dict, confidence: np.ndarray | None = None) -> np.ndarray:
     """The refined solve of one window: every gap (or piece of a gap) filled by its own map.
 
     For a piece of a gap (marker j, rows a..b), the predictors are the markers observed through
@@ -375,7 +375,8 @@ def _solve_own(m: np.ndarray, target: np.ndarray, chunks: list[tuple[np.ndarray,
     those predictors are observed (observed entries only: nothing of the gap reaches it).  The
     rows are expressed in the piece's frame (``p.frame``), de-meaned, weighted by the mask
     (temporal distance to a..b, skeleton distance to j) and regressed through the eigenspaces
-    as in Eq. 1-2; the fill is ramped to the observed edges.  Returns (L, n, 3), NaN elsewhere.
+    as in Eq. 1-2; the fill is ramped to the observed edges.  Returns (L, n, 3), NaN elsewhere;
+    ``confidence`` (L, n), if given, receives the estimated error of each filled entry (mm).
     """
     L, n = m.shape[:2]
     out = np.full(m.shape, np.nan)
@@ -401,15 +402,19 @@ def _solve_own(m: np.ndarray, target: np.ndarray, chunks: list[tuple[np.ndarray,
         for _, a0, b0 in pieces:
             if not target[a0: b0 + 1, j].any():
                 continue
-            vals = _fill_piece(m, miss, x_all, r_all, obs, n_frames_row, dist, p, j, a, b, a0, b0, rows_frames, info)
-            if vals is not None:
+            got = _fill_piece(m, miss, x_all, r_all, obs, n_frames_row, dist, p, j, a, b, a0, b0, rows_frames, info)
+            if got is not None:
+                vals, sd = got
                 sel = target[a0: b0 + 1, j]
                 out[a0: b0 + 1, j][sel] = vals[sel]
+                if confidence is not None:
+                    confidence[a0: b0 + 1, j][sel] = sd[sel]
     return out
 
 
 def _fill_piece(m, miss, x_all, r_all, obs, n_frames_row, dist, p, j, a, b, a0, b0, rows_frames, info):
-    """Fill rows a0..b0 of marker j (a piece of the gap a..b); (b0-a0+1, 3) mm or None."""
+    """Fill rows a0..b0 of marker j (a piece of the gap a..b): ((b0-a0+1, 3) mm, the estimated
+    error of each row, mm) or None."""
     L = m.shape[0]
     cand = ~miss[a0: b0 + 1].any(axis=0)  # predictors: observed through the whole piece
     cand[j] = False
@@ -463,7 +468,8 @@ def _fill_piece(m, miss, x_all, r_all, obs, n_frames_row, dist, p, j, a, b, a0, 
     trow_t = np.exp(-(dt / p.sigma_t) ** 2) if math.isfinite(p.sigma_t) else np.ones(ridx.size)
     sm = np.exp(-(dist[j, colsu] / p.sigma_s) ** 2) if math.isfinite(p.sigma_s) else np.ones(nm)
     sw = np.repeat(sm, 3)
-    fills = []
+    fills, edge_offsets = [], []
+    resid = np.nan
     pose_w = None
     for x_l, test_l, frame in members:
         xf = x_l.reshape(-1, d)
@@ -489,23 +495,72 @@ def _fill_piece(m, miss, x_all, r_all, obs, n_frames_row, dist, p, j, a, b, a0, 
         rj = ut @ (tmat @ u[c3].T)  # the three columns of R = Ũ T Uᵀ that give marker j
         pred = (tc * sw[None, :]) @ rj + mu[c3]
         vals = pred[:nt]
+        if not fills:  # the model's weighted error on its own training rows (for the confidence)
+            res = xu[:, c3] - (xu[:, keep] * sw[keep]) @ rj[keep]
+            resid = float(np.sqrt((t2 @ np.einsum("ij,ij->i", res, res)) / t2.sum()))
+        offs = []
+        pos = nt
+        for er, inner in edges:
+            if er:
+                obs_local = test_l[pos: pos + len(er), jp]
+                offs.append((obs_local - pred[pos: pos + len(er)]).mean(axis=0))
+                pos += len(er)
+            else:
+                # a cut inside the gap: fade to 0 there; the trial's edge: one-sided
+                offs.append(np.zeros(3) if inner else None)
+        edge_offsets.append(offs)
         if p.ramp:
-            offs = []
-            pos = nt
-            for er, inner in edges:
-                if er:
-                    obs_local = test_l[pos: pos + len(er), jp]
-                    offs.append((obs_local - pred[pos: pos + len(er)]).mean(axis=0))
-                    pos += len(er)
-                else:
-                    # a cut inside the gap: fade to 0 there; the trial's edge: one-sided
-                    offs.append(np.zeros(3) if inner else None)
             vals = linear_ramp(vals, offs[0], offs[1], p.ramp_decay)
         if frame is not None:
             c_t, rot = frame
             vals = _BodyFrame.to_global(vals[:, None, :], (c_t[:nt], None if rot is None else rot[:nt]))[:, 0]
         fills.append(vals)
-    return sum(fills) / len(fills) if fills else None
+    if not fills:
+        return None
+    stack = np.stack(fills)
+    mean = stack.mean(axis=0)
+    spread = np.sqrt(((stack - mean) ** 2).sum(axis=2).mean(axis=0))  # (nt,), 0 with one member
+    offset = [float(np.mean([np.linalg.norm(o[k]) for o in edge_offsets])) if edges[k][0] else np.nan
+              for k in (0, 1)]
+    rows = np.arange(nt, dtype=float)
+    tau = np.full(nt, np.inf)  # frames to the nearest observed edge of the piece
+    if edges[0][0]:
+        tau = np.minimum(tau, rows + 1.0)
+    if edges[1][0]:
+        tau = np.minimum(tau, nt - rows)
+    return mean, _piece_confidence(spread, resid, offset[0], offset[1], tau, b - a + 1)
+
+
+def _confidence_features(spread, resid, off_before, off_after, tau, gap_len) -> np.ndarray:
+    """The inputs of :func:`_piece_confidence` as one row per gap frame (for calibration)."""
+    nt = spread.size
+    return np.column_stack([spread, np.full(nt, resid), np.full(nt, off_before), np.full(nt, off_after),
+                            tau, np.full(nt, float(gap_len))])
+
+
+#: the confidence model's coefficients: log sd = c0 + c1 log(spread + 0.5) + c2 log(resid + 0.5)
+#: + c3 log(1 - exp(-tau / 20) + 0.02) + c4 [no observed edge]; fitted by least squares on
+#: log errors (each gap weighted equally, then scaled so that the median gap's RMS error equals
+#: its RMS estimate) on seed 7 by
+#: ``python benchmarks/confidence.py`` (docs/confidence.md: its check on other seeds)
+_CONFIDENCE = (0.362, 0.711, 0.54, 0.27, 0.348)
+_CONFIDENCE_EDGE_FRAMES = 20.0
+
+
+def _piece_confidence(spread, resid, off_before, off_after, tau, gap_len) -> np.ndarray:
+    """Estimated 3-D error (mm, RMS) of each frame of a piece's fill.
+
+    An empirical model of three things the fill knows: how much the ensemble's local frames
+    disagree at that frame (``spread``, mm), how well the map fits its own training rows
+    (``resid``, mm), and how far the frame is from an observed edge of the piece (``tau``,
+    frames; the ramp pins the fill there).  The edge offsets and the gap length were tried and
+    carry no further information (kept as arguments for calibration).
+    """
+    c0, c1, c2, c3, c4 = _CONFIDENCE
+    near = 1.0 - np.exp(-tau / _CONFIDENCE_EDGE_FRAMES)  # 1 where tau is inf
+    log_sd = (c0 + c1 * np.log(spread + 0.5) + c2 * np.log(resid + 0.5) + c3 * np.log(near + 0.02)
+              + c4 * np.isinf(tau))
+    return np.exp(log_sd)
 
 
 def _pose_weights(xt: np.ndarray, tt: np.ndarray, sigma: float) -> np.ndarray:
@@ -986,6 +1041,7 @@ class LWPCA(FillMethod):
         pos = trial.positions.copy()
         n_frames, n_markers = pos.shape[:2]
         out = Filled.empty(trial)
+        confidence = np.full((n_frames, n_markers), np.nan)
         target = np.zeros((n_frames, n_markers), dtype=bool)
         for g in gaps:
             target[g.first: g.stop, g.marker] = True
@@ -1017,11 +1073,17 @@ class LWPCA(FillMethod):
             refined = p.alpha == "own" and p.pattern == "span"
             chunks = _chunks_for(w1 - w0, w0, w1, sources, self_pos, needed, self.n_chunks, refined,
                                  p.train_step if refined else 1)
-            solve = _solve_own if refined else _solve_window
-            vals = solve(pos[w0:w1], tw, chunks, dist, p, info)
+            conf = np.full(tw.shape, np.nan)
+            if refined:
+                vals = _solve_own(pos[w0:w1], tw, chunks, dist, p, info, conf)
+            else:
+                vals = _solve_window(pos[w0:w1], tw, chunks, dist, p, info)
             sel = tw & ~np.isnan(vals).any(axis=2)
             block = out.positions[w0:w1]
             block[sel] = vals[sel]
+            confidence[w0:w1][sel] = conf[sel]
         info = {k: (v if isinstance(v, str) else "; ".join(sorted(set(v)))) for k, v in info.items() if not k.startswith("_")}
         out.info = info or None
+        if np.isfinite(confidence).any():
+            out.confidence = confidence
         return out
