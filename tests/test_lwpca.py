@@ -318,3 +318,29 @@ def test_confidence_is_given_for_every_filled_sample_and_ranks_gaps_by_their_err
     assert rho > 0.5, rho  # 36 gaps; 0.92 over 3 960 gaps in docs/confidence.md
     ratio = np.median(np.array(actual) / np.array(est))
     assert 0.4 < ratio < 2.5, ratio
+
+
+def _rigid_body_trial(n_frames=200, n_markers=6, seed=8):
+    """Markers fixed on one rigid body that turns and moves smoothly (mm)."""
+    from scipy.spatial.transform import Rotation
+
+    rng = np.random.default_rng(seed)
+    shape = rng.normal(scale=80.0, size=(n_markers, 3))
+    t = np.linspace(0, 1, n_frames)
+    rot = Rotation.from_rotvec(np.column_stack([np.sin(3 * t), 0.5 * t, np.cos(2 * t) - 1]))
+    pos = np.einsum("fij,mj->fmi", rot.as_matrix(), shape) + np.column_stack(
+        [400 * t, 100 * np.sin(4 * t), 900 + 0 * t])[:, None, :]
+    return markerfill.Trial(pos, [f"M{i}" for i in range(n_markers)], 100.0, "mm")
+
+
+def test_rigid_fallback_fills_a_marker_seen_in_too_few_frames_for_a_map():
+    truth = _rigid_body_trial()
+    gappy = truth.copy()
+    gappy.positions[3:, 0] = np.nan  # seen in 3 frames only: too few rows to learn a map
+    left, report = fill(gappy, "lwpca")
+    assert np.isnan(left.positions[3:, 0]).all() and report.n_left == 1  # default: left, said so
+    filled, report = fill(gappy, "lwpca", rigid_fallback=True)
+    assert report.n_filled == 1
+    assert np.abs(filled.positions - truth.positions).max() < 1e-6  # rigid motion: exact
+    assert report.confidence is None or np.isnan(report.confidence[3:, 0]).all()  # no estimate there
+    assert any("rigid-body fill" in n for n in report.notes)

@@ -310,6 +310,7 @@ class _Params:
     sigma_s_rich: float | None = None
     rich_rows: int = 0
     train_step: int = 1
+    rigid_fallback: bool = False
 
 
 def _segments(mmiss: np.ndarray, j: int, a: int, b: int, min_len: int) -> list[tuple[int, int, int]]:
@@ -420,7 +421,7 @@ def _fill_piece(m, miss, x_all, r_all, obs, n_frames_row, dist, p, j, a, b, a0, 
     cand[j] = False
     rj = obs[:, j]
     if rj.sum() < 8 or not cand.any():
-        return None
+        return _rigid_fallback(m, x_all, obs, dist, rows_frames, p, j, a, b, a0, b0, cand, info) if p.rigid_fallback else None
     frac = obs[rj].mean(axis=0)
     cand &= frac >= 0.5  # a predictor the training rows rarely show would cost most rows
     if p.sigma_s_rich is not None and n_frames_row[rj].sum() >= p.rich_rows:
@@ -437,7 +438,7 @@ def _fill_piece(m, miss, x_all, r_all, obs, n_frames_row, dist, p, j, a, b, a0, 
     jp = int(np.searchsorted(colsu, j))
     rows = rj & obs[:, colsu].all(axis=1)
     if rows.sum() < 8:
-        return None
+        return _rigid_fallback(m, x_all, obs, dist, rows_frames, p, j, a, b, a0, b0, cand, info) if p.rigid_fallback else None
     x = x_all[np.ix_(np.flatnonzero(rows), colsu)]
     ridx = r_all[rows]
     seg = m[a0: b0 + 1, colsu]
@@ -529,6 +530,55 @@ def _fill_piece(m, miss, x_all, r_all, obs, n_frames_row, dist, p, j, a, b, a0, 
     if edges[1][0]:
         tau = np.minimum(tau, nt - rows)
     return mean, _piece_confidence(spread, resid, offset[0], offset[1], tau, b - a + 1)
+
+
+def _rigid_fallback(m, x_all, obs, dist, rows_frames, p, j, a, b, a0, b0, cand, info):
+    """A piece with too few training rows for a map (under 8): carry marker j rigidly with the
+    3 markers nearest to it on the skeleton that are observed through the piece and seen with
+    it somewhere, at its mean position in their frame over the rows where all four are seen
+    (the classic rigid-body fill), ramped to the observed edges.  ((rows, 3) mm, NaN: no error
+    estimate) or None when no such 3 markers exist."""
+    L = m.shape[0]
+    common = obs[:, j].copy()
+    chosen: list[int] = []
+    for k in np.flatnonzero(cand)[np.argsort(dist[j, cand], kind="stable")]:
+        both = common & obs[:, k]
+        if both.any():
+            common = both
+            chosen.append(int(k))
+            if len(chosen) == 3:
+                break
+    if len(chosen) < 3:
+        return None
+    markers = np.array(sorted(chosen))
+    c_all, rot_all = rows_frames.frames(markers)
+    seen = np.flatnonzero(common & np.isfinite(rot_all).all(axis=(1, 2)))
+    if seen.size == 0:
+        return None
+    local = _BodyFrame.to_local(x_all[seen][:, [j]], (c_all[seen], rot_all[seen]))
+    shape = local.mean(axis=0)  # (1, 3): the marker in its neighbours' frame
+
+    def carried(rows: np.ndarray) -> np.ndarray:
+        at = rows + rows_frames.window_start
+        return _BodyFrame.to_global(np.broadcast_to(shape, (rows.size, 1, 3)), (c_all[at], rot_all[at]))[:, 0]
+
+    vals = carried(np.arange(a0, b0 + 1))
+    offs = []
+    for e, at_edge in ((a0 - 1, a0 == a), (b0 + 1, b0 == b)):
+        if not at_edge:
+            offs.append(np.zeros(3))  # a cut inside the gap: fade to 0 there
+        elif 0 <= e < L and obs[e + rows_frames.window_start, j]:
+            offs.append(m[e, j] - carried(np.array([e]))[0])
+        else:
+            offs.append(None)  # the trial's edge: one-sided
+    offs = [None if o is not None and not np.isfinite(o).all() else o for o in offs]
+    vals = linear_ramp(vals, offs[0], offs[1], p.ramp_decay) if p.ramp else vals
+    if not np.isfinite(vals).all():
+        return None
+    info.setdefault("fallback", []).append(
+        "rigid-body fill (marker carried with its 3 nearest neighbours) where fewer than 8 "
+        "training frames show the marker; no error estimate there")
+    return vals, np.full(vals.shape[0], np.nan)
 
 
 def _confidence_features(spread, resid, off_before, off_after, tau, gap_len) -> np.ndarray:
@@ -944,6 +994,10 @@ class LWPCA(FillMethod):
         trains (frames, not seconds; the gappy trial's own rows are all kept).  Consecutive
         frames are near copies: thinning them lets the window's own rows weigh more and
         cuts the cost; 1 = every frame.
+    rigid_fallback : refined solver: a gap piece whose marker fewer than 8 training frames
+        show (no map can be learnt) is filled by carrying the marker rigidly with its 3 nearest
+        markers instead of being left missing.  Off by default: on the gait trial's scenario R
+        it fills the 20 % of samples left missing at a mean error of about 85 mm.
     ramp_decay : refined solver: the ramp's edge offsets also fade with distance from their
         edge, exp(-frames / ramp_decay); None = a plain linear ramp.
     """
@@ -976,13 +1030,14 @@ class LWPCA(FillMethod):
         "sigma_s_rich": Interval(float, 0, None, closed="neither", none_ok=True),
         "rich_rows": Interval(int, 0, None),
         "train_step": Interval(int, 1, None),
+        "rigid_fallback": Options(True, False),
     }
 
     def __init__(self, sigma_t=400.0, sigma_s=150.0, energy=0.99999, threshold=1e-3, window=1000,
                  n_chunks=8, self_train=True, refine=True, frame=None, alpha=None, pattern=None,
                  ramp=None, edge_frames=5, ref_markers=3, min_segment=30, flank=60, ensemble=3,
                  min_weight=1e-3, sigma_pose=1.0, ramp_decay=100.0, sigma_s_rich=250.0, rich_rows=400,
-                 train_step=4):
+                 train_step=4, rigid_fallback=False):
         self.sigma_t = sigma_t
         self.sigma_s = sigma_s
         self.energy = energy
@@ -1006,6 +1061,7 @@ class LWPCA(FillMethod):
         self.sigma_s_rich = sigma_s_rich
         self.rich_rows = rich_rows
         self.train_step = train_step
+        self.rigid_fallback = rigid_fallback
 
     def validate(self) -> None:
         # accept integers where floats are asked for (sigma_t=30)
@@ -1027,7 +1083,8 @@ class LWPCA(FillMethod):
                        sigma_pose=None if self.sigma_pose is None else float(self.sigma_pose),
                        ramp_decay=None if self.ramp_decay is None else float(self.ramp_decay),
                        sigma_s_rich=None if self.sigma_s_rich is None else float(self.sigma_s_rich),
-                       rich_rows=int(self.rich_rows), train_step=int(self.train_step))
+                       rich_rows=int(self.rich_rows), train_step=int(self.train_step),
+                       rigid_fallback=bool(self.rigid_fallback))
 
     def _flank(self) -> int:
         if self.flank is not None:
