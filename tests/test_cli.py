@@ -486,3 +486,20 @@ def test_fill_writes_the_estimated_error_of_every_filled_sample(tmp_path):
     before = (tmp_path / "g.npz").read_bytes()
     code, _, err = run("fill", tmp_path / "g.npz", "-o", tmp_path / "q.npz", "--confidence", tmp_path / "g.npz")
     assert code == 2 and "--confidence" in err and (tmp_path / "g.npz").read_bytes() == before
+
+
+def test_fill_plot_draws_the_filled_markers(tmp_path):
+    pytest.importorskip("matplotlib")
+    trial = make_trial(n_frames=300, seed=4)
+    gappy, _ = punch_gaps(trial, 4, 20, 60, rng=4)
+    markerfill.save(gappy, tmp_path / "g.npz")
+    code, stdout, err = run("fill", tmp_path / "g.npz", "-o", tmp_path / "o.npz", "--plot", tmp_path / "f.png")
+    assert code == 0, err
+    assert "wrote plot" in stdout
+    assert (tmp_path / "f.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    assert not list(tmp_path.glob(".*tmp*"))  # written atomically, nothing left behind
+    code, _, err = run("fill", tmp_path / "g.npz", "-o", tmp_path / "p.npz", "--plot", tmp_path / "f.txt")
+    assert code == 2 and "--plot" in err and not (tmp_path / "p.npz").exists()
+    markerfill.save(trial, tmp_path / "full.npz")  # nothing to fill: nothing drawn
+    code, stdout, _ = run("fill", tmp_path / "full.npz", "-o", tmp_path / "q.npz", "--plot", tmp_path / "n.png")
+    assert code == 0 and not (tmp_path / "n.png").exists() and "wrote plot" not in stdout

@@ -15,24 +15,11 @@ import numpy as np
 
 from .. import filling
 from ..gaps import find_gaps
+from ..plotting import require_matplotlib
 from . import protocol
 from .runner import BenchResult, _uses_training, rebuild_case
 
 __all__ = ["require_matplotlib", "box_plots", "trajectory_plot", "draw_all"]
-
-
-def require_matplotlib():
-    """The pyplot module (Agg backend), or an ImportError that says how to install it."""
-    try:
-        import matplotlib
-
-        matplotlib.use("Agg")
-        import matplotlib.pyplot as plt
-    except ImportError as exc:
-        raise ImportError(
-            "plots need matplotlib, which is not installed: pip install 'markerfill[plot]'"
-        ) from exc
-    return plt
 
 
 def box_plots(result: BenchResult, out_dir: Path) -> list[Path]:

@@ -44,6 +44,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--confidence", metavar="PATH",
                         help="write the method's estimated error of every filled sample as CSV "
                              "(frame, marker, expected_error_mm); methods that estimate none write only the header")
+    parser.add_argument("--plot", metavar="PATH",
+                        help="draw the markers with the most filled frames (observed, filled, "
+                             "± estimated error, gaps shaded) to PATH (.png, .svg, .pdf; needs matplotlib)")
     parser.add_argument("-q", "--quiet", action="store_true", help="print nothing but errors")
 
 
@@ -142,12 +145,22 @@ def run(args: argparse.Namespace, env: Environment) -> int:
                                        for x in (src, out, *map(Path, args.train))):
         raise UsageError(f"--report {report_path} would overwrite a trial file: give another path")
     conf_path = Path(args.confidence) if args.confidence else None
-    for what, path in (("report", report_path), ("confidence", conf_path)):
+    plot_path = Path(args.plot) if args.plot else None
+    if plot_path is not None:
+        if plot_path.suffix.lower() not in (".png", ".svg", ".pdf"):
+            raise UsageError(f"--plot {plot_path}: give a .png, .svg or .pdf path")
+        from ..plotting import require_matplotlib
+
+        try:
+            require_matplotlib()
+        except ImportError as exc:
+            raise InputError(str(exc)) from None
+    for what, path in (("report", report_path), ("confidence", conf_path), ("plot", plot_path)):
         if path is None:
             continue
-        if what == "confidence" and any(path.resolve() == x.resolve() or _same_file(path, x)
+        if what != "report" and any(path.resolve() == x.resolve() or _same_file(path, x)
                                         for x in (src, out, *map(Path, args.train))):
-            raise UsageError(f"--confidence {path} would overwrite a trial file: give another path")
+            raise UsageError(f"--{what} {path} would overwrite a trial file: give another path")
         folder = path.parent if str(path.parent) else Path(".")
         if not folder.is_dir():
             raise InputError(f"{path}: {what} folder {folder} does not exist")
@@ -177,9 +190,15 @@ def run(args: argparse.Namespace, env: Environment) -> int:
         _write_json(data, report_path)
     if conf_path is not None:
         _write_confidence(report, trial, conf_path)
+    if plot_path is not None:
+        from ..plotting import fill_plot
+
+        if fill_plot(trial, filled, report, plot_path) is None:
+            plot_path = None  # nothing was filled: nothing to draw
 
     if not args.quiet:
-        _print_summary(env, src, out, trial, gaps, report, method, edge, args.max_gap, report_path, conf_path)
+        _print_summary(env, src, out, trial, gaps, report, method, edge, args.max_gap, report_path, conf_path,
+                       plot_path)
     return ExitStatus.OK
 
 
@@ -205,7 +224,8 @@ def _write_confidence(report, trial, path: Path) -> None:
     os.replace(tmp, path)
 
 
-def _print_summary(env, src, out, trial, gaps, report, method, edge, max_gap, report_path, conf_path=None) -> None:
+def _print_summary(env, src, out, trial, gaps, report, method, edge, max_gap, report_path, conf_path=None,
+                   plot_path=None) -> None:
     p = env.print
     p(f"{src}: {trial.n_frames} frames x {trial.n_markers} markers at {trial.rate:g} Hz ({trial.unit})")
     if len(gaps) == 0:
@@ -235,3 +255,5 @@ def _print_summary(env, src, out, trial, gaps, report, method, edge, max_gap, re
         p(f"wrote report {report_path}")
     if conf_path is not None:
         p(f"wrote confidence {conf_path}")
+    if plot_path is not None:
+        p(f"wrote plot {plot_path}")
