@@ -339,6 +339,7 @@ def test_rigid_fallback_fills_a_marker_seen_in_too_few_frames_for_a_map():
     gappy.positions[3:, 0] = np.nan  # seen in 3 frames only: too few rows to learn a map
     left, report = fill(gappy, "lwpca")
     assert np.isnan(left.positions[3:, 0]).all() and report.n_left == 1  # default: left, said so
+    assert any("rigid_fallback=true" in n for n in report.notes)
     filled, report = fill(gappy, "lwpca", rigid_fallback=True)
     assert report.n_filled == 1
     assert np.abs(filled.positions - truth.positions).max() < 1e-6  # rigid motion: exact

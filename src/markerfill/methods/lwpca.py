@@ -421,7 +421,7 @@ def _fill_piece(m, miss, x_all, r_all, obs, n_frames_row, dist, p, j, a, b, a0, 
     cand[j] = False
     rj = obs[:, j]
     if rj.sum() < 8 or not cand.any():
-        return _rigid_fallback(m, x_all, obs, dist, rows_frames, p, j, a, b, a0, b0, cand, info) if p.rigid_fallback else None
+        return _rigid_fallback(m, x_all, obs, dist, rows_frames, p, j, a, b, a0, b0, cand, info) if p.rigid_fallback else _too_few(info)
     frac = obs[rj].mean(axis=0)
     cand &= frac >= 0.5  # a predictor the training rows rarely show would cost most rows
     if p.sigma_s_rich is not None and n_frames_row[rj].sum() >= p.rich_rows:
@@ -438,7 +438,7 @@ def _fill_piece(m, miss, x_all, r_all, obs, n_frames_row, dist, p, j, a, b, a0, 
     jp = int(np.searchsorted(colsu, j))
     rows = rj & obs[:, colsu].all(axis=1)
     if rows.sum() < 8:
-        return _rigid_fallback(m, x_all, obs, dist, rows_frames, p, j, a, b, a0, b0, cand, info) if p.rigid_fallback else None
+        return _rigid_fallback(m, x_all, obs, dist, rows_frames, p, j, a, b, a0, b0, cand, info) if p.rigid_fallback else _too_few(info)
     x = x_all[np.ix_(np.flatnonzero(rows), colsu)]
     ridx = r_all[rows]
     seg = m[a0: b0 + 1, colsu]
@@ -530,6 +530,15 @@ def _fill_piece(m, miss, x_all, r_all, obs, n_frames_row, dist, p, j, a, b, a0, 
     if edges[1][0]:
         tau = np.minimum(tau, nt - rows)
     return mean, _piece_confidence(spread, resid, offset[0], offset[1], tau, b - a + 1)
+
+
+def _too_few(info) -> None:
+    """Leave a piece that no map can be learnt for, and say what would fill it."""
+    info.setdefault("left", []).append(
+        "gap pieces whose marker fewer than 8 training frames show (with the markers seen "
+        "through the piece) were left: give training trials that have it (--train), or "
+        "--option rigid_fallback=true for a rigid-body fill")
+    return None
 
 
 def _rigid_fallback(m, x_all, obs, dist, rows_frames, p, j, a, b, a0, b0, cand, info):
