@@ -10,9 +10,12 @@ from scipy.spatial.transform import Rotation
 import markerfill
 from markerfill.bodyframe import (
     BodyFrames,
+    _cross,
     body_frames_for,
     fit_body_frames,
     kabsch,
+    plane_rotations,
+    rotations_onto,
     trunk_markers,
     vertical_axis,
 )
@@ -287,3 +290,38 @@ def test_body_frames_on_real_trial_with_gaps():
     assert_rotations(frames.rotations)
     local = frames.to_local(trial.in_mm().positions)
     np.testing.assert_array_equal(np.isnan(local).any(axis=2), trial.missing)
+
+
+def test_fast_rotation_fit_aligns_rigid_shapes():
+    rng = np.random.default_rng(4)
+    shape = rng.normal(size=(4, 3)) * 100.0
+    shape -= shape.mean(axis=0)
+    q, _ = np.linalg.qr(rng.normal(size=(50, 3, 3)))
+    q *= np.sign(np.linalg.det(q))[:, None, None]  # proper rotations
+    pts = np.matmul(shape[None], q.transpose(0, 2, 1))  # each frame: the shape rotated
+    rot = rotations_onto(pts, shape)
+    assert np.allclose(np.matmul(rot, rot.transpose(0, 2, 1)), np.eye(3), atol=1e-10)
+    assert np.allclose(np.linalg.det(rot), 1.0)
+    assert np.allclose(np.matmul(pts, rot), shape[None], atol=1e-8)
+    rot3 = rotations_onto(pts[:, :3] - pts[:, :3].mean(axis=1, keepdims=True), shape[:3] - shape[:3].mean(axis=0))
+    assert np.allclose(rot3, rot, atol=1e-8)  # three markers suffice (the closed-form plane fit)
+
+
+def test_plane_fit_equals_the_least_squares_fit_with_the_normal_and_survives_degenerate_triangles():
+    rng = np.random.default_rng(5)
+    shape = rng.normal(size=(3, 3)) * 60.0
+    shape -= shape.mean(axis=0)
+    q, _ = np.linalg.qr(rng.normal(size=(40, 3, 3)))
+    q *= np.sign(np.linalg.det(q))[:, None, None]
+    pts = np.matmul(shape[None], q.transpose(0, 2, 1)) + rng.normal(size=(40, 3, 3)) * 4.0  # deformed
+    pts -= pts.mean(axis=1, keepdims=True)
+    # the general fit on the three points plus their plane normal (scaled alike)
+    scale = np.abs(shape).max()
+    p4 = np.concatenate([pts, _cross(pts[:, 1] - pts[:, 0], pts[:, 2] - pts[:, 0])[:, None] / scale], axis=1)
+    s4 = np.concatenate([shape, _cross(shape[1] - shape[0], shape[2] - shape[0])[None] / scale])
+    assert np.allclose(plane_rotations(pts, shape), rotations_onto(p4, s4), atol=1e-10)
+    # collinear and coincident triangles fall back to the general fit: rotations, no NaN
+    bad = np.stack([np.array([[0.0, 0, 0], [1, 0, 0], [2, 0, 0]]), np.zeros((3, 3))])
+    rot = rotations_onto(bad - bad.mean(axis=1, keepdims=True), shape)
+    assert np.isfinite(rot).all()
+    assert np.allclose(np.matmul(rot, rot.transpose(0, 2, 1)), np.eye(3), atol=1e-8)

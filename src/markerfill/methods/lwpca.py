@@ -33,6 +33,7 @@ from typing import Sequence
 
 import numpy as np
 
+from ..bodyframe import rotations_onto
 from ..constraints import linear_ramp
 from ..gaps import Gap, runs
 from ..skeleton import skeleton_for
@@ -58,101 +59,6 @@ def marker_distances(trial: Trial, training: Sequence[Trial] = ()) -> np.ndarray
 
 
 # -- body frames ------------------------------------------------------------------------------
-def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """Cross product over the last axis (3), written out: np.cross is slow on small stacks."""
-    return np.stack([a[..., 1] * b[..., 2] - a[..., 2] * b[..., 1],
-                     a[..., 2] * b[..., 0] - a[..., 0] * b[..., 2],
-                     a[..., 0] * b[..., 1] - a[..., 1] * b[..., 0]], axis=-1)
-
-
-def _inv_t3(a: np.ndarray) -> np.ndarray:
-    """Inverse transpose of a stack of 3x3 matrices (F, 3, 3), by cofactors (vectorised)."""
-    c = np.stack([_cross(a[:, 1], a[:, 2]), _cross(a[:, 2], a[:, 0]), _cross(a[:, 0], a[:, 1])], axis=1)
-    det = np.einsum("fi,fi->f", a[:, 0], c[:, 0])
-    return c / det[:, None, None]
-
-
-def _kabsch(points: np.ndarray, template: np.ndarray) -> np.ndarray:
-    """Rotations (F, 3, 3) with (points[f] - mean) @ R[f] ≈ template (centred), least squares.
-
-    R is the orthogonal polar factor of the 3x3 cross-covariance H (the Kabsch solution),
-    computed by the scaled Newton iteration X <- (γX + X^-T/γ)/2, vectorised over frames;
-    frames where H is (near) a reflection or singular fall back to a batched SVD.
-    """
-    if points.shape[1] == 3:  # three markers span a plane: the closed-form plane fit, ...
-        with np.errstate(invalid="ignore", divide="ignore"):
-            out = _plane_fit(points, template)
-        bad = ~np.isfinite(out).all(axis=(1, 2))
-        if not bad.any():
-            return out
-        # ... and where a triangle is degenerate (collinear, coincident), its normal added as
-        # a fourth point for the general fit below
-        scale = max(np.abs(template).max(), 1e-9)
-        pts = points[bad]
-        pts = np.concatenate([pts, _cross(pts[:, 1] - pts[:, 0], pts[:, 2] - pts[:, 0])[:, None] / scale], axis=1)
-        tmp = np.concatenate([template, _cross(template[1] - template[0], template[2] - template[0])[None] / scale])
-        out[bad] = _kabsch(pts, tmp)
-        return out
-    return _polar(np.matmul(points.transpose(0, 2, 1), template))
-
-
-def _polar(h: np.ndarray) -> np.ndarray:
-    """Orthogonal polar factors (F, 3, 3) of a stack of 3x3 matrices, rotations (det +1)."""
-    det = np.linalg.det(h)
-    good = det > 1e-9 * np.maximum(np.linalg.norm(h, axis=(1, 2)) ** 3, 1e-300)
-    out = np.empty_like(h)
-    x = h[good]
-    for _ in range(6):  # scaled Newton: quadratic convergence, 6 steps reach ~1e-12 here
-        xi = _inv_t3(x)
-        g = np.sqrt(np.sqrt(np.einsum("fij,fij->f", xi, xi) / np.einsum("fij,fij->f", x, x)))[:, None, None]
-        x = 0.5 * (g * x + xi / g)
-    out[good] = x
-    if not good.all():
-        u, _, vt = np.linalg.svd(h[~good])
-        d = np.sign(np.linalg.det(u @ vt))
-        d[d == 0] = 1.0
-        u[:, :, 2] *= d[:, None]
-        out[~good] = u @ vt
-    return out
-
-
-def _plane_fit(points: np.ndarray, template: np.ndarray) -> np.ndarray:
-    """Rotations (F, 3, 3), (points[f] - mean) @ R[f] ≈ template - mean, for three points.
-
-    Three points span a plane: R carries the points' plane normal onto the template's and,
-    in that plane, turns by the angle that fits the three points best in least squares (the
-    2-D Kabsch angle, closed form).  The same rotation as the least-squares fit with the
-    normal as a fourth point, symmetric in the points, and several times cheaper than a polar
-    decomposition per frame.  NaN where a triangle is degenerate.
-    """
-    pc = points - ((points[:, 0] + points[:, 1] + points[:, 2]) / 3.0)[:, None]  # (sum: faster than mean)
-    tc = template - template.mean(axis=0)
-    u = pc[:, 1] - pc[:, 0]
-    n = _cross(u, pc[:, 2] - pc[:, 0])
-    n /= np.sqrt(np.einsum("fi,fi->f", n, n))[:, None]
-    e1 = u / np.sqrt(np.einsum("fi,fi->f", u, u))[:, None]
-    e2 = _cross(n, e1)
-    tu = tc[1] - tc[0]
-    bn = _cross(tu, tc[2] - tc[0])
-    bn /= np.linalg.norm(bn)
-    b1 = tu / np.linalg.norm(tu)
-    b2 = _cross(bn, b1)
-    px = pc[:, :, 0] * e1[:, None, 0] + pc[:, :, 1] * e1[:, None, 1] + pc[:, :, 2] * e1[:, None, 2]
-    py = pc[:, :, 0] * e2[:, None, 0] + pc[:, :, 1] * e2[:, None, 1] + pc[:, :, 2] * e2[:, None, 2]
-    tx, ty = tc @ b1, tc @ b2
-    # the angle θ maximising Σ t·rot(θ)p over the three points, as (cos θ, sin θ)
-    cs = px @ tx + py @ ty
-    sn = px @ ty - py @ tx
-    r = np.hypot(cs, sn)
-    cs /= r
-    sn /= r
-    # the in-plane axes turned by θ, and the normal, onto the template's (b1, b2, bn)
-    c1 = cs[:, None] * e1 - sn[:, None] * e2
-    c2 = sn[:, None] * e1 + cs[:, None] * e2
-    cols = np.stack([c1, c2, n], axis=2)  # (F, 3, 3): the turned axes as columns
-    return (cols.reshape(-1, 3) @ np.stack([b1, b2, bn])).reshape(cols.shape)
-
-
 def _rigid_order(x: np.ndarray, ref: np.ndarray, j: int) -> np.ndarray:
     """Reference markers (indices into ``ref``) by how little their distance to marker ``j``
     varies over the training rows ``x`` (F, n, 3), most rigid first: j's own segment first."""
@@ -214,7 +120,7 @@ class _RowFrames:
                 p = pts[ok]
                 cc = (sum(p[:, k] for k in range(p.shape[1])) / p.shape[1])[:, None]  # (mean: slow on small axes)
                 c[ok] = cc
-                rot[ok] = _kabsch(p - cc, p[0] - cc[0])
+                rot[ok] = rotations_onto(p - cc, p[0] - cc[0])
             self._cache[key] = (c, rot)
         return self._cache[key]
 
@@ -241,7 +147,7 @@ class _BodyFrame:
         c = pts.mean(axis=1, keepdims=True)
         if self.template is None:
             return c, None
-        return c, _kabsch(pts - c, self.template)
+        return c, rotations_onto(pts - c, self.template)
 
     @staticmethod
     def to_local(pos: np.ndarray, frame) -> np.ndarray:
