@@ -141,9 +141,6 @@ def run(args: argparse.Namespace, env: Environment) -> int:
     if args.report is not None:
         report_path = out.with_suffix(".fill.json") if args.report is True else Path(args.report)
     check_output_path(out)
-    if report_path is not None and any(report_path.resolve() == x.resolve() or _same_file(report_path, x)
-                                       for x in (src, out, *map(Path, args.train))):
-        raise UsageError(f"--report {report_path} would overwrite a trial file: give another path")
     conf_path = Path(args.confidence) if args.confidence else None
     plot_path = Path(args.plot) if args.plot else None
     if plot_path is not None:
@@ -158,8 +155,7 @@ def run(args: argparse.Namespace, env: Environment) -> int:
     for what, path in (("report", report_path), ("confidence", conf_path), ("plot", plot_path)):
         if path is None:
             continue
-        if what != "report" and any(path.resolve() == x.resolve() or _same_file(path, x)
-                                        for x in (src, out, *map(Path, args.train))):
+        if any(path.resolve() == x.resolve() or _same_file(path, x) for x in (src, out, *map(Path, args.train))):
             raise UsageError(f"--{what} {path} would overwrite a trial file: give another path")
         folder = path.parent if str(path.parent) else Path(".")
         if not folder.is_dir():
