@@ -38,17 +38,15 @@ def _job(args):
 
     import markerfill
     from markerfill.bench import protocol
-    from markerfill.bench.runner import _cached
+    from markerfill.bench.runner import _cached, _groups
     from markerfill.methods import lwpca
 
     truth = _cached(str(Path(data) / key))
     partners = {}
-    if setting == "cross":
-        for other in FILES:
-            if other != key and other.split("/")[0] == key.split("/")[0] and (Path(data) / other).is_file():
-                t = _cached(str(Path(data) / other))
-                if set(t.names) == set(truth.names):
-                    partners[other] = t
+    if setting == "cross":  # the benchmark's partners: same data folder, same marker labels
+        keys = [f for f in FILES if (Path(data) / f).is_file()]
+        truths = {k: _cached(str(Path(data) / k)) for k in keys}
+        partners = {o: truths[o] for o in _groups([], keys, truths)[key]}
     try:
         case = protocol.make_case(truth, key, scenario, setting, index, seed, partners)
     except ValueError:  # the cell does not apply to this trial (too short, no partner)
@@ -73,7 +71,7 @@ def _job(args):
     err = np.linalg.norm(filled.positions - case.truth, axis=2)[scored]
     ids = report.confidence[scored]
     ok = np.isfinite(ids)
-    feats = np.concatenate(records)[ids[ok].astype(int)] if records else np.zeros((0, 7))
+    feats = np.concatenate(records)[ids[ok].astype(int)] if records else np.zeros((0, 4))
     return f"{key}|{scenario}|{setting}", err[ok], feats, np.nonzero(scored)[1][ok], int((~ok).sum())
 
 
@@ -100,7 +98,7 @@ def collect(seed: int, trials: int, workers: int, data: Path):
 
 
 def _design(f: np.ndarray, edge_frames: float) -> np.ndarray:
-    spread, resid, tau = f[:, 0], f[:, 1], f[:, 4]
+    spread, resid, tau = f[:, 0], f[:, 1], f[:, 2]
     near = 1.0 - np.exp(-tau / edge_frames)
     return np.column_stack([np.ones(len(f)), np.log(spread + 0.5), np.log(resid + 0.5),
                             np.log(near + 0.02), np.isinf(tau)])
