@@ -327,7 +327,7 @@ def _fill_piece(m, miss, x_all, r_all, obs, n_frames_row, dist, p, j, a, b, a0, 
     cand[j] = False
     rj = obs[:, j]
     if rj.sum() < 8 or not cand.any():
-        return _rigid_fallback(m, x_all, obs, dist, rows_frames, p, j, a, b, a0, b0, cand, info) if p.rigid_fallback else _too_few(info)
+        return _no_map(m, x_all, obs, dist, rows_frames, p, j, a, b, a0, b0, cand, info)
     frac = obs[rj].mean(axis=0)
     cand &= frac >= 0.5  # a predictor the training rows rarely show would cost most rows
     if p.sigma_s_rich is not None and n_frames_row[rj].sum() >= p.rich_rows:
@@ -344,7 +344,7 @@ def _fill_piece(m, miss, x_all, r_all, obs, n_frames_row, dist, p, j, a, b, a0, 
     jp = int(np.searchsorted(colsu, j))
     rows = rj & obs[:, colsu].all(axis=1)
     if rows.sum() < 8:
-        return _rigid_fallback(m, x_all, obs, dist, rows_frames, p, j, a, b, a0, b0, cand, info) if p.rigid_fallback else _too_few(info)
+        return _no_map(m, x_all, obs, dist, rows_frames, p, j, a, b, a0, b0, cand, info)
     x = x_all[np.ix_(np.flatnonzero(rows), colsu)]
     ridx = r_all[rows]
     seg = m[a0: b0 + 1, colsu]
@@ -375,7 +375,7 @@ def _fill_piece(m, miss, x_all, r_all, obs, n_frames_row, dist, p, j, a, b, a0, 
     trow_t = np.exp(-(dt / p.sigma_t) ** 2) if math.isfinite(p.sigma_t) else np.ones(ridx.size)
     sm = np.exp(-(dist[j, colsu] / p.sigma_s) ** 2) if math.isfinite(p.sigma_s) else np.ones(nm)
     sw = np.repeat(sm, 3)
-    fills, edge_offsets = [], []
+    fills = []
     resid = np.nan
     pose_w = None
     for x_l, test_l, frame in members:
@@ -405,18 +405,17 @@ def _fill_piece(m, miss, x_all, r_all, obs, n_frames_row, dist, p, j, a, b, a0, 
         if not fills:  # the model's weighted error on its own training rows (for the confidence)
             res = xu[:, c3] - (xu[:, keep] * sw[keep]) @ rj[keep]
             resid = float(np.sqrt((t2 @ np.einsum("ij,ij->i", res, res)) / t2.sum()))
-        offs = []
-        pos = nt
-        for er, inner in edges:
-            if er:
-                obs_local = test_l[pos: pos + len(er), jp]
-                offs.append((obs_local - pred[pos: pos + len(er)]).mean(axis=0))
-                pos += len(er)
-            else:
-                # a cut inside the gap: fade to 0 there; the trial's edge: one-sided
-                offs.append(np.zeros(3) if inner else None)
-        edge_offsets.append(offs)
         if p.ramp:
+            offs = []
+            pos = nt
+            for er, inner in edges:
+                if er:
+                    obs_local = test_l[pos: pos + len(er), jp]
+                    offs.append((obs_local - pred[pos: pos + len(er)]).mean(axis=0))
+                    pos += len(er)
+                else:
+                    # a cut inside the gap: fade to 0 there; the trial's edge: one-sided
+                    offs.append(np.zeros(3) if inner else None)
             vals = linear_ramp(vals, offs[0], offs[1], p.ramp_decay)
         if frame is not None:
             c_t, rot = frame
@@ -427,19 +426,20 @@ def _fill_piece(m, miss, x_all, r_all, obs, n_frames_row, dist, p, j, a, b, a0, 
     stack = np.stack(fills)
     mean = stack.mean(axis=0)
     spread = np.sqrt(((stack - mean) ** 2).sum(axis=2).mean(axis=0))  # (nt,), 0 with one member
-    offset = [float(np.mean([np.linalg.norm(o[k]) for o in edge_offsets])) if edges[k][0] else np.nan
-              for k in (0, 1)]
     rows = np.arange(nt, dtype=float)
     tau = np.full(nt, np.inf)  # frames to the nearest observed edge of the piece
     if edges[0][0]:
         tau = np.minimum(tau, rows + 1.0)
     if edges[1][0]:
         tau = np.minimum(tau, nt - rows)
-    return mean, _piece_confidence(spread, resid, offset[0], offset[1], tau, b - a + 1)
+    return mean, _piece_confidence(spread, resid, tau)
 
 
-def _too_few(info) -> None:
-    """Leave a piece that no map can be learnt for, and say what would fill it."""
+def _no_map(m, x_all, obs, dist, rows_frames, p, j, a, b, a0, b0, cand, info):
+    """A piece that no map can be learnt for (under 8 training rows): the rigid-body fill if
+    ``p.rigid_fallback``, else left, saying what would fill it."""
+    if p.rigid_fallback:
+        return _rigid_fallback(m, x_all, obs, dist, rows_frames, p, j, a, b, a0, b0, cand, info)
     info.setdefault("left", []).append(
         "gap pieces whose marker fewer than 8 training frames show (with the markers seen "
         "through the piece) were left: give training trials that have it (--train), or "
@@ -496,11 +496,10 @@ def _rigid_fallback(m, x_all, obs, dist, rows_frames, p, j, a, b, a0, b0, cand, 
     return vals, np.full(vals.shape[0], np.nan)
 
 
-def _confidence_features(spread, resid, off_before, off_after, tau, gap_len) -> np.ndarray:
-    """The inputs of :func:`_piece_confidence` as one row per gap frame (for calibration)."""
-    nt = spread.size
-    return np.column_stack([spread, np.full(nt, resid), np.full(nt, off_before), np.full(nt, off_after),
-                            tau, np.full(nt, float(gap_len))])
+def _confidence_features(spread, resid, tau) -> np.ndarray:
+    """The inputs of :func:`_piece_confidence` as one row per gap frame (for calibration):
+    spread, resid, tau."""
+    return np.column_stack([spread, np.full(spread.size, resid), tau])
 
 
 #: the confidence model's coefficients: log sd = c0 + c1 log(spread + 0.5) + c2 log(resid + 0.5)
@@ -512,14 +511,14 @@ _CONFIDENCE = (0.362, 0.711, 0.54, 0.27, 0.348)
 _CONFIDENCE_EDGE_FRAMES = 20.0
 
 
-def _piece_confidence(spread, resid, off_before, off_after, tau, gap_len) -> np.ndarray:
+def _piece_confidence(spread, resid, tau) -> np.ndarray:
     """Estimated 3-D error (mm, RMS) of each frame of a piece's fill.
 
     An empirical model of three things the fill knows: how much the ensemble's local frames
     disagree at that frame (``spread``, mm), how well the map fits its own training rows
     (``resid``, mm), and how far the frame is from an observed edge of the piece (``tau``,
-    frames; the ramp pins the fill there).  The edge offsets and the gap length were tried and
-    carry no further information (kept as arguments for calibration).
+    frames; the ramp pins the fill there).  The edge offsets' size and the gap length were tried
+    as inputs and added nothing (seed 7, benchmarks/confidence.py).
     """
     c0, c1, c2, c3, c4 = _CONFIDENCE
     near = 1.0 - np.exp(-tau / _CONFIDENCE_EDGE_FRAMES)  # 1 where tau is inf
