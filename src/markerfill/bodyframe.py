@@ -205,40 +205,39 @@ def polar_rotations(h: np.ndarray) -> np.ndarray:
 
 
 def plane_rotations(points: np.ndarray, template: np.ndarray) -> np.ndarray:
-    """Rotations (F, 3, 3), (points[f] - mean) @ R[f] ≈ template - mean, for three points.
+    """Rotations (..., F, 3, 3), (points[f] - mean) @ R[f] ≈ template - mean, for three points.
 
     Three points span a plane: R carries the points' plane normal onto the template's and,
     in that plane, turns by the angle that fits the three points best in least squares (the
     2-D Kabsch angle, closed form).  The same rotation as the least-squares fit with the
     normal as a fourth point, symmetric in the points, and several times cheaper than a polar
-    decomposition per frame.  NaN where a triangle is degenerate.
+    decomposition per frame.  NaN where a triangle is degenerate.  ``points`` (..., F, 3, 3)
+    and ``template`` (..., 3, 3) broadcast over their leading axes (several templates at once).
     """
-    pc = points - ((points[:, 0] + points[:, 1] + points[:, 2]) / 3.0)[:, None]  # (sum: faster than mean)
-    tc = template - template.mean(axis=0)
-    u = pc[:, 1] - pc[:, 0]
-    n = _cross(u, pc[:, 2] - pc[:, 0])
-    n /= np.sqrt(np.einsum("fi,fi->f", n, n))[:, None]
-    e1 = u / np.sqrt(np.einsum("fi,fi->f", u, u))[:, None]
+    def unit(v):
+        return v / np.sqrt(np.einsum("...i,...i->...", v, v))[..., None]
+
+    pc = points - ((points[..., 0, :] + points[..., 1, :] + points[..., 2, :]) / 3.0)[..., None, :]  # (sum: faster than mean)
+    tc = (template - template.mean(axis=-2, keepdims=True))[..., None, :, :]  # (..., 1, 3, 3)
+    u = pc[..., 1, :] - pc[..., 0, :]
+    n = unit(_cross(u, pc[..., 2, :] - pc[..., 0, :]))
+    e1 = unit(u)
     e2 = _cross(n, e1)
-    tu = tc[1] - tc[0]
-    bn = _cross(tu, tc[2] - tc[0])
-    bn /= np.linalg.norm(bn)
-    b1 = tu / np.linalg.norm(tu)
+    tu = tc[..., 1, :] - tc[..., 0, :]
+    bn = unit(_cross(tu, tc[..., 2, :] - tc[..., 0, :]))
+    b1 = unit(tu)
     b2 = _cross(bn, b1)
-    px = pc[:, :, 0] * e1[:, None, 0] + pc[:, :, 1] * e1[:, None, 1] + pc[:, :, 2] * e1[:, None, 2]
-    py = pc[:, :, 0] * e2[:, None, 0] + pc[:, :, 1] * e2[:, None, 1] + pc[:, :, 2] * e2[:, None, 2]
-    tx, ty = tc @ b1, tc @ b2
+    # the points' and the template's in-plane coordinates, (..., F, 3) and (..., 1, 3)
+    px, py = np.einsum("...ki,...i->...k", pc, e1), np.einsum("...ki,...i->...k", pc, e2)
+    tx, ty = np.einsum("...ki,...i->...k", tc, b1), np.einsum("...ki,...i->...k", tc, b2)
     # the angle θ maximising Σ t·rot(θ)p over the three points, as (cos θ, sin θ)
-    cs = px @ tx + py @ ty
-    sn = px @ ty - py @ tx
+    cs = np.einsum("...k,...k->...", px, tx) + np.einsum("...k,...k->...", py, ty)
+    sn = np.einsum("...k,...k->...", px, ty) - np.einsum("...k,...k->...", py, tx)
     r = np.hypot(cs, sn)
-    cs /= r
-    sn /= r
+    cs, sn = (cs / r)[..., None], (sn / r)[..., None]
     # the in-plane axes turned by θ, and the normal, onto the template's (b1, b2, bn)
-    c1 = cs[:, None] * e1 - sn[:, None] * e2
-    c2 = sn[:, None] * e1 + cs[:, None] * e2
-    cols = np.stack([c1, c2, n], axis=2)  # (F, 3, 3): the turned axes as columns
-    return (cols.reshape(-1, 3) @ np.stack([b1, b2, bn])).reshape(cols.shape)
+    cols = np.stack([cs * e1 - sn * e2, sn * e1 + cs * e2, n], axis=-1)  # (..., F, 3, 3): axes as columns
+    return np.matmul(cols, np.stack([b1, b2, bn], axis=-2))
 
 
 # -- the weighted fit --------------------------------------------------------------------------

@@ -8,7 +8,7 @@ import itertools
 
 import numpy as np
 
-from ...bodyframe import rotations_onto
+from ...bodyframe import plane_rotations, rotations_onto
 
 
 # -- body frames ------------------------------------------------------------------------------
@@ -142,33 +142,55 @@ def _subsets(available: int, size: int, count: int) -> list[tuple[int, ...]]:
 
 
 
-def _piece_frames(x, test, nt, jp, colsu, x_rows, t_rows, rows_frames, p, info):
-    """The members of a piece's fill: [(training rows, test rows, frame of the test rows)],
-    rows (F, markers, 3) in the member's frame.  One member per frame: the global frame, the
-    "body" or "centroid" frame, or, for "local", one per set of the gap marker's rigid
-    neighbours (``p.ref_markers`` of them; ``p.ensemble`` sets, see :func:`_subsets`)."""
+def _piece_frames(x, test, nt, jp, colsu, p, info):
+    """The members of a piece's fill, stacked: (training rows (M, N, markers, 3), test rows
+    (M, T, markers, 3), frames of the test rows (centroids (M, T, 1, 3), rotations (M, T, 3, 3)
+    or None) or None), each member's rows in its own frame.  One member per frame: the global
+    frame, the "body" or "centroid" frame, or, for "local", one per set of the gap marker's
+    rigid neighbours (``p.ref_markers`` of them; ``p.ensemble`` sets, see :func:`_subsets`).
+
+    A local frame is fitted to the rows the piece uses only (its training rows ``x`` and test
+    rows ``test``, where the predictors are observed by construction), all members in one
+    vectorised fit; its template (the first training row's shape) only fixes a constant
+    rotation, which the regression is invariant to."""
     if p.frame == "global":
-        return [(x, test, None)]
+        return x[None], test[None], None
     ref = np.arange(colsu.size) != jp
-    if p.frame == "local":
+    if p.frame == "local" and (p.ref_markers or 3) == 3:
         order = _rigid_order(x, ref, jp)
-        size = p.ref_markers or 3
+        sets = [np.sort(order[list(ranks)]) for ranks in _subsets(order.size, 3, p.ensemble)]
+        if sets:
+            both = np.concatenate([x, test])
+            idx = np.array(sets)  # (M, 3) reference markers of each member
+            pts = np.moveaxis(both[:, idx], 1, 0)  # (M, N + T, 3, 3)
+            c = (pts[:, :, 0] + pts[:, :, 1] + pts[:, :, 2])[:, :, None] / 3.0  # (mean: slow on small axes)
+            with np.errstate(invalid="ignore", divide="ignore"):
+                rot = plane_rotations(pts, x[0, idx])
+            for k in np.flatnonzero(~np.isfinite(rot).all(axis=(2, 3)).all(axis=1)):
+                bad = ~np.isfinite(rot[k]).all(axis=(1, 2))  # degenerate triangles: the general fit
+                rot[k, bad] = rotations_onto(pts[k, bad] - c[k, bad], x[0, idx[k]] - x[0, idx[k]].mean(axis=0))
+            local = np.matmul(both[None] - c, rot)
+            n_x = x.shape[0]
+            return local[:, :n_x], local[:, n_x:], (c[:, n_x:], rot[:, n_x:])
+    elif p.frame == "local":
+        order = _rigid_order(x, ref, jp)
         members = []
-        for ranks in _subsets(order.size, size, p.ensemble):
-            markers = colsu[np.sort(order[list(ranks)])]
-            c_all, rot_all = rows_frames.frames(markers)
-            frame = (c_all[t_rows + rows_frames.window_start], rot_all[t_rows + rows_frames.window_start])
-            members.append((_BodyFrame.to_local(x, (c_all[x_rows], rot_all[x_rows])),
-                            _BodyFrame.to_local(test, frame), frame))
+        for ranks in _subsets(order.size, p.ref_markers, p.ensemble):
+            refs = np.sort(order[list(ranks)])
+            bf = _BodyFrame("body", np.isin(np.arange(colsu.size), refs), x[:1])
+            frame = bf.fit(test)
+            members.append((bf.to_local(x, bf.fit(x)), bf.to_local(test, frame), frame))
         if members:
-            return members
+            return (np.stack([mm[0] for mm in members]), np.stack([mm[1] for mm in members]),
+                    (np.stack([mm[2][0] for mm in members]), np.stack([mm[2][1] for mm in members])))
     else:
         need = 1 if p.frame == "centroid" else 3
         if p.ref_markers is not None and ref.sum() > p.ref_markers:
             ref = _rigid_subset(np.where(np.isnan(test[:nt]), 0.0, test[:nt]), ref, p.ref_markers)
         if ref.sum() >= need:
             bf = _BodyFrame("centroid" if p.frame == "centroid" else "body", ref, test[:nt])
-            frame = bf.fit(test)
-            return [(bf.to_local(x, bf.fit(x)), bf.to_local(test, frame), frame)]
+            c, rot = bf.fit(test)
+            return (bf.to_local(x, bf.fit(x))[None], bf.to_local(test, (c, rot))[None],
+                    (c[None], None if rot is None else rot[None]))
     info.setdefault("frame", []).append("too few predictors for a body frame: global frame")
-    return [(x, test, None)]
+    return x[None], test[None], None

@@ -15,7 +15,7 @@ from .fallbacks import _fill_whole_frames
 from .params import _Params
 from .plan import _chunks_for, _plan, marker_distances
 from .refine import _solve_own
-from .solve import _solve_window
+from .solve import _solve_window, reach_frames
 
 
 
@@ -23,6 +23,16 @@ _PRESETS = {
     True: dict(frame="local", alpha="own", pattern="span", ramp=True),
     False: dict(frame="global", alpha="eq9", pattern="gap", ramp=False),
 }
+
+
+
+def _reach(p0: int, p1: int, sigma_t: float) -> tuple[int, int] | None:
+    """Trial rows (first, stop) whose temporal weight can exceed :data:`_TINY_WEIGHT` for
+    target rows p0:p1 (the only rows of the trial's own chunks that can train them)."""
+    if not math.isfinite(sigma_t):
+        return None
+    r = int(math.ceil(reach_frames(sigma_t)))
+    return p0 - r, p1 + r
 
 
 
@@ -211,7 +221,7 @@ class LWPCA(FillMethod):
             needed = np.flatnonzero(tw.any(axis=0))
             refined = p.alpha == "own" and p.pattern == "span"
             chunks = _chunks_for(w1 - w0, w0, w1, sources, self_pos, needed, self.n_chunks, refined,
-                                 p.train_step if refined else 1)
+                                 p.train_step if refined else 1, _reach(p0, p1, p.sigma_t) if refined else None)
             conf = np.full(tw.shape, np.nan)
             if refined:
                 vals = _solve_own(pos[w0:w1], tw, chunks, dist, p, info, conf)

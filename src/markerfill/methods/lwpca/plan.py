@@ -75,7 +75,7 @@ def _plan(target: np.ndarray, flank: int, window: int) -> list[tuple[int, int, i
 
 def _chunks_for(length: int, w0: int, w1: int, sources: list[np.ndarray], self_pos: np.ndarray | None,
                 cols_needed: np.ndarray, n_chunks: int, true_offsets: bool,
-                step: int = 1) -> list[tuple[np.ndarray, np.ndarray]]:
+                step: int = 1, reach: tuple[int, int] | None = None) -> list[tuple[np.ndarray, np.ndarray]]:
     """Training chunks (array, the window row each of its rows stands for) for rows w0:w1.
 
     Training trials: consecutive chunks of ``length`` frames (a shorter trial whole), the
@@ -83,6 +83,8 @@ def _chunks_for(length: int, w0: int, w1: int, sources: list[np.ndarray], self_p
     window's rows as the paper places its training samples (offset 0).  The gappy trial itself:
     the ``n_chunks`` chunks nearest to the window on either side, never overlapping it, placed
     at their true frame offset (``true_offsets``, so the temporal mask weighs real time) or at 0.
+    ``reach`` (first, stop) frames of the trial: the gappy trial's chunks are cut to these rows
+    (the rows the temporal mask reaches at all; rows beyond would never enter a Gram).
     """
     cands = []
     for order, pos in enumerate(sources):
@@ -107,5 +109,9 @@ def _chunks_for(length: int, w0: int, w1: int, sources: list[np.ndarray], self_p
                 if en - st >= 8:
                     near.append((k, st, en))
         for _, st, en in sorted(near)[:n_chunks]:
+            if reach is not None:
+                st, en = max(st, reach[0]), min(en, reach[1])
+                if en - st < 8:
+                    continue
             out.append((self_pos[st:en], np.arange(en - st) + (st - w0 if true_offsets else 0)))
     return out

@@ -21,7 +21,7 @@ from .fallbacks import _no_map
 from .local_frames import _BodyFrame, _RowFrames, _piece_frames
 from .params import _Params
 from .plan import _segments
-from .solve import _TINY_WEIGHT, _mapping
+from .solve import _TINY_WEIGHT, _mapping, reach_frames
 
 _POSE_FRAMES = 50  # frames of a gap piece (evenly spaced) that pose distances are measured to
 
@@ -81,6 +81,11 @@ def _fill_piece(m, miss, x_all, r_all, obs, n_frames_row, dist, p, j, a, b, a0, 
     cand = ~miss[a0: b0 + 1].any(axis=0)  # predictors: observed through the whole piece
     cand[j] = False
     rj = obs[:, j]
+    if math.isfinite(p.sigma_t):
+        # the piece's training rows are those its temporal mask reaches (weight above _TINY_WEIGHT):
+        # the others would never enter its Gram, and skipping them keeps its mean and pose scale local
+        reach = reach_frames(p.sigma_t)
+        rj = rj & (r_all > a0 - reach) & (r_all < b0 + reach)
     if rj.sum() < 8 or not cand.any():
         return _no_map(m, x_all, obs, dist, rows_frames, p, j, a, b, a0, b0, cand, info)
     frac = obs[rj].mean(axis=0)
@@ -117,68 +122,63 @@ def _fill_piece(m, miss, x_all, r_all, obs, n_frames_row, dist, p, j, a, b, a0, 
     test = np.concatenate([seg, m[erows][:, colsu]]) if erows else seg
     nt = seg.shape[0]
 
-    x_rows = np.flatnonzero(rows)
-    t_rows = np.concatenate([np.arange(a0, b0 + 1), np.asarray(erows, dtype=int)])
-    members = _piece_frames(x, test, nt, jp, colsu, x_rows, t_rows, rows_frames, p, info)
+    xl, tl, frames = _piece_frames(x, test, nt, jp, colsu, p, info)
 
     nm = colsu.size
     d = 3 * nm
+    n_members = xl.shape[0]
     c3 = slice(3 * jp, 3 * jp + 3)
     keep = np.ones(d, dtype=bool)  # every coordinate but marker j's
     keep[c3] = False
     dt = np.maximum(np.maximum(a0 - ridx, ridx - b0), 0).astype(float)
-    trow_t = np.exp(-(dt / p.sigma_t) ** 2) if math.isfinite(p.sigma_t) else np.ones(ridx.size)
+    trow = np.exp(-(dt / p.sigma_t) ** 2) if math.isfinite(p.sigma_t) else np.ones(ridx.size)
     sm = np.exp(-(dist[j, colsu] / p.sigma_s) ** 2) if math.isfinite(p.sigma_s) else np.ones(nm)
     sw = np.repeat(sm, 3)
+    # every member at once: (M, rows, 3 x markers), de-meaned in its own frame
+    xf = xl.reshape(n_members, -1, d)
+    mu = xf.mean(axis=1)  # (M, d)
+    xc = xf - mu[:, None]
+    tc = tl.reshape(n_members, -1, d) - mu[:, None]
+    tc[:, :, c3] = 0.0
+    if p.sigma_pose is not None:  # measured in the first member's frame, shared by the others
+        trow = trow * _pose_weights((xc[0] * sw)[:, keep], (tc[0, :nt: max(1, nt // _POSE_FRAMES)] * sw)[:, keep], p.sigma_pose)
+    use = trow > _TINY_WEIGHT
+    if use.sum() < 8:
+        return None
+    xu, t2 = (xc, trow ** 2) if use.all() else (xc[:, use], trow[use] ** 2)  # no copy when all rows count
+    # Grams of A_w = T X S and Ã_w = T Z S (Z: X with marker j zeroed) from C = Xᵀ T² X, per member
+    ga = np.matmul((xu * t2[:, None]).transpose(0, 2, 1), xu)
+    ga *= sw[:, None] * sw[None, :]
     fills = []
     resid = np.nan
-    pose_w = None
-    for x_l, test_l, frame in members:
-        xf = x_l.reshape(-1, d)
-        mu = xf.mean(axis=0)
-        xc = xf - mu
-        tc = test_l.reshape(-1, d) - mu
-        tc[:, c3] = 0.0
-        trow = trow_t
-        if p.sigma_pose is not None:
-            if pose_w is None:  # measured in the first member's frame, shared by the others
-                pose_w = _pose_weights((xc * sw)[:, keep], (tc[:nt: max(1, nt // _POSE_FRAMES)] * sw)[:, keep], p.sigma_pose)
-            trow = trow_t * pose_w
-        use = trow > _TINY_WEIGHT
-        if use.sum() < 8:
-            continue
-        xu, t2 = (xc, trow ** 2) if use.all() else (xc[use], trow[use] ** 2)  # no copy when all rows count
-        # Grams of A_w = T X S and Ã_w = T Z S (Z: X with marker j zeroed) from C = Xᵀ T² X
-        c = (xu * t2[:, None]).T @ xu
-        ga = c * sw[:, None] * sw[None, :]
-        gz = ga * keep[:, None] * keep[None, :]
-        gza = ga * keep[:, None]
-        u, ut, tmat = _mapping(ga, gz, gza, p.energy)
+    for k in range(n_members):
+        u, ut, tmat = _mapping(ga[k], ga[k] * keep[:, None] * keep[None, :], ga[k] * keep[:, None], p.energy)
         rj = ut @ (tmat @ u[c3].T)  # the three columns of R = Ũ T Uᵀ that give marker j
-        pred = (tc * sw[None, :]) @ rj + mu[c3]
+        pred = (tc[k] * sw[None, :]) @ rj + mu[k, c3]
         vals = pred[:nt]
-        if not fills:  # the model's weighted error on its own training rows (for the confidence)
-            res = xu[:, c3] - (xu[:, keep] * sw[keep]) @ rj[keep]
+        if k == 0:  # the model's weighted error on its own training rows (for the confidence)
+            res = xu[0][:, c3] - (xu[0][:, keep] * sw[keep]) @ rj[keep]
             resid = float(np.sqrt((t2 @ np.einsum("ij,ij->i", res, res)) / t2.sum()))
         if p.ramp:
             offs = []
             pos = nt
             for er, inner in edges:
                 if er:
-                    obs_local = test_l[pos: pos + len(er), jp]
+                    obs_local = tl[k, pos: pos + len(er), jp]
                     offs.append((obs_local - pred[pos: pos + len(er)]).mean(axis=0))
                     pos += len(er)
                 else:
                     # a cut inside the gap: fade to 0 there; the trial's edge: one-sided
                     offs.append(np.zeros(3) if inner else None)
             vals = linear_ramp(vals, offs[0], offs[1], p.ramp_decay)
-        if frame is not None:
-            c_t, rot = frame
-            vals = _BodyFrame.to_global(vals[:, None, :], (c_t[:nt], None if rot is None else rot[:nt]))[:, 0]
         fills.append(vals)
-    if not fills:
-        return None
-    stack = np.stack(fills)
+    stack = np.stack(fills)  # (M, nt, 3) in each member's frame
+    if frames is not None:
+        c_t, rot = frames
+        stack = stack[:, :, None, :]
+        if rot is not None:
+            stack = np.matmul(stack, rot[:, :nt].transpose(0, 1, 3, 2))
+        stack = (stack + c_t[:, :nt])[:, :, 0]
     mean = stack.mean(axis=0)
     spread = np.sqrt(((stack - mean) ** 2).sum(axis=2).mean(axis=0))  # (nt,), 0 with one member
     rows = np.arange(nt, dtype=float)

@@ -23,6 +23,12 @@ from .plan import _segments
 _TINY_WEIGHT = 1e-8  # training rows whose temporal weight is below this are skipped
 
 
+def reach_frames(sigma_t: float) -> float:
+    """Frames from a gap within which the temporal weight exp(-(dt/sigma_t)²) stays above
+    :data:`_TINY_WEIGHT` (4.3 sigma_t for 1e-8): rows further away never train it."""
+    return sigma_t * math.sqrt(math.log(1.0 / _TINY_WEIGHT))
+
+
 # -- eigenspaces -------------------------------------------------------------------------------
 def _principal(gram: np.ndarray, energy: float) -> tuple[np.ndarray, np.ndarray, int]:
     """Eigenvectors and eigenvalues of a Gram matrix (3n x 3n), descending, and the k whose
