@@ -158,21 +158,43 @@ class ObservedRanges:
         return STEP_FACTOR * float(max(own, every) if np.isfinite(own) else every)
 
 
+#: frames per block of :func:`observed_ranges`' passes over the whole trial (bounds its temporaries)
+_BLOCK_FRAMES = 2048
+
+
+def _frame_blocks(n_frames: int, overlap: int = 0):
+    """(start, stop) of consecutive blocks of :data:`_BLOCK_FRAMES` frames covering the trial,
+    each reaching ``overlap`` frames into the next (for steps between consecutive frames)."""
+    for start in range(0, max(n_frames - overlap, 1), _BLOCK_FRAMES):
+        yield start, min(start + _BLOCK_FRAMES + overlap, n_frames)
+
+
 def observed_ranges(positions: np.ndarray, usable: np.ndarray | None = None,
                     n_neighbours: int = N_NEIGHBOURS, markers=None) -> ObservedRanges:
     """The ranges of :class:`ObservedRanges` from ``positions`` (frames, markers, 3) mm, NaN =
     missing; ``usable`` (markers,) masks the markers that count (default: all); neighbours
-    only for ``markers`` (indices; default: all), the others get none."""
+    only for ``markers`` (indices; default: all), the others get none.
+
+    The passes over every frame run block by block (:data:`_BLOCK_FRAMES`): the temporaries stay
+    a bounded fraction of the positions however long the trial (issue 15: memory); minima,
+    maxima and counts are exact, so the result is the same as in one pass."""
     pos = np.asarray(positions, dtype=float)
     n_frames, n = pos.shape[:2]
     usable = np.ones(n, bool) if usable is None else np.asarray(usable, bool)
     obs = ~np.isnan(pos).any(axis=2) & usable[None, :]
-    seen = pos[obs]
-    if seen.size:
-        lo, hi = seen.min(axis=0), seen.max(axis=0)
-    else:
+    lo, hi = np.full(3, np.inf), np.full(3, -np.inf)
+    max_step = np.full(n, -1.0)
+    for b0, b1 in _frame_blocks(n_frames, overlap=1):
+        blk = np.where(obs[b0:b1, :, None], pos[b0:b1], np.nan)
+        ok = obs[b0:b1]
+        if ok.any():
+            lo = np.minimum(lo, np.where(ok[:, :, None], blk, np.inf).min(axis=(0, 1)))
+            hi = np.maximum(hi, np.where(ok[:, :, None], blk, -np.inf).max(axis=(0, 1)))
+        if b1 - b0 > 1:
+            max_step = np.maximum(max_step, _top_steps(blk))
+    if not obs.any():
         lo, hi = np.full(3, -np.inf), np.full(3, np.inf)
-    max_step = max_observed_steps(np.where(obs[:, :, None], pos, np.nan))
+    max_step = np.where(max_step >= 0, max_step, np.nan)
     # rank neighbours on a thinned copy (the spread of a distance needs no every frame)
     step = max(1, n_frames // 100)
     thin = np.where(obs[::step, :, None], pos[::step], np.nan)
@@ -198,11 +220,16 @@ def observed_ranges(positions: np.ndarray, usable: np.ndarray | None = None,
     dist_hi = np.full(neighbours.shape, np.nan)
     if sel.size:
         # distances to the candidate neighbours over every frame both are observed (sel, k at once)
-        both = obs[:, sel, None] & obs[:, order] & ok[None]
-        d = np.sqrt(((pos[:, sel, None, :] - pos[:, order, :]) ** 2).sum(axis=3))
-        d_lo = np.where(both, d, np.inf).min(axis=0)
-        d_hi = np.where(both, d, -np.inf).max(axis=0)
-        good = ((both.sum(axis=0) >= max(MIN_COMMON, MIN_COMMON_FRACTION * n_frames))
+        d_lo = np.full(order.shape, np.inf)
+        d_hi = np.full(order.shape, -np.inf)
+        n_both = np.zeros(order.shape, dtype=np.int64)
+        for b0, b1 in _frame_blocks(n_frames):
+            both = obs[b0:b1, sel, None] & obs[b0:b1][:, order] & ok[None]
+            d = np.sqrt(((pos[b0:b1, sel, None, :] - pos[b0:b1][:, order, :]) ** 2).sum(axis=3))
+            d_lo = np.minimum(d_lo, np.where(both, d, np.inf).min(axis=0))
+            d_hi = np.maximum(d_hi, np.where(both, d, -np.inf).max(axis=0))
+            n_both += both.sum(axis=0)
+        good = ((n_both >= max(MIN_COMMON, MIN_COMMON_FRACTION * n_frames))
                 & (d_hi - d_lo <= RIGID_WIDTH * d_hi))
         neighbours[sel] = np.where(good, order, -1)
         dist_lo[sel] = np.where(good, d_lo, np.nan)
@@ -214,12 +241,17 @@ def observed_ranges(positions: np.ndarray, usable: np.ndarray | None = None,
     return ObservedRanges(lo, hi, max_step, neighbours, dist_lo, dist_hi, n_steps, n_frames, pooled, largest)
 
 
+def _top_steps(positions: np.ndarray) -> np.ndarray:
+    """(markers,) each marker's largest step (mm) between consecutive frames of ``positions``
+    (frames, markers, 3) where both are observed, -1 where there is no such pair."""
+    step = np.linalg.norm(np.diff(positions, axis=0), axis=2)
+    return np.max(np.where(np.isfinite(step), step, -1.0), axis=0, initial=-1.0)
+
+
 def max_observed_steps(positions: np.ndarray) -> np.ndarray:
     """(markers,) each marker's largest step (mm) between consecutive observed frames of
     ``positions`` (frames, markers, 3), NaN = missing; NaN where it is never seen twice in a row."""
-    step = np.linalg.norm(np.diff(positions, axis=0), axis=2)
-    ok = np.isfinite(step)
-    top = np.max(np.where(ok, step, -1.0), axis=0, initial=-1.0)
+    top = _top_steps(positions)
     return np.where(top >= 0, top, np.nan)
 
 
