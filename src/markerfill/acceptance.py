@@ -8,7 +8,11 @@ what is written:
 2. the plausibility checks of :func:`markerfill.constraints.check_piece` on every gap piece (a
    gap cut where the set of other missing markers changes, pieces of at least
    :data:`MIN_PIECE` frames): finite and in range, inside the observed volume, no implausible
-   step, distances to the rigid neighbours inside their observed range;
+   step, distances to the rigid neighbours inside their observed range; and for a piece of a
+   gap that touches the trial's start or end (the fill is extrapolated: one-sided), distances to
+   the markers observed at its frames inside their observed range
+   (:func:`markerfill.constraints.check_grounded`); frames at the trial's edge where no marker
+   is observed at all are left (nothing for an extrapolation to follow);
 3. a piece that fails is re-solved by the fallbacks, in order: the same method with fewer,
    better-observed predictors (markers observed in at least :data:`WELL_OBSERVED` of the
    frames), a rigid fill on the three most rigid neighbours observed through the piece, PCHIP
@@ -25,7 +29,8 @@ from typing import Sequence
 
 import numpy as np
 
-from .constraints import apply_constraints, check_piece, hard_guard, linear_ramp, observed_ranges, split_gap
+from .constraints import (GroundedRanges, apply_constraints, check_grounded, check_piece, hard_guard, linear_ramp,
+                          observed_ranges, split_gap, unobserved_edge)
 from .gaps import Gap
 
 __all__ = ["Accepted", "Piece", "accept", "short_piece", "ERROR_BOUND_MM", "LEAVE_BOUND_MM", "MIN_PIECE",
@@ -38,6 +43,8 @@ MIN_PIECE = 30
 WELL_OBSERVED = 0.75
 #: an estimated error (mm, the largest over a gap) above this flags the gap in the report
 ERROR_BOUND_MM = 100.0
+#: why frames at the trial's start or end where no marker is observed are left
+NOTHING_OBSERVED = "no marker observed in these frames at the trial's edge: nothing for an extrapolation to follow"
 #: a piece whose estimated error (mm, its largest) is above this is not written as the method
 #: gave it: it goes to the fallbacks like a piece that fails a check, else it is left
 LEAVE_BOUND_MM = 300.0
@@ -108,17 +115,24 @@ def accept(trial_mm, values: np.ndarray, gaps: Sequence[Gap], method, training=(
     refused = miss & ~ok & ~np.isnan(values).all(axis=2)  # given, but non-finite or out of range
     ctx[ok] = values[ok]
     values[~ok] = np.nan  # what the hard guard refuses is never written
+    grounded = GroundedRanges(pos, usable) if checks else None
+    seen_any = ~miss & usable[None, :]
     failed: list[tuple[Gap, Piece, str]] = []
     for g in gaps:
         pieces = []
-        for a, b in split_gap(miss, g.marker, g.first, g.last, MIN_PIECE):
+        for a, b in _pieces(miss, seen_any, g, checks):
+            if a < 0:  # frames at the trial's edge where nothing is observed: left, no context
+                a = -a - 1
+                pieces.append(Piece(a, b, None, NOTHING_OBSERVED))
+                ctx[a: b + 1, g.marker] = pos[a: b + 1, g.marker]
+                continue
             written = ok[a: b + 1, g.marker]
             bad = refused[a: b + 1, g.marker]
             if not written.any() and not bad.any():
                 pieces.append(Piece(a, b, None, "the method could not fill it"))
                 continue
             reason = "non-finite or out-of-range values" if bad.any() else (
-                check_piece(ctx, g.marker, a, b, ranges) if checks else None)
+                _check(ctx, g, a, b, ranges, grounded) if checks else None)
             if reason is None and checks and conf is not None:
                 est = conf[a: b + 1, g.marker]
                 est = est[np.isfinite(est)]
@@ -132,7 +146,7 @@ def accept(trial_mm, values: np.ndarray, gaps: Sequence[Gap], method, training=(
     for g, piece, _ in failed:  # failed fills are no context for the others' fallbacks
         ctx[piece.first: piece.last + 1, g.marker] = pos[piece.first: piece.last + 1, g.marker]
     if failed:
-        _fallbacks(trial_mm, ctx, failed, method, training, ranges, checks)
+        _fallbacks(trial_mm, ctx, failed, method, training, ranges, checks, grounded)
     # write back: what each piece ended with
     for g, pieces in out.pieces.items():
         for p in pieces:
@@ -160,7 +174,34 @@ def _guard_only(values: np.ndarray, gaps: Sequence[Gap], name: str) -> dict | No
     return pieces
 
 
-def _fallbacks(trial_mm, ctx, failed, method, training, ranges, checks) -> None:
+def _one_sided(g: Gap, n_frames: int) -> bool:
+    """Whether gap ``g`` touches the trial's start or end: a fill there is extrapolated."""
+    return g.first == 0 or g.last == n_frames - 1
+
+
+def _pieces(miss: np.ndarray, seen_any: np.ndarray, g: Gap, checks: bool) -> list[tuple[int, int]]:
+    """The gap's pieces (:func:`split_gap`); with ``checks``, for a gap at the trial's edge, the
+    frames at that edge where no usable marker is observed become a piece of their own, given as
+    (-first - 1, last) (it is left: :data:`NOTHING_OBSERVED`)."""
+    cut = unobserved_edge(seen_any, g.first, g.last) if checks and _one_sided(g, miss.shape[0]) else None
+    if cut is None:
+        return split_gap(miss, g.marker, g.first, g.last, MIN_PIECE)
+    rest = (g.first, cut[0] - 1) if cut[1] == g.last else (cut[1] + 1, g.last)
+    out = split_gap(miss, g.marker, rest[0], rest[1], MIN_PIECE) if rest[0] <= rest[1] else []
+    edge = [(-int(cut[0]) - 1, int(cut[1]))]
+    return out + edge if cut[1] == g.last else edge + out
+
+
+def _check(ctx, g: Gap, a: int, b: int, ranges, grounded) -> str | None:
+    """The checks of one piece: :func:`check_piece`, and for a gap at the trial's edge
+    :func:`check_grounded` too."""
+    why = check_piece(ctx, g.marker, a, b, ranges)
+    if why is None and grounded is not None and _one_sided(g, ctx.shape[0]):
+        why = check_grounded(ctx, g.marker, a, b, grounded)
+    return why
+
+
+def _fallbacks(trial_mm, ctx, failed, method, training, ranges, checks, grounded=None) -> None:
     """Re-solve the failed pieces in ``ctx`` (written in place where a fallback passes)."""
     pos = trial_mm.positions
     short = short_piece(trial_mm.rate)
@@ -171,7 +212,7 @@ def _fallbacks(trial_mm, ctx, failed, method, training, ranges, checks) -> None:
         candidates = []
         if fewer is not None:
             candidates.append((f"{method.name} (fewer predictors)", lambda: fewer[a: b + 1, j]))
-        candidates.append(("rigid", lambda: rigid_fill(pos, ctx, j, a, b)))
+        candidates.append(("rigid", lambda: rigid_fill(pos, ctx, j, a, b, usable=trial_mm.fillable)))
         if b - a + 1 <= short:
             candidates.append(("pchip", lambda: interpolate_piece(ctx, j, a, b)))
         piece.model = None
@@ -181,7 +222,7 @@ def _fallbacks(trial_mm, ctx, failed, method, training, ranges, checks) -> None:
                 tried.append(f"{name}: could not fill it")
                 continue
             ctx[a: b + 1, j] = vals
-            why = check_piece(ctx, j, a, b, ranges) if checks else (
+            why = _check(ctx, g, a, b, ranges, grounded) if checks else (
                 None if hard_guard(vals).all() else "non-finite or out-of-range values")
             if why is None:
                 piece.model = name
@@ -214,13 +255,18 @@ def _fewer_predictors(trial_mm, pieces, method, training) -> np.ndarray | None:
     return np.asarray(got.positions, dtype=float)
 
 
-def rigid_fill(pos: np.ndarray, ctx: np.ndarray, j: int, a: int, b: int, count: int = 3) -> np.ndarray | None:
+def rigid_fill(pos: np.ndarray, ctx: np.ndarray, j: int, a: int, b: int, count: int = 3,
+               usable: np.ndarray | None = None) -> np.ndarray | None:
     """Marker ``j`` on rows a..b carried rigidly with the ``count`` markers observed (in ``pos``)
     through those rows whose distance to it varies least where both are observed: its mean
-    position in their frame, ramped to meet ``ctx`` at the piece's edges.  (rows, 3) mm or None."""
+    position in their frame, ramped to meet ``ctx`` at the piece's edges.  ``usable`` (markers,)
+    masks the markers that may carry it (the trial's ``fillable``: a model output stored as a
+    point, an ankle power, is no position).  (rows, 3) mm or None."""
     from .bodyframe import rotations_onto  # noqa: PLC0415 (scipy.cluster: slow to import)
 
     obs = ~np.isnan(pos).any(axis=2)
+    if usable is not None:
+        obs &= np.asarray(usable, bool)[None, :]
     cand = np.flatnonzero(obs[a: b + 1].all(axis=0) & (np.arange(pos.shape[1]) != j))
     if cand.size < count:
         return None

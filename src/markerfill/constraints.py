@@ -19,7 +19,7 @@ import numpy as np
 from .gaps import Gap
 
 __all__ = ["edge_jumps", "linear_ramp", "ramp_weights", "ObservedRanges", "observed_ranges", "hard_guard",
-           "check_piece", "plausibility_counts", "split_gap", "apply_constraints", "CONSTRAINTS"]
+           "check_piece", "GroundedRanges", "check_grounded", "unobserved_edge", "plausibility_counts", "split_gap", "apply_constraints", "CONSTRAINTS"]
 
 
 def edge_jumps(observed: np.ndarray, filled: np.ndarray, gaps: Sequence[Gap]) -> np.ndarray:
@@ -263,6 +263,94 @@ def check_piece(context: np.ndarray, marker: int, first: int, last: int, ranges:
         if d.size and ((d < ranges.dist_lo[marker, c] - tol) | (d > ranges.dist_hi[marker, c] + tol)).any():
             return (f"distance to a rigid neighbour outside its observed range "
                     f"({ranges.dist_lo[marker, c]:.0f}-{ranges.dist_hi[marker, c]:.0f} mm)")
+    return None
+
+
+# -- one-sided pieces: the fill must move with what is observed at its frames -----------------
+#: a one-sided piece (its gap touches the trial's start or end, so no observed sample on the far
+#: side ties the fill down) is checked at every frame against this many markers observed there,
+#: those whose distance to it varies least over the frames both are observed
+GROUNDED_NEIGHBOURS = 3
+#: frames a marker and an observed neighbour must share for the pair to count (the distance's
+#: observed range is the reference); a marker with no such neighbour is not checked this way
+GROUNDED_MIN_COMMON = MIN_COMMON
+
+
+class GroundedRanges:
+    """Per marker, the distance (mm) to every other usable marker over the frames both are
+    observed: its spread (std; inf where they share fewer than :data:`GROUNDED_MIN_COMMON`
+    frames) and range, computed on first use and kept.  The reference of :func:`check_grounded`."""
+
+    def __init__(self, positions: np.ndarray, usable: np.ndarray | None = None):
+        self.pos = np.asarray(positions, dtype=float)
+        n = self.pos.shape[1]
+        usable = np.ones(n, bool) if usable is None else np.asarray(usable, bool)
+        self.obs = ~np.isnan(self.pos).any(axis=2) & usable[None, :]
+        self._cache: dict[int, tuple[np.ndarray, np.ndarray, np.ndarray]] = {}
+
+    def of(self, marker: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(spread, lo, hi), each (markers,) mm, for ``marker`` against every marker."""
+        if marker not in self._cache:
+            both = self.obs[:, marker: marker + 1] & self.obs
+            both[:, marker] = False
+            diff = np.where(both[:, :, None], self.pos - self.pos[:, marker: marker + 1], 0.0)
+            d = np.sqrt((diff ** 2).sum(axis=2))
+            count = both.sum(axis=0)
+            mean = d.sum(axis=0) / np.maximum(count, 1)
+            spread = np.sqrt((np.where(both, d - mean, 0.0) ** 2).sum(axis=0) / np.maximum(count, 1))
+            spread = np.where(count >= GROUNDED_MIN_COMMON, spread, np.inf)
+            lo = np.where(both, d, np.inf).min(axis=0)
+            hi = np.where(both, d, -np.inf).max(axis=0)
+            self._cache[marker] = (spread, lo, hi)
+        return self._cache[marker]
+
+
+def check_grounded(context: np.ndarray, marker: int, first: int, last: int, grounded: GroundedRanges) -> str | None:
+    """Why the fill of a one-sided piece (rows first..last of ``marker``, in ``context``, mm) does
+    not move with the markers observed at its frames, or None.
+
+    At every frame the distance to the :data:`GROUNDED_NEIGHBOURS` markers *observed* there (not
+    fills) whose distance to it varies least must stay inside its observed range widened as in
+    :func:`check_piece` (:data:`DISTANCE_MARGIN` of its width + :data:`DISTANCE_MARGIN_REL` of its
+    largest value + :data:`DISTANCE_MARGIN_MM`); a frame where no such marker is observed fails.
+    The rigid-neighbour check of :func:`check_piece` compares a fill with its neighbours' values,
+    fills included: a cluster filled together (a foot's markers at the trial's end) passes it
+    whatever it does.  This check ties the extrapolation to observations.  A marker that shares
+    :data:`GROUNDED_MIN_COMMON` observed frames with no marker is not checked (nothing to refer to)."""
+    spread, lo, hi = grounded.of(marker)
+    order = np.argsort(spread, kind="stable")
+    order = order[np.isfinite(spread[order])]
+    if not order.size:
+        return None
+    vals = context[first: last + 1, marker]
+    seen = grounded.obs[first: last + 1][:, order]
+    used = seen & (np.cumsum(seen, axis=1) <= GROUNDED_NEIGHBOURS)
+    unsupported = ~used.any(axis=1)
+    if unsupported.any():
+        return (f"extrapolated with no observed marker to move with at {int(unsupported.sum())} of its "
+                f"{unsupported.size} frames")
+    d = np.linalg.norm(vals[:, None, :] - grounded.pos[first: last + 1][:, order], axis=2)
+    lo, hi = lo[order], hi[order]
+    tol = DISTANCE_MARGIN * (hi - lo) + DISTANCE_MARGIN_REL * hi + DISTANCE_MARGIN_MM
+    with np.errstate(invalid="ignore"):
+        excess = np.where(used, np.maximum(lo - tol - d, d - hi - tol), -np.inf)
+    if (excess > 0).any():
+        r, c = np.unravel_index(int(np.argmax(excess)), excess.shape)
+        return (f"extrapolated away from the markers observed there: distance to one leaves its observed "
+                f"range ({lo[c]:.0f}-{hi[c]:.0f} mm) by {excess[r, c]:.0f} mm")
+    return None
+
+
+def unobserved_edge(observed: np.ndarray, first: int, last: int) -> tuple[int, int] | None:
+    """Rows (first, last) of the run of frames at the trial's start or end, inside rows
+    first..last, where no marker is observed (``observed``: frames x markers, usable markers
+    only), or None: there an extrapolated fill has nothing to follow."""
+    n = observed.shape[0]
+    seen = np.flatnonzero(observed[first: last + 1].any(axis=1)) + first
+    if last == n - 1 and (not seen.size or seen[-1] < last):
+        return (int(seen[-1]) + 1 if seen.size else first), last
+    if first == 0 and (not seen.size or seen[0] > 0):
+        return 0, (int(seen[0]) - 1 if seen.size else last)
     return None
 
 

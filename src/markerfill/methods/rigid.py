@@ -38,7 +38,7 @@ class Rigid(FillMethod):
         ctx = pos.copy()
         for g in gaps:
             for a, b in split_gap(miss, g.marker, g.first, g.last, MIN_PIECE):
-                vals = rigid_fill(pos, ctx, g.marker, a, b)
+                vals = rigid_fill(pos, ctx, g.marker, a, b, usable=trial.fillable)
                 if vals is not None:
                     out.positions[a: b + 1, g.marker] = vals
         return out
