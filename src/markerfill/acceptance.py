@@ -197,7 +197,7 @@ def _check(ctx, g: Gap, a: int, b: int, ranges, grounded) -> str | None:
     :func:`check_grounded` too."""
     why = check_piece(ctx, g.marker, a, b, ranges)
     if why is None and grounded is not None and _one_sided(g, ctx.shape[0]):
-        why = check_grounded(ctx, g.marker, a, b, grounded)
+        why = check_grounded(ctx, g.marker, a, b, grounded, at_end=g.last == ctx.shape[0] - 1)
     return why
 
 

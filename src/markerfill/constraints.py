@@ -274,6 +274,11 @@ GROUNDED_NEIGHBOURS = 3
 #: frames a marker and an observed neighbour must share for the pair to count (the distance's
 #: observed range is the reference); a marker with no such neighbour is not checked this way
 GROUNDED_MIN_COMMON = MIN_COMMON
+#: at a frame of a one-sided piece where no such neighbour is observed, the fill may move from its
+#: anchor (the marker's nearest known sample on the observed side) at most this many times the
+#: farthest the marker is observed to move over as many frames (rounded up to a power of two),
+#: plus :data:`DISTANCE_MARGIN_MM`
+REACH_FACTOR = 1.5
 
 
 class GroundedRanges:
@@ -304,15 +309,39 @@ class GroundedRanges:
             self._cache[marker] = (spread, lo, hi)
         return self._cache[marker]
 
+    def reach(self, marker: int, lags: np.ndarray) -> np.ndarray:
+        """(len(lags),) mm: the farthest ``marker`` is observed to move over ``lags`` frames or
+        fewer (the largest over every power of two up to the lag rounded up to one; NaN where
+        it is never observed twice)."""
+        if ("reach", marker) not in self._cache:
+            x, ok = self.pos[:, marker], self.obs[:, marker]
+            n = x.shape[0]
+            out = []
+            k = 1
+            while k < max(n, 2):
+                both = ok[k:] & ok[:-k]
+                d = np.linalg.norm(np.where(both[:, None], x[k:] - x[:-k], 0.0), axis=1)
+                out.append(d.max(initial=-1.0) if both.any() else -1.0)
+                k *= 2
+            env = np.maximum.accumulate(np.array(out if out else [-1.0]))
+            self._cache[("reach", marker)] = np.where(env >= 0, env, np.nan)
+        env = self._cache[("reach", marker)]
+        p = np.ceil(np.log2(np.maximum(np.asarray(lags, dtype=float), 1.0))).astype(int)
+        return env[np.minimum(p, env.size - 1)]
 
-def check_grounded(context: np.ndarray, marker: int, first: int, last: int, grounded: GroundedRanges) -> str | None:
+
+def check_grounded(context: np.ndarray, marker: int, first: int, last: int, grounded: GroundedRanges,
+                   at_end: bool = True) -> str | None:
     """Why the fill of a one-sided piece (rows first..last of ``marker``, in ``context``, mm) does
     not move with the markers observed at its frames, or None.
 
     At every frame the distance to the :data:`GROUNDED_NEIGHBOURS` markers *observed* there (not
     fills) whose distance to it varies least must stay inside its observed range widened as in
     :func:`check_piece` (:data:`DISTANCE_MARGIN` of its width + :data:`DISTANCE_MARGIN_REL` of its
-    largest value + :data:`DISTANCE_MARGIN_MM`); a frame where no such marker is observed fails.
+    largest value + :data:`DISTANCE_MARGIN_MM`).  At a frame where no such marker is observed the
+    fill may move from its anchor (the marker's nearest known sample before the piece, ``at_end``:
+    the gap runs to the trial's end; else after it) at most :data:`REACH_FACTOR` x the farthest
+    the marker is observed to move over as many frames, + :data:`DISTANCE_MARGIN_MM`.
     The rigid-neighbour check of :func:`check_piece` compares a fill with its neighbours' values,
     fills included: a cluster filled together (a foot's markers at the trial's end) passes it
     whatever it does.  This check ties the extrapolation to observations.  A marker that shares
@@ -327,8 +356,9 @@ def check_grounded(context: np.ndarray, marker: int, first: int, last: int, grou
     used = seen & (np.cumsum(seen, axis=1) <= GROUNDED_NEIGHBOURS)
     unsupported = ~used.any(axis=1)
     if unsupported.any():
-        return (f"extrapolated with no observed marker to move with at {int(unsupported.sum())} of its "
-                f"{unsupported.size} frames")
+        why = _beyond_reach(context, marker, first, last, unsupported, grounded, at_end)
+        if why is not None:
+            return why
     d = np.linalg.norm(vals[:, None, :] - grounded.pos[first: last + 1][:, order], axis=2)
     lo, hi = lo[order], hi[order]
     tol = DISTANCE_MARGIN * (hi - lo) + DISTANCE_MARGIN_REL * hi + DISTANCE_MARGIN_MM
@@ -338,6 +368,33 @@ def check_grounded(context: np.ndarray, marker: int, first: int, last: int, grou
         r, c = np.unravel_index(int(np.argmax(excess)), excess.shape)
         return (f"extrapolated away from the markers observed there: distance to one leaves its observed "
                 f"range ({lo[c]:.0f}-{hi[c]:.0f} mm) by {excess[r, c]:.0f} mm")
+    return None
+
+
+def _beyond_reach(context: np.ndarray, marker: int, first: int, last: int, rows: np.ndarray,
+                  grounded: GroundedRanges, at_end: bool) -> str | None:
+    """Why the fill at the ``rows`` (mask over first..last) of a one-sided piece, where no
+    neighbour is observed, moves farther from its anchor than the marker's own observed reach
+    allows (:data:`REACH_FACTOR`), or None.  The anchor is the marker's nearest known sample in
+    ``context`` before the piece (``at_end``: a gap at the trial's end) or after it (at the start)."""
+    known = np.isfinite(context[:, marker]).all(axis=1)
+    if at_end:
+        near = np.flatnonzero(known[:first])
+        anchor = int(near[-1]) if near.size else None
+    else:
+        near = np.flatnonzero(known[last + 1:])
+        anchor = last + 1 + int(near[0]) if near.size else None
+    if anchor is None:
+        return "extrapolated with nothing observed to move with and no known sample to start from"
+    t = np.flatnonzero(rows) + first
+    moved = np.linalg.norm(context[t, marker] - context[anchor, marker], axis=1)
+    limit = REACH_FACTOR * grounded.reach(marker, np.abs(t - anchor)) + DISTANCE_MARGIN_MM
+    with np.errstate(invalid="ignore"):
+        over = moved - np.where(np.isfinite(limit), limit, -np.inf)
+    if (over > 0).any():
+        i = int(np.argmax(over))
+        return (f"extrapolated with no observed marker to move with: {moved[i]:.0f} mm from its last known "
+                f"sample in {abs(int(t[i]) - anchor)} frames (its own observed reach allows {limit[i]:.0f} mm)")
     return None
 
 
