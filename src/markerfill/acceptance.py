@@ -181,15 +181,17 @@ def _one_sided(g: Gap, n_frames: int) -> bool:
 
 def _pieces(miss: np.ndarray, seen_any: np.ndarray, g: Gap, checks: bool) -> list[tuple[int, int]]:
     """The gap's pieces (:func:`split_gap`); with ``checks``, for a gap at the trial's edge, the
-    frames at that edge where no usable marker is observed become a piece of their own, given as
-    (-first - 1, last) (it is left: :data:`NOTHING_OBSERVED`)."""
+    frames at that edge where no usable marker is observed are cut off the pieces into one of
+    their own, given as (-first - 1, last) (it is left: :data:`NOTHING_OBSERVED`)."""
+    pieces = split_gap(miss, g.marker, g.first, g.last, MIN_PIECE)
     cut = unobserved_edge(seen_any, g.first, g.last) if checks and _one_sided(g, miss.shape[0]) else None
     if cut is None:
-        return split_gap(miss, g.marker, g.first, g.last, MIN_PIECE)
-    rest = (g.first, cut[0] - 1) if cut[1] == g.last else (cut[1] + 1, g.last)
-    out = split_gap(miss, g.marker, rest[0], rest[1], MIN_PIECE) if rest[0] <= rest[1] else []
-    edge = [(-int(cut[0]) - 1, int(cut[1]))]
-    return out + edge if cut[1] == g.last else edge + out
+        return pieces
+    c0, c1 = cut
+    rest = [(max(a, c1 + 1), b) if c0 == g.first else (a, min(b, c0 - 1)) for a, b in pieces]
+    rest = [(a, b) for a, b in rest if a <= b]
+    edge = [(-c0 - 1, c1)]
+    return edge + rest if c0 == g.first else rest + edge
 
 
 def _check(ctx, g: Gap, a: int, b: int, ranges, grounded) -> str | None:

@@ -277,8 +277,12 @@ GROUNDED_MIN_COMMON = MIN_COMMON
 #: at a frame of a one-sided piece where no such neighbour is observed, the fill may move from its
 #: anchor (the marker's nearest known sample on the observed side) at most this many times the
 #: farthest the marker is observed to move over as many frames (rounded up to a power of two),
-#: plus :data:`DISTANCE_MARGIN_MM`
+#: plus :data:`GROUNDED_MARGIN_MM`
 REACH_FACTOR = 1.5
+#: the absolute part of both margins of :func:`check_grounded` (mm; the rigid-neighbour check's
+#: :data:`DISTANCE_MARGIN_MM` is 10): the check is after invented motion, hundreds of mm, not the
+#: tens of mm of error a good fill may carry next to a marker observed a few cm away
+GROUNDED_MARGIN_MM = 50.0
 
 
 class GroundedRanges:
@@ -336,12 +340,12 @@ def check_grounded(context: np.ndarray, marker: int, first: int, last: int, grou
     not move with the markers observed at its frames, or None.
 
     At every frame the distance to the :data:`GROUNDED_NEIGHBOURS` markers *observed* there (not
-    fills) whose distance to it varies least must stay inside its observed range widened as in
-    :func:`check_piece` (:data:`DISTANCE_MARGIN` of its width + :data:`DISTANCE_MARGIN_REL` of its
-    largest value + :data:`DISTANCE_MARGIN_MM`).  At a frame where no such marker is observed the
+    fills) whose distance to it varies least must stay inside its observed range widened by
+    :data:`DISTANCE_MARGIN` of its width + :data:`DISTANCE_MARGIN_REL` of its largest value +
+    :data:`GROUNDED_MARGIN_MM`.  At a frame where no such marker is observed the
     fill may move from its anchor (the marker's nearest known sample before the piece, ``at_end``:
     the gap runs to the trial's end; else after it) at most :data:`REACH_FACTOR` x the farthest
-    the marker is observed to move over as many frames, + :data:`DISTANCE_MARGIN_MM`.
+    the marker is observed to move over as many frames, + :data:`GROUNDED_MARGIN_MM`.
     The rigid-neighbour check of :func:`check_piece` compares a fill with its neighbours' values,
     fills included: a cluster filled together (a foot's markers at the trial's end) passes it
     whatever it does.  This check ties the extrapolation to observations.  A marker that shares
@@ -361,7 +365,7 @@ def check_grounded(context: np.ndarray, marker: int, first: int, last: int, grou
             return why
     d = np.linalg.norm(vals[:, None, :] - grounded.pos[first: last + 1][:, order], axis=2)
     lo, hi = lo[order], hi[order]
-    tol = DISTANCE_MARGIN * (hi - lo) + DISTANCE_MARGIN_REL * hi + DISTANCE_MARGIN_MM
+    tol = DISTANCE_MARGIN * (hi - lo) + DISTANCE_MARGIN_REL * hi + GROUNDED_MARGIN_MM
     with np.errstate(invalid="ignore"):
         excess = np.where(used, np.maximum(lo - tol - d, d - hi - tol), -np.inf)
     if (excess > 0).any():
@@ -388,7 +392,7 @@ def _beyond_reach(context: np.ndarray, marker: int, first: int, last: int, rows:
         return "extrapolated with nothing observed to move with and no known sample to start from"
     t = np.flatnonzero(rows) + first
     moved = np.linalg.norm(context[t, marker] - context[anchor, marker], axis=1)
-    limit = REACH_FACTOR * grounded.reach(marker, np.abs(t - anchor)) + DISTANCE_MARGIN_MM
+    limit = REACH_FACTOR * grounded.reach(marker, np.abs(t - anchor)) + GROUNDED_MARGIN_MM
     with np.errstate(invalid="ignore"):
         over = moved - np.where(np.isfinite(limit), limit, -np.inf)
     if (over > 0).any():
