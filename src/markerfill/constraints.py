@@ -313,25 +313,38 @@ class GroundedRanges:
             self._cache[marker] = (spread, lo, hi)
         return self._cache[marker]
 
-    def reach(self, marker: int, lags: np.ndarray) -> np.ndarray:
+    def reach(self, marker: int, lags: np.ndarray, other: int | None = None) -> np.ndarray:
         """(len(lags),) mm: the farthest ``marker`` is observed to move over ``lags`` frames or
-        fewer (the largest over every power of two up to the lag rounded up to one; NaN where
-        it is never observed twice)."""
-        if ("reach", marker) not in self._cache:
-            x, ok = self.pos[:, marker], self.obs[:, marker]
-            n = x.shape[0]
-            out = []
-            k = 1
-            while k < max(n, 2):
-                both = ok[k:] & ok[:-k]
-                d = np.linalg.norm(np.where(both[:, None], x[k:] - x[:-k], 0.0), axis=1)
-                out.append(d.max(initial=-1.0) if both.any() else -1.0)
-                k *= 2
-            env = np.maximum.accumulate(np.array(out if out else [-1.0]))
-            self._cache[("reach", marker)] = np.where(env >= 0, env, np.nan)
-        env = self._cache[("reach", marker)]
+        fewer, relative to marker ``other`` if given (its position minus the other's, where both
+        are observed): the largest change over every power of two up to the lag rounded up to one;
+        for lags the observations never span, the extent of what is observed (NaN: observed
+        fewer than twice)."""
+        key = ("reach", marker, other)
+        if key not in self._cache:
+            ok = self.obs[:, marker] if other is None else self.obs[:, marker] & self.obs[:, other]
+            x = self.pos[:, marker] if other is None else self.pos[:, marker] - self.pos[:, other]
+            self._cache[key] = _reach_envelope(x, ok)
+        env = self._cache[key]
         p = np.ceil(np.log2(np.maximum(np.asarray(lags, dtype=float), 1.0))).astype(int)
         return env[np.minimum(p, env.size - 1)]
+
+
+def _reach_envelope(x: np.ndarray, ok: np.ndarray) -> np.ndarray:
+    """Per power of two 2**p (p = 0, 1, ...): the largest change of ``x`` (frames, 3) between
+    ``ok`` frames that far apart, or less (cumulative); where no pair is that far apart, the
+    extent of the ``ok`` samples (the norm of their per-axis range).  NaN when fewer than two."""
+    n = x.shape[0]
+    if ok.sum() < 2:
+        return np.full(1, np.nan)
+    extent = float(np.linalg.norm(np.ptp(x[ok], axis=0)))
+    out = []
+    k = 1
+    while k < max(n, 2):
+        both = ok[k:] & ok[:-k]
+        out.append(float(np.linalg.norm(np.where(both[:, None], x[k:] - x[:-k], 0.0), axis=1).max())
+                   if both.any() else extent)
+        k *= 2
+    return np.maximum.accumulate(np.array(out))
 
 
 def check_grounded(context: np.ndarray, marker: int, first: int, last: int, grounded: GroundedRanges,
@@ -342,7 +355,11 @@ def check_grounded(context: np.ndarray, marker: int, first: int, last: int, grou
     At every frame the distance to the :data:`GROUNDED_NEIGHBOURS` markers *observed* there (not
     fills) whose distance to it varies least must stay inside its observed range widened by
     :data:`DISTANCE_MARGIN` of its width + :data:`DISTANCE_MARGIN_REL` of its largest value +
-    :data:`GROUNDED_MARGIN_MM`.  At a frame where no such marker is observed the
+    :data:`GROUNDED_MARGIN_MM`; and its position relative to each of them may change, from their
+    last frame together on the observed side, at most :data:`REACH_FACTOR` x the largest change
+    of that relative position observed over as many frames, + :data:`GROUNDED_MARGIN_MM` (a
+    drift across the line to a neighbour hardly changes the distance).  At a frame where no
+    such marker is observed the
     fill may move from its anchor (the marker's nearest known sample before the piece, ``at_end``:
     the gap runs to the trial's end; else after it) at most :data:`REACH_FACTOR` x the farthest
     the marker is observed to move over as many frames, + :data:`GROUNDED_MARGIN_MM`.
@@ -372,6 +389,26 @@ def check_grounded(context: np.ndarray, marker: int, first: int, last: int, grou
         r, c = np.unravel_index(int(np.argmax(excess)), excess.shape)
         return (f"extrapolated away from the markers observed there: distance to one leaves its observed "
                 f"range ({lo[c]:.0f}-{hi[c]:.0f} mm) by {excess[r, c]:.0f} mm")
+    # the fill's motion relative to each observed neighbour, from their last frame together
+    known = np.isfinite(context[:, marker]).all(axis=1)
+    for c in np.flatnonzero(used.any(axis=0)):
+        k = int(order[c])
+        both = np.flatnonzero(known[:first] & grounded.obs[:first, k]) if at_end else (
+            last + 1 + np.flatnonzero(known[last + 1:] & grounded.obs[last + 1:, k]))
+        if not both.size:
+            continue
+        anchor = int(both[-1] if at_end else both[0])
+        rows = np.flatnonzero(used[:, c]) + first
+        rel = context[rows, marker] - grounded.pos[rows, k]
+        moved = np.linalg.norm(rel - (context[anchor, marker] - grounded.pos[anchor, k]), axis=1)
+        limit = REACH_FACTOR * grounded.reach(marker, np.abs(rows - anchor), k) + GROUNDED_MARGIN_MM
+        with np.errstate(invalid="ignore"):
+            over = moved - np.where(np.isfinite(limit), limit, np.inf)
+        if (over > 0).any():
+            i = int(np.argmax(over))
+            return (f"extrapolated away from the markers observed there: moves {moved[i]:.0f} mm relative to "
+                    f"one in {abs(int(rows[i]) - anchor)} frames (their observed relative motion allows "
+                    f"{limit[i]:.0f} mm)")
     return None
 
 
