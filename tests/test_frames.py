@@ -131,7 +131,9 @@ def test_whole_trial_missing_except_one_frame_holds_it():
     truth = sinusoid_trial(n_frames=50, seed=6)
     gappy = truth.copy()
     gappy.positions[np.arange(50) != 20] = np.nan
-    filled, _ = fill(gappy, "lwpca-frames")
+    # the method's own values (the acceptance step leaves the long runs of frames at the trial's
+    # edges where no marker is observed: docs/plausibility.md 2.1)
+    filled, _ = fill(gappy, "lwpca-frames", checks=False)
     assert np.isfinite(filled.positions).all()
     np.testing.assert_array_equal(filled.positions, np.broadcast_to(truth.positions[20], (50, 10, 3)))
 
@@ -306,7 +308,9 @@ def test_marker_gap_at_the_trial_edge_is_held_not_extrapolated():
 def test_real_gaps_next_to_whole_frames_do_not_blow_up():
     """Eb015pr (real gaps): whole frames 393-395 next to markers whose own gaps run to the
     window's end once gave 8 m errors (prefilled samples amplified by the predictor); the
-    bridge guard keeps the fill within millimetres of the truth, like PCHIP."""
+    bridge guard keeps the fill within millimetres of the truth, like PCHIP.  (LFT2's piece
+    393-399 runs to the window's end and is left: at 396 its fill sits 141 mm from LFT1, observed
+    42-56 mm from it; its error at 395 was 98 mm.  Errors are over the samples written.)"""
     from markerfill.bench import protocol
 
     trial = markerfill.load(shared_file("gait/Eb015pr.c3d")).in_mm()
@@ -315,5 +319,7 @@ def test_real_gaps_next_to_whole_frames_do_not_blow_up():
     errs = {}
     for method in ("lwpca-frames", "pchip"):
         filled, _ = fill(case.gappy, method)
-        errs[method] = np.linalg.norm(filled.positions[scored] - case.truth[scored], axis=-1).mean()
+        written = scored & ~np.isnan(filled.positions).any(axis=-1)
+        assert written.sum() >= 0.9 * scored.sum(), method
+        errs[method] = np.linalg.norm(filled.positions[written] - case.truth[written], axis=-1).mean()
     assert errs["lwpca-frames"] < 2 * errs["pchip"] + 1.0, errs

@@ -77,10 +77,10 @@ def test_the_drifting_fill_is_never_written():
 
 def test_frames_at_the_end_where_nothing_is_observed_are_left():
     truth, gappy, cols = _head_gone()
-    gappy.positions[490:] = np.nan
+    gappy.positions[470:] = np.nan
     out, rep = fill(gappy, "lwpca")
-    assert np.isnan(out.positions[490:]).all()
-    reasons = [p.reason for o in rep.outcomes for p in o.pieces if p.first >= 490]
+    assert np.isnan(out.positions[470:]).all()
+    reasons = [p.reason for o in rep.outcomes for p in o.pieces if p.first >= 470]
     assert reasons and all(r == NOTHING_OBSERVED for r in reasons)
 
 

@@ -12,7 +12,8 @@ what is written:
    gap that touches the trial's start or end (the fill is extrapolated: one-sided), distances to
    the markers observed at its frames inside their observed range
    (:func:`markerfill.constraints.check_grounded`); frames at the trial's edge where no marker
-   is observed at all are left (nothing for an extrapolation to follow);
+   is observed at all, more than :func:`short_piece` of them, are left (nothing for an
+   extrapolation to follow);
 3. a piece that fails is re-solved by the fallbacks, in order: the same method with fewer,
    better-observed predictors (markers observed in at least :data:`WELL_OBSERVED` of the
    frames), a rigid fill on the three most rigid neighbours observed through the piece, PCHIP
@@ -43,7 +44,8 @@ MIN_PIECE = 30
 WELL_OBSERVED = 0.75
 #: an estimated error (mm, the largest over a gap) above this flags the gap in the report
 ERROR_BOUND_MM = 100.0
-#: why frames at the trial's start or end where no marker is observed are left
+#: why frames at the trial's start or end where no marker is observed (more than
+#: :func:`short_piece` of them) are left
 NOTHING_OBSERVED = "no marker observed in these frames at the trial's edge: nothing for an extrapolation to follow"
 #: a piece whose estimated error (mm, its largest) is above this is not written as the method
 #: gave it: it goes to the fallbacks like a piece that fails a check, else it is left
@@ -120,7 +122,7 @@ def accept(trial_mm, values: np.ndarray, gaps: Sequence[Gap], method, training=(
     failed: list[tuple[Gap, Piece, str]] = []
     for g in gaps:
         pieces = []
-        for a, b in _pieces(miss, seen_any, g, checks):
+        for a, b in _pieces(miss, seen_any, g, checks, short_piece(trial_mm.rate)):
             if a < 0:  # frames at the trial's edge where nothing is observed: left, no context
                 a = -a - 1
                 pieces.append(Piece(a, b, None, NOTHING_OBSERVED))
@@ -179,13 +181,15 @@ def _one_sided(g: Gap, n_frames: int) -> bool:
     return g.first == 0 or g.last == n_frames - 1
 
 
-def _pieces(miss: np.ndarray, seen_any: np.ndarray, g: Gap, checks: bool) -> list[tuple[int, int]]:
+def _pieces(miss: np.ndarray, seen_any: np.ndarray, g: Gap, checks: bool, short: int) -> list[tuple[int, int]]:
     """The gap's pieces (:func:`split_gap`); with ``checks``, for a gap at the trial's edge, the
-    frames at that edge where no usable marker is observed are cut off the pieces into one of
-    their own, given as (-first - 1, last) (it is left: :data:`NOTHING_OBSERVED`)."""
+    frames at that edge where no usable marker is observed, if more than ``short`` of them, are
+    cut off the pieces into one of their own, given as (-first - 1, last) (it is left:
+    :data:`NOTHING_OBSERVED`); a few such frames stay, held to the marker's own reach
+    (:func:`markerfill.constraints.check_grounded`)."""
     pieces = split_gap(miss, g.marker, g.first, g.last, MIN_PIECE)
     cut = unobserved_edge(seen_any, g.first, g.last) if checks and _one_sided(g, miss.shape[0]) else None
-    if cut is None:
+    if cut is None or cut[1] - cut[0] + 1 <= short:
         return pieces
     c0, c1 = cut
     rest = [(max(a, c1 + 1), b) if c0 == g.first else (a, min(b, c0 - 1)) for a, b in pieces]
