@@ -19,7 +19,7 @@ import numpy as np
 from .gaps import Gap
 
 __all__ = ["edge_jumps", "linear_ramp", "ramp_weights", "ObservedRanges", "observed_ranges", "hard_guard",
-           "check_piece", "plausibility_counts", "split_gap", "apply_constraints", "CONSTRAINTS"]
+           "check_piece", "GroundedRanges", "check_grounded", "unobserved_edge", "plausibility_counts", "split_gap", "apply_constraints", "CONSTRAINTS"]
 
 
 def edge_jumps(observed: np.ndarray, filled: np.ndarray, gaps: Sequence[Gap]) -> np.ndarray:
@@ -295,6 +295,192 @@ def check_piece(context: np.ndarray, marker: int, first: int, last: int, ranges:
         if d.size and ((d < ranges.dist_lo[marker, c] - tol) | (d > ranges.dist_hi[marker, c] + tol)).any():
             return (f"distance to a rigid neighbour outside its observed range "
                     f"({ranges.dist_lo[marker, c]:.0f}-{ranges.dist_hi[marker, c]:.0f} mm)")
+    return None
+
+
+# -- one-sided pieces: the fill must move with what is observed at its frames -----------------
+#: a one-sided piece (its gap touches the trial's start or end, so no observed sample on the far
+#: side ties the fill down) is checked at every frame against this many markers observed there,
+#: those whose distance to it varies least over the frames both are observed
+GROUNDED_NEIGHBOURS = 3
+#: frames a marker and an observed neighbour must share for the pair to count (the distance's
+#: observed range is the reference); a marker with no such neighbour is not checked this way
+GROUNDED_MIN_COMMON = MIN_COMMON
+#: at a frame of a one-sided piece where no such neighbour is observed, the fill may move from its
+#: anchor (the marker's nearest known sample on the observed side) at most this many times the
+#: farthest the marker is observed to move over as many frames (rounded up to a power of two),
+#: plus :data:`GROUNDED_MARGIN_MM`
+REACH_FACTOR = 1.5
+#: the absolute part of both margins of :func:`check_grounded` (mm; the rigid-neighbour check's
+#: :data:`DISTANCE_MARGIN_MM` is 10): the check is after invented motion, hundreds of mm, not the
+#: tens of mm of error a good fill may carry next to a marker observed a few cm away
+GROUNDED_MARGIN_MM = 50.0
+
+
+class GroundedRanges:
+    """Per marker, the distance (mm) to every other usable marker over the frames both are
+    observed: its spread (std; inf where they share fewer than :data:`GROUNDED_MIN_COMMON`
+    frames) and range, computed on first use and kept.  The reference of :func:`check_grounded`."""
+
+    def __init__(self, positions: np.ndarray, usable: np.ndarray | None = None):
+        self.pos = np.asarray(positions, dtype=float)
+        n = self.pos.shape[1]
+        usable = np.ones(n, bool) if usable is None else np.asarray(usable, bool)
+        self.obs = ~np.isnan(self.pos).any(axis=2) & usable[None, :]
+        self._cache: dict[int, tuple[np.ndarray, np.ndarray, np.ndarray]] = {}
+
+    def of(self, marker: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(spread, lo, hi), each (markers,) mm, for ``marker`` against every marker."""
+        if marker not in self._cache:
+            both = self.obs[:, marker: marker + 1] & self.obs
+            both[:, marker] = False
+            diff = np.where(both[:, :, None], self.pos - self.pos[:, marker: marker + 1], 0.0)
+            d = np.sqrt((diff ** 2).sum(axis=2))
+            count = both.sum(axis=0)
+            mean = d.sum(axis=0) / np.maximum(count, 1)
+            spread = np.sqrt((np.where(both, d - mean, 0.0) ** 2).sum(axis=0) / np.maximum(count, 1))
+            spread = np.where(count >= GROUNDED_MIN_COMMON, spread, np.inf)
+            lo = np.where(both, d, np.inf).min(axis=0)
+            hi = np.where(both, d, -np.inf).max(axis=0)
+            self._cache[marker] = (spread, lo, hi)
+        return self._cache[marker]
+
+    def reach(self, marker: int, lags: np.ndarray, other: int | None = None) -> np.ndarray:
+        """(len(lags),) mm: the farthest ``marker`` is observed to move over ``lags`` frames or
+        fewer, relative to marker ``other`` if given (its position minus the other's, where both
+        are observed): the largest change over every power of two up to the lag rounded up to one;
+        for lags the observations never span, the extent of what is observed (NaN: observed
+        fewer than twice)."""
+        key = ("reach", marker, other)
+        if key not in self._cache:
+            ok = self.obs[:, marker] if other is None else self.obs[:, marker] & self.obs[:, other]
+            x = self.pos[:, marker] if other is None else self.pos[:, marker] - self.pos[:, other]
+            self._cache[key] = _reach_envelope(x, ok)
+        env = self._cache[key]
+        p = np.ceil(np.log2(np.maximum(np.asarray(lags, dtype=float), 1.0))).astype(int)
+        return env[np.minimum(p, env.size - 1)]
+
+
+def _reach_envelope(x: np.ndarray, ok: np.ndarray) -> np.ndarray:
+    """Per power of two 2**p (p = 0, 1, ...): the largest change of ``x`` (frames, 3) between
+    ``ok`` frames that far apart, or less (cumulative); where no pair is that far apart, the
+    extent of the ``ok`` samples (the norm of their per-axis range).  NaN when fewer than two."""
+    n = x.shape[0]
+    if ok.sum() < 2:
+        return np.full(1, np.nan)
+    extent = float(np.linalg.norm(np.ptp(x[ok], axis=0)))
+    out = []
+    k = 1
+    while k < max(n, 2):
+        both = ok[k:] & ok[:-k]
+        out.append(float(np.linalg.norm(np.where(both[:, None], x[k:] - x[:-k], 0.0), axis=1).max())
+                   if both.any() else extent)
+        k *= 2
+    return np.maximum.accumulate(np.array(out))
+
+
+def check_grounded(context: np.ndarray, marker: int, first: int, last: int, grounded: GroundedRanges,
+                   at_end: bool = True) -> str | None:
+    """Why the fill of a one-sided piece (rows first..last of ``marker``, in ``context``, mm) does
+    not move with the markers observed at its frames, or None.
+
+    At every frame the distance to the :data:`GROUNDED_NEIGHBOURS` markers *observed* there (not
+    fills) whose distance to it varies least must stay inside its observed range widened by
+    :data:`DISTANCE_MARGIN` of its width + :data:`DISTANCE_MARGIN_REL` of its largest value +
+    :data:`GROUNDED_MARGIN_MM`; and its position relative to each of them may change, from their
+    last frame together on the observed side, at most :data:`REACH_FACTOR` x the largest change
+    of that relative position observed over as many frames, + :data:`GROUNDED_MARGIN_MM` (a
+    drift across the line to a neighbour hardly changes the distance).  At a frame where no
+    such marker is observed the
+    fill may move from its anchor (the marker's nearest known sample before the piece, ``at_end``:
+    the gap runs to the trial's end; else after it) at most :data:`REACH_FACTOR` x the farthest
+    the marker is observed to move over as many frames, + :data:`GROUNDED_MARGIN_MM`.
+    The rigid-neighbour check of :func:`check_piece` compares a fill with its neighbours' values,
+    fills included: a cluster filled together (a foot's markers at the trial's end) passes it
+    whatever it does.  This check ties the extrapolation to observations.  A marker that shares
+    :data:`GROUNDED_MIN_COMMON` observed frames with no marker is not checked (nothing to refer to)."""
+    spread, lo, hi = grounded.of(marker)
+    order = np.argsort(spread, kind="stable")
+    order = order[np.isfinite(spread[order])]
+    if not order.size:
+        return None
+    vals = context[first: last + 1, marker]
+    seen = grounded.obs[first: last + 1][:, order]
+    used = seen & (np.cumsum(seen, axis=1) <= GROUNDED_NEIGHBOURS)
+    unsupported = ~used.any(axis=1)
+    if unsupported.any():
+        why = _beyond_reach(context, marker, first, last, unsupported, grounded, at_end)
+        if why is not None:
+            return why
+    d = np.linalg.norm(vals[:, None, :] - grounded.pos[first: last + 1][:, order], axis=2)
+    lo, hi = lo[order], hi[order]
+    tol = DISTANCE_MARGIN * (hi - lo) + DISTANCE_MARGIN_REL * hi + GROUNDED_MARGIN_MM
+    with np.errstate(invalid="ignore"):
+        excess = np.where(used, np.maximum(lo - tol - d, d - hi - tol), -np.inf)
+    if (excess > 0).any():
+        r, c = np.unravel_index(int(np.argmax(excess)), excess.shape)
+        return (f"extrapolated away from the markers observed there: distance to one leaves its observed "
+                f"range ({lo[c]:.0f}-{hi[c]:.0f} mm) by {excess[r, c]:.0f} mm")
+    # the fill's motion relative to each observed neighbour, from their last frame together
+    known = np.isfinite(context[:, marker]).all(axis=1)
+    for c in np.flatnonzero(used.any(axis=0)):
+        k = int(order[c])
+        both = np.flatnonzero(known[:first] & grounded.obs[:first, k]) if at_end else (
+            last + 1 + np.flatnonzero(known[last + 1:] & grounded.obs[last + 1:, k]))
+        if not both.size:
+            continue
+        anchor = int(both[-1] if at_end else both[0])
+        rows = np.flatnonzero(used[:, c]) + first
+        rel = context[rows, marker] - grounded.pos[rows, k]
+        moved = np.linalg.norm(rel - (context[anchor, marker] - grounded.pos[anchor, k]), axis=1)
+        limit = REACH_FACTOR * grounded.reach(marker, np.abs(rows - anchor), k) + GROUNDED_MARGIN_MM
+        with np.errstate(invalid="ignore"):
+            over = moved - np.where(np.isfinite(limit), limit, np.inf)
+        if (over > 0).any():
+            i = int(np.argmax(over))
+            return (f"extrapolated away from the markers observed there: moves {moved[i]:.0f} mm relative to "
+                    f"one in {abs(int(rows[i]) - anchor)} frames (their observed relative motion allows "
+                    f"{limit[i]:.0f} mm)")
+    return None
+
+
+def _beyond_reach(context: np.ndarray, marker: int, first: int, last: int, rows: np.ndarray,
+                  grounded: GroundedRanges, at_end: bool) -> str | None:
+    """Why the fill at the ``rows`` (mask over first..last) of a one-sided piece, where no
+    neighbour is observed, moves farther from its anchor than the marker's own observed reach
+    allows (:data:`REACH_FACTOR`), or None.  The anchor is the marker's nearest known sample in
+    ``context`` before the piece (``at_end``: a gap at the trial's end) or after it (at the start)."""
+    known = np.isfinite(context[:, marker]).all(axis=1)
+    if at_end:
+        near = np.flatnonzero(known[:first])
+        anchor = int(near[-1]) if near.size else None
+    else:
+        near = np.flatnonzero(known[last + 1:])
+        anchor = last + 1 + int(near[0]) if near.size else None
+    if anchor is None:
+        return "extrapolated with nothing observed to move with and no known sample to start from"
+    t = np.flatnonzero(rows) + first
+    moved = np.linalg.norm(context[t, marker] - context[anchor, marker], axis=1)
+    limit = REACH_FACTOR * grounded.reach(marker, np.abs(t - anchor)) + GROUNDED_MARGIN_MM
+    with np.errstate(invalid="ignore"):
+        over = moved - np.where(np.isfinite(limit), limit, -np.inf)
+    if (over > 0).any():
+        i = int(np.argmax(over))
+        return (f"extrapolated with no observed marker to move with: {moved[i]:.0f} mm from its last known "
+                f"sample in {abs(int(t[i]) - anchor)} frames (its own observed reach allows {limit[i]:.0f} mm)")
+    return None
+
+
+def unobserved_edge(observed: np.ndarray, first: int, last: int) -> tuple[int, int] | None:
+    """Rows (first, last) of the run of frames at the trial's start or end, inside rows
+    first..last, where no marker is observed (``observed``: frames x markers, usable markers
+    only), or None: there an extrapolated fill has nothing to follow."""
+    n = observed.shape[0]
+    seen = np.flatnonzero(observed[first: last + 1].any(axis=1)) + first
+    if last == n - 1 and (not seen.size or seen[-1] < last):
+        return (int(seen[-1]) + 1 if seen.size else first), last
+    if first == 0 and (not seen.size or seen[0] > 0):
+        return 0, (int(seen[0]) - 1 if seen.size else last)
     return None
 
 
