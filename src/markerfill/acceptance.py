@@ -88,19 +88,20 @@ class Accepted:
 
 
 def accept(trial_mm, values: np.ndarray, gaps: Sequence[Gap], method, training=(), *, checks: bool = True,
-           constraints: Sequence[str] = (), confidence: np.ndarray | None = None) -> Accepted:
+           constraints: Sequence[str] = (), confidence: np.ndarray | None = None, copy: bool = True) -> Accepted:
     """Constrain, check and, where needed, re-solve the method's ``values`` for ``gaps``.
 
     ``trial_mm`` is the gappy trial in mm, ``method`` the method instance that produced
     ``values`` (re-run with fewer predictors by the first fallback), ``training`` its aligned
     training trials.  ``checks=False``, and methods whose ``model_based`` is False (the
     interpolators), keep only the hard guard (finite, within
-    :data:`markerfill.constraints.HARD_LIMIT_MM`).
+    :data:`markerfill.constraints.HARD_LIMIT_MM`).  ``copy=False``: ``values`` and ``confidence``
+    (float arrays the caller hands over) are worked on in place, no copy of either.
     """
     pos = trial_mm.positions
     checks = checks and getattr(method, "model_based", True)  # interpolators: the hard guard only
-    values = np.array(values, dtype=float)
-    conf = None if confidence is None else np.array(confidence, dtype=float)
+    values = np.array(values, dtype=float, copy=copy or None)
+    conf = None if confidence is None else np.array(confidence, dtype=float, copy=copy or None)
     if not checks and not constraints:  # the hard guard only: one piece per gap, no copies
         fast = _guard_only(values, gaps, method.name)
         if fast is not None:
@@ -112,11 +113,14 @@ def accept(trial_mm, values: np.ndarray, gaps: Sequence[Gap], method, training=(
     if constraints:
         out.moved = apply_constraints(pos, values, gaps, constraints, ranges)
     miss = np.isnan(pos).any(axis=2)
-    ctx = pos.copy()
     ok = hard_guard(values) & miss
     refused = miss & ~ok & ~np.isnan(values).all(axis=2)  # given, but non-finite or out of range
-    ctx[ok] = values[ok]
-    values[~ok] = np.nan  # what the hard guard refuses is never written
+    np.copyto(values, np.nan, where=~ok[:, :, None])  # what the hard guard refuses is never written
+    # the context the checks see (observed samples and the fills so far) is ``values`` itself with
+    # the observed samples written in (no third array of the trial's size: issue 15, memory); they
+    # are taken out again before it is returned
+    ctx = values
+    np.copyto(ctx, pos, where=~miss[:, :, None])
     grounded = GroundedRanges(pos, usable) if checks else None
     seen_any = ~miss & usable[None, :]
     failed: list[tuple[Gap, Piece, str]] = []
@@ -154,11 +158,10 @@ def accept(trial_mm, values: np.ndarray, gaps: Sequence[Gap], method, training=(
         for p in pieces:
             rows = slice(p.first, p.last + 1)
             if p.model is None:
-                values[rows, g.marker] = np.nan
-            elif p.model != method.name:
-                values[rows, g.marker] = ctx[rows, g.marker]
+                values[rows, g.marker] = np.nan  # (a fallback's fill is in place already)
             if conf is not None and p.model != method.name and not (p.model or "").endswith("(fewer predictors)"):
                 conf[rows, g.marker] = np.nan
+    np.copyto(values, np.nan, where=~miss[:, :, None])  # (a boolean index would build index arrays)
     return out
 
 
@@ -251,8 +254,9 @@ def _fewer_predictors(trial_mm, pieces, method, training) -> np.ndarray | None:
         drop[g.marker] = False
     if not drop.any():
         return None
-    reduced = trial_mm.copy()
-    reduced.positions[:, drop] = np.nan
+    positions = trial_mm.positions.copy()
+    positions[:, drop] = np.nan
+    reduced = trial_mm._copy_with(positions=positions, residuals=None)  # no method reads residuals
     gaps = [Gap(g.marker, p.first, p.last, g.label) for g, p in pieces]
     try:  # a method may re-solve its own way (``auto``: the candidates its gaps chose)
         got = getattr(method, "refill", method.fill)(reduced, gaps, training)

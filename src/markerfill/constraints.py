@@ -158,15 +158,18 @@ class ObservedRanges:
         return STEP_FACTOR * float(max(own, every) if np.isfinite(own) else every)
 
 
-#: frames per block of :func:`observed_ranges`' passes over the whole trial (bounds its temporaries)
-_BLOCK_FRAMES = 2048
+#: samples (frames x markers) per block of :func:`observed_ranges`' passes over the whole trial:
+#: bounds its temporaries (a few MB) however long or wide the trial
+_BLOCK_SAMPLES = 1 << 16
 
 
-def _frame_blocks(n_frames: int, overlap: int = 0):
-    """(start, stop) of consecutive blocks of :data:`_BLOCK_FRAMES` frames covering the trial,
-    each reaching ``overlap`` frames into the next (for steps between consecutive frames)."""
-    for start in range(0, max(n_frames - overlap, 1), _BLOCK_FRAMES):
-        yield start, min(start + _BLOCK_FRAMES + overlap, n_frames)
+def _frame_blocks(n_frames: int, n_markers: int, overlap: int = 0):
+    """(start, stop) of consecutive blocks of frames (:data:`_BLOCK_SAMPLES` samples, at least
+    16 frames) covering the trial, each reaching ``overlap`` frames into the next (for steps
+    between consecutive frames)."""
+    size = max(16, _BLOCK_SAMPLES // max(n_markers, 1))
+    for start in range(0, max(n_frames - overlap, 1), size):
+        yield start, min(start + size + overlap, n_frames)
 
 
 def observed_ranges(positions: np.ndarray, usable: np.ndarray | None = None,
@@ -175,7 +178,7 @@ def observed_ranges(positions: np.ndarray, usable: np.ndarray | None = None,
     missing; ``usable`` (markers,) masks the markers that count (default: all); neighbours
     only for ``markers`` (indices; default: all), the others get none.
 
-    The passes over every frame run block by block (:data:`_BLOCK_FRAMES`): the temporaries stay
+    The passes over every frame run block by block (:data:`_BLOCK_SAMPLES`): the temporaries stay
     a bounded fraction of the positions however long the trial (issue 15: memory); minima,
     maxima and counts are exact, so the result is the same as in one pass."""
     pos = np.asarray(positions, dtype=float)
@@ -184,7 +187,7 @@ def observed_ranges(positions: np.ndarray, usable: np.ndarray | None = None,
     obs = ~np.isnan(pos).any(axis=2) & usable[None, :]
     lo, hi = np.full(3, np.inf), np.full(3, -np.inf)
     max_step = np.full(n, -1.0)
-    for b0, b1 in _frame_blocks(n_frames, overlap=1):
+    for b0, b1 in _frame_blocks(n_frames, n, overlap=1):
         blk = np.where(obs[b0:b1, :, None], pos[b0:b1], np.nan)
         ok = obs[b0:b1]
         if ok.any():
@@ -202,15 +205,18 @@ def observed_ranges(positions: np.ndarray, usable: np.ndarray | None = None,
     rows[np.arange(n) if markers is None else np.asarray(list(markers), dtype=int)] = True
     std = np.full((n, n), np.inf)
     sel = np.flatnonzero(rows)
-    if sel.size and thin.shape[0]:
-        d = np.sqrt(((thin[:, sel, None, :] - thin[:, None, :, :]) ** 2).sum(axis=3))  # (frames, sel, n)
+    # a few rows of markers at a time: (frames, rows, n) distances stay ~2**20 values however many markers
+    per = max(1, (1 << 20) // max(1, thin.shape[0] * n))
+    for r0 in range(0, sel.size if thin.shape[0] else 0, per):
+        part = sel[r0: r0 + per]
+        d = np.sqrt(((thin[:, part, None, :] - thin[:, None, :, :]) ** 2).sum(axis=3))  # (frames, part, n)
         ok = np.isfinite(d)
         count = ok.sum(axis=0)
         d0 = np.where(ok, d, 0.0)
         mean = d0.sum(axis=0) / np.maximum(count, 1)
         var = (np.where(ok, d - mean, 0.0) ** 2).sum(axis=0) / np.maximum(count, 1)
         enough = count >= max(3, MIN_COMMON * thin.shape[0] // max(n_frames, 1))
-        std[sel] = np.where(enough, np.sqrt(var), np.inf)
+        std[part] = np.where(enough, np.sqrt(var), np.inf)
     std[np.arange(n), np.arange(n)] = np.inf
     std[:, ~usable] = np.inf
     order = np.argsort(std[sel], axis=1, kind="stable")[:, :n_neighbours]  # (sel, k)
@@ -223,7 +229,7 @@ def observed_ranges(positions: np.ndarray, usable: np.ndarray | None = None,
         d_lo = np.full(order.shape, np.inf)
         d_hi = np.full(order.shape, -np.inf)
         n_both = np.zeros(order.shape, dtype=np.int64)
-        for b0, b1 in _frame_blocks(n_frames):
+        for b0, b1 in _frame_blocks(n_frames, n):
             both = obs[b0:b1, sel, None] & obs[b0:b1][:, order] & ok[None]
             d = np.sqrt(((pos[b0:b1, sel, None, :] - pos[b0:b1][:, order, :]) ** 2).sum(axis=3))
             d_lo = np.minimum(d_lo, np.where(both, d, np.inf).min(axis=0))
@@ -259,8 +265,8 @@ def hard_guard(values: np.ndarray) -> np.ndarray:
     """(…,) mask of samples (…, 3) mm that may be written at all: finite, within
     :data:`HARD_LIMIT_MM` of the origin."""
     v = np.asarray(values, dtype=float)
-    with np.errstate(invalid="ignore"):
-        return np.isfinite(v).all(axis=-1) & (np.abs(v) <= HARD_LIMIT_MM).all(axis=-1)
+    # two comparisons (False for NaN, and inf is beyond the limit): no float temporary of v's size
+    return ((v >= -HARD_LIMIT_MM) & (v <= HARD_LIMIT_MM)).all(axis=-1)
 
 
 def check_piece(context: np.ndarray, marker: int, first: int, last: int, ranges: ObservedRanges) -> str | None:

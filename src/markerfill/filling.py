@@ -300,7 +300,6 @@ def fill(
         constraints = [c.strip() for c in constraints.split(",") if c.strip()]
     constraints = tuple(constraints)
     report = FillReport(meth.name, meth.get_params(), first_frame=trial.first_frame)
-    out = trial.copy()
     gaps = find_gaps(trial)
     chosen = _select_markers(trial, markers)
     n = trial.n_frames
@@ -343,7 +342,7 @@ def fill(
             raise RuntimeError(f"method {meth.name!r} returned positions of shape {result.positions.shape}")
         # the one acceptance step: constraints, plausibility checks, fallbacks (docs/plausibility.md)
         accepted = accept(trial_mm, result.positions, to_method, meth, training, checks=checks,
-                          constraints=constraints, confidence=result.confidence)
+                          constraints=constraints, confidence=result.confidence, copy=False)
         values = accepted.values if trial.unit == "mm" else accepted.values / trial.mm_per_unit
         confidence = accepted.confidence
         choices = result.choices or {}
@@ -361,14 +360,17 @@ def fill(
         src = g.held_row()
         values[g.first : g.stop, g.marker] = trial.positions[src, g.marker]
 
-    # write the gap samples only; observed samples are never assigned
+    # write the gap samples only; observed samples are never assigned.  The copy is taken only
+    # now, after the method's work, so its arrays and the output never coexist (issue 15: memory)
+    out = trial.copy()
     target = gap_mask(to_method + to_hold, trial.positions.shape[:2])
     target &= np.isfinite(values).all(axis=2)
     out.positions[target] = values[target]
     if out.residuals is not None:
         out.residuals[target] = 0.0  # the C3D convention for interpolated samples
-    if confidence is not None:
-        report.confidence = np.where(target, confidence, np.nan)
+    if confidence is not None:  # accept's own array (copy=False): masked in place
+        np.copyto(confidence, np.nan, where=~target)
+        report.confidence = confidence
 
     for g in gaps:
         if g in reasons:

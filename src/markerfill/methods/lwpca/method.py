@@ -185,6 +185,10 @@ class LWPCA(FillMethod):
         info: dict = {}
         pos = trial.positions  # copied below only where this fill changes it (issue 15: memory)
         n_frames, n_markers = pos.shape[:2]
+        if not gaps:
+            return Filled.empty(trial)
+        # the skeleton's statistics first, before this fill's arrays exist (its peak memory)
+        dist = marker_distances(trial, training)
         out = Filled.empty(trial)
         confidence = np.full((n_frames, n_markers), np.nan)
         target = np.zeros((n_frames, n_markers), dtype=bool)
@@ -213,7 +217,6 @@ class LWPCA(FillMethod):
             target &= ~whole[:, None]
 
         sources = [t.positions for t in training]
-        dist = marker_distances(trial, training)
         self_pos = pos if self.self_train else None
         for w0, w1, p0, p1 in _plan(target, self._flank(), self.window):
             tw = np.zeros((w1 - w0, n_markers), dtype=bool)
