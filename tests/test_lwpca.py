@@ -306,3 +306,39 @@ def test_rigid_fallback_fills_a_marker_seen_in_too_few_frames_for_a_map():
     assert np.abs(filled.positions - truth.positions).max() < 1e-6  # rigid motion: exact
     assert report.confidence is None or np.isnan(report.confidence[3:, 0]).all()  # no estimate there
     assert any("rigid-body fill" in n for n in report.notes)
+
+
+def test_piece_frames_with_fewer_than_three_predictors_take_out_translation():
+    """Two predictors cannot fix a rotation; their centroid's frame still removes where the body
+    is in the room: rows shifted by any constant come out the same (was: the global frame)."""
+    from markerfill.methods.lwpca.local_frames import _piece_frames
+
+    rng = np.random.default_rng(4)
+    x = rng.normal(size=(50, 3, 3)) * 100.0  # training rows: predictors 0, 1 and the gap marker 2
+    test = rng.normal(size=(10, 3, 3)) * 100.0
+    p = get_method("lwpca")._params()
+    info = {}
+    xl, tl, frames = _piece_frames(x, test, 10, 2, np.arange(3), p, info)
+    assert frames is not None and frames[1] is None  # a frame, translation only
+    shift = np.array([2500.0, -800.0, 40.0])
+    xl2, tl2, _ = _piece_frames(x + shift, test + shift, 10, 2, np.arange(3), p, {})
+    np.testing.assert_allclose(xl2, xl, atol=1e-9)
+    np.testing.assert_allclose(tl2, tl, atol=1e-9)
+    assert "centroid" in " ".join(info["frame"])
+
+
+def test_own_chunks_cut_to_the_rows_the_temporal_mask_reaches():
+    """The trial's own chunks keep only rows the mask can weigh above 1e-8 (4.3 sigma_t from the
+    target rows): farther rows could never enter a Gram."""
+    from markerfill.methods.lwpca.method import _reach
+    from markerfill.methods.lwpca.solve import _TINY_WEIGHT, reach_frames
+
+    r = reach_frames(400.0)
+    assert np.exp(-(r / 400.0) ** 2) == pytest.approx(_TINY_WEIGHT)
+    self_pos = np.random.default_rng(6).normal(size=(20000, 4, 3))
+    reach = _reach(10000, 10100, 400.0)
+    chunks = _chunks_for(1100, 9950, 10150, [], self_pos, np.array([0, 1]), 8, True, reach=reach)
+    frames = np.concatenate([rows for _, rows in chunks]) + 9950
+    assert frames.min() >= reach[0] and frames.max() < reach[1]
+    assert frames.min() < 10000 - 0.9 * r and frames.max() > 10100 + 0.9 * r  # ... and reach that far
+    assert _reach(0, 10, float("inf")) is None

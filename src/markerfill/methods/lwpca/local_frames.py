@@ -192,5 +192,12 @@ def _piece_frames(x, test, nt, jp, colsu, p, info):
             c, rot = bf.fit(test)
             return (bf.to_local(x, bf.fit(x))[None], bf.to_local(test, (c, rot))[None],
                     (c[None], None if rot is None else rot[None]))
-    info.setdefault("frame", []).append("too few predictors for a body frame: global frame")
+    if ref.any():
+        # fewer predictors than a rotation needs: their centroid's frame still takes out where the
+        # body is in the room (a subject walking on looks like a new pose in the global frame)
+        bf = _BodyFrame("centroid", ref, test[:nt])
+        c, _ = bf.fit(test)
+        info.setdefault("frame", []).append("fewer than 3 predictors for a body frame: their centroid's frame")
+        return bf.to_local(x, bf.fit(x))[None], bf.to_local(test, (c, None))[None], (c[None], None)
+    info.setdefault("frame", []).append("no predictor for a body frame: global frame")
     return x[None], test[None], None
