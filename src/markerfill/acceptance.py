@@ -215,13 +215,14 @@ def _fallbacks(trial_mm, ctx, failed, method, training, ranges, checks, grounded
     pos = trial_mm.positions
     short = short_piece(trial_mm.rate)
     fewer = _fewer_predictors(trial_mm, [(g, p) for g, p, _ in failed], method, training)
+    rigid_cache: dict = {}
     for g, piece, reason in failed:
         j, a, b = g.marker, piece.first, piece.last
         tried = [f"{method.name}: {reason}"]
         candidates = []
         if fewer is not None:
             candidates.append((f"{method.name} (fewer predictors)", lambda: fewer[a: b + 1, j]))
-        candidates.append(("rigid", lambda: rigid_fill(pos, ctx, j, a, b, usable=trial_mm.fillable)))
+        candidates.append(("rigid", lambda: rigid_fill(pos, ctx, j, a, b, usable=trial_mm.fillable, cache=rigid_cache)))
         if b - a + 1 <= short:
             candidates.append(("pchip", lambda: interpolate_piece(ctx, j, a, b)))
         piece.model = None
@@ -266,26 +267,34 @@ def _fewer_predictors(trial_mm, pieces, method, training) -> np.ndarray | None:
 
 
 def rigid_fill(pos: np.ndarray, ctx: np.ndarray, j: int, a: int, b: int, count: int = 3,
-               usable: np.ndarray | None = None) -> np.ndarray | None:
+               usable: np.ndarray | None = None, cache: dict | None = None) -> np.ndarray | None:
     """Marker ``j`` on rows a..b carried rigidly with the ``count`` markers observed (in ``pos``)
     through those rows whose distance to it varies least where both are observed: its mean
     position in their frame, ramped to meet ``ctx`` at the piece's edges.  ``usable`` (markers,)
     masks the markers that may carry it (the trial's ``fillable``: a model output stored as a
-    point, an ankle power, is no position).  (rows, 3) mm or None."""
+    point, an ankle power, is no position).  ``cache``: a dict kept over the pieces of one trial
+    (same ``pos`` and ``usable``), where the observed mask and each marker's distance spreads
+    are kept instead of recomputed over every frame per piece.  (rows, 3) mm or None."""
     from .bodyframe import rotations_onto  # noqa: PLC0415 (scipy.cluster: slow to import)
 
-    obs = ~np.isnan(pos).any(axis=2)
-    if usable is not None:
-        obs &= np.asarray(usable, bool)[None, :]
+    cache = {} if cache is None else cache
+    if "obs" not in cache:
+        obs = ~np.isnan(pos).any(axis=2)
+        if usable is not None:
+            obs &= np.asarray(usable, bool)[None, :]
+        cache["obs"] = obs
+    obs = cache["obs"]
     cand = np.flatnonzero(obs[a: b + 1].all(axis=0) & (np.arange(pos.shape[1]) != j))
     if cand.size < count:
         return None
-    both = obs[:, j][:, None] & obs[:, cand]
-    d = np.linalg.norm(pos[:, cand] - pos[:, j: j + 1], axis=2)
-    d = np.where(both, d, np.nan)
-    n_common = both.sum(axis=0)
-    with np.errstate(all="ignore"):
-        spread = np.where(n_common >= 10, np.nanstd(np.where(n_common >= 10, d, 0.0), axis=0), np.inf)
+    if j not in cache:  # the spread of j's distance to every marker, over the frames both are seen
+        both = obs[:, j][:, None] & obs
+        d = np.linalg.norm(pos - pos[:, j: j + 1], axis=2)
+        d = np.where(both, d, np.nan)
+        n_common = both.sum(axis=0)
+        with np.errstate(all="ignore"):
+            cache[j] = np.where(n_common >= 10, np.nanstd(np.where(n_common >= 10, d, 0.0), axis=0), np.inf)
+    spread = cache[j][cand]
     chosen = cand[np.argsort(spread, kind="stable")[:count]]
     if not np.isfinite(np.sort(spread)[:count]).all():
         return None

@@ -36,9 +36,10 @@ class Rigid(FillMethod):
         pos = trial.positions
         miss = np.isnan(pos).any(axis=2)
         ctx = pos.copy()
+        cache: dict = {}
         for g in gaps:
             for a, b in split_gap(miss, g.marker, g.first, g.last, MIN_PIECE):
-                vals = rigid_fill(pos, ctx, g.marker, a, b, usable=trial.fillable)
+                vals = rigid_fill(pos, ctx, g.marker, a, b, usable=trial.fillable, cache=cache)
                 if vals is not None:
                     out.positions[a: b + 1, g.marker] = vals
         return out
