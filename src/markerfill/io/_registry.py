@@ -272,25 +272,41 @@ def readback_mismatch(module, trial: Trial, path: Path) -> str:
     want = np.asarray(trial.positions, dtype=np.float64)
     if got.shape != want.shape:
         return f"shape {got.shape} read back, {want.shape} written"
+    if want.size == 0:
+        return ""
+    # 2-D passes per coordinate (no (frames, markers, 3) temporaries but the differences)
     with np.errstate(invalid="ignore"):
-        beyond = ((want < low) | (want > high)).any(axis=2)  # written as missing by the format
-    want = np.where(beyond[..., None], np.nan, want)
-    want_missing = np.isnan(want).any(axis=2)
-    got_missing = np.isnan(got).any(axis=2)
-    zero = ~want_missing & (want == 0.0).all(axis=2)
+        # a sample beyond the range the format holds was written as missing
+        top, bottom = np.fmax.reduce(want, axis=None), np.fmin.reduce(want, axis=None)  # NaN skipped
+        beyond = None
+        if bottom < low or top > high:
+            beyond = ((want < low) | (want > high)).any(axis=2)
+    want_missing, got_missing = _missing(want), _missing(got)
+    if beyond is not None:
+        want_missing |= beyond
+    zero = ~want_missing & (want[..., 0] == 0.0) & (want[..., 1] == 0.0) & (want[..., 2] == 0.0)
     bad_missing = (want_missing != got_missing) & ~(zero & got_missing)
     if bad_missing.any():
         return f"{int(bad_missing.sum())} samples missing or present where they should not be"
     both = ~want_missing & ~got_missing
-    a, b = want[both], got[both]
-    if rtol or atol:
-        # float32 of a float64 lies within half an ulp; int16 words within half a step
-        off = np.abs(a - b) > rtol * np.abs(a) + atol * (1 + 1e-6)
-    else:
-        off = ~((a == b) | (np.isnan(a) & np.isnan(b)))
-    if off.any():
-        return f"{int(off.sum())} of {a.size} coordinates changed"
+    with np.errstate(invalid="ignore"):  # NaN where a sample is missing: not compared
+        if rtol or atol:
+            # float32 of a float64 lies within half an ulp; int16 words within half a step
+            off = np.abs(want - got) > rtol * np.abs(want) + atol * (1 + 1e-6)
+        else:
+            off = want != got
+    n_off = int(np.count_nonzero(off & both[..., None]))
+    if n_off:
+        return f"{n_off} of {3 * int(np.count_nonzero(both))} coordinates changed"
     return ""
+
+
+def _missing(positions: np.ndarray) -> np.ndarray:
+    """(frames, markers): True where a coordinate is NaN."""
+    out = np.isnan(positions[..., 0])
+    out |= np.isnan(positions[..., 1])
+    out |= np.isnan(positions[..., 2])
+    return out
 
 
 def _check_options(module, path: Path, options: dict) -> None:

@@ -38,7 +38,7 @@ from typing import NamedTuple
 
 import numpy as np
 
-from ..trial import MM_PER_UNIT, Trial
+from ..trial import MM_PER_UNIT, Trial, unique_labels
 from . import c3d_parse
 
 __all__ = ["read", "read_points", "read_back", "ReadBack", "write", "EXTRAS_KEY", "KINDS_KEY", "READ_KEY"]
@@ -133,8 +133,7 @@ def read_back(path: Path) -> ReadBack:
 
 def _points(raw: bytes, info, zero_is_missing: bool) -> np.ndarray:
     markers = _marker_columns(raw, info, c3d_parse.labels(raw, info)[: info.n_points]) if zero_is_missing else None
-    positions, _, _ = _Layout(info).positions(raw, zero_is_missing=markers)
-    return positions
+    return _Layout(info).decode(raw, zero_is_missing=markers).positions
 
 
 def _marker_columns(raw: bytes, info, labels: list[str]) -> np.ndarray:
@@ -175,11 +174,8 @@ def _trial_from(raw: bytes, info, *, zero_is_missing: bool = True, unit: str | N
 
     model = c3d_parse.model_outputs(raw, info)
     kinds = [model.get(label.strip(), "marker") for label in labels]
-    layout = _Layout(info)
     markers = np.array([k == "marker" for k in kinds], bool)
-    positions, missing, zero_coded = layout.positions(raw, zero_is_missing=markers if zero_is_missing else None)
-    _, res = layout.residuals(raw)
-    res[missing] = np.nan
+    points = _Layout(info).decode(raw, zero_is_missing=markers if zero_is_missing else None, residuals=True)
 
     extras = {EXTRAS_KEY: raw, READ_KEY: {
         "reader": READER, "processor": info.processor_name, "storage": info.storage,
@@ -188,14 +184,14 @@ def _trial_from(raw: bytes, info, *, zero_is_missing: bool = True, unit: str | N
     if any(k != "marker" for k in kinds):
         extras[KINDS_KEY] = kinds
     return Trial(
-        positions=positions,
+        positions=points.positions,
         labels=labels,
         rate=info.rate,
         unit=the_unit,
         first_frame=int(info.first_frame),
-        residuals=res,
+        residuals=points.residuals,
         extras=extras,
-        zero_coded=zero_coded,
+        zero_coded=points.zero_coded,
     )
 
 
@@ -225,22 +221,11 @@ def write(trial: Trial, path: Path) -> None:
     if isinstance(raw, (bytes, bytearray)):
         raw = bytes(raw)
         info = c3d_parse.parse(raw)
-        with warnings.catch_warnings():
-            warnings.simplefilter("ignore")  # the reader's notes were given when the trial was read
-            original = _trial_from(raw, info)
-        same = (
-            original.n_frames == trial.n_frames
-            and original.n_markers == trial.n_markers
-            and _same_labels(original.labels, trial.labels)
-            and original.rate == trial.rate
-            and original.unit == trial.unit
-            and original.first_frame == trial.first_frame
-        )
-        if same:
+        if _same_meta(raw, info, trial):
             path.write_bytes(_Layout(info).patch(raw, trial, keep_masks=True))
             return
         base = None
-        if original.n_frames == trial.n_frames:
+        if info.n_frames == trial.n_frames:
             path.write_bytes(raw)  # ezc3d parses files only: borrow the output path, overwritten below
             base = _parse_ezc3d(path, info)
             if base is not None and any(str(x).strip() for x in base["header"]["events"]["events_label"]):
@@ -250,13 +235,27 @@ def write(trial: Trial, path: Path) -> None:
                     stacklevel=2,
                 )
         if base is None:
-            why = (f"frame count changed ({original.n_frames} -> {trial.n_frames})" if original.n_frames != trial.n_frames
+            why = (f"frame count changed ({info.n_frames} -> {trial.n_frames})" if info.n_frames != trial.n_frames
                    else "labels, rate, unit or first frame changed and ezc3d cannot rebuild this file")
             warnings.warn(f"{path.name}: {why}: analogs, events and extra parameters of the original C3D "
                           "are not written", stacklevel=2)
         _write_ezc3d(trial, path, base)
         return
     _write_ezc3d(trial, path, None)
+
+
+def _same_meta(raw: bytes, info, trial: Trial) -> bool:
+    """Whether ``trial`` has the frames, points, labels, rate, unit and first frame of the C3D
+    ``raw`` (as :func:`read` would give them): from the header and parameters alone, the point
+    block is not decoded.  A POINT:UNITS no unit name matches is a ValueError, as for a read."""
+    if info.n_frames != trial.n_frames or info.n_points != trial.n_markers:
+        return False
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")  # the reader's notes were given when the trial was read
+        labels = unique_labels(_labels(raw, info, "C3D"))[0]  # as the Trial the reader built
+        unit = _normalise_unit(c3d_parse.units(raw, info), "C3D")
+    return (_same_labels(labels, trial.labels) and info.rate == trial.rate and unit == trial.unit
+            and int(info.first_frame) == trial.first_frame)
 
 
 def _same_labels(file_labels: list[str], labels: list[str]) -> bool:
@@ -281,6 +280,15 @@ def _parse_ezc3d(path: Path, info):
         return _ezc3d().c3d(str(path))
     except (OSError, RuntimeError, ValueError):
         return None
+
+
+class Points(NamedTuple):
+    """A decoded point block (:meth:`_Layout.decode`), in the file's unit."""
+
+    positions: np.ndarray  # (frames, points, 3), NaN = missing
+    missing: np.ndarray  # (frames, points)
+    zero_coded: int  # samples read as missing because they were exactly (0, 0, 0)
+    residuals: np.ndarray | None  # (frames, points), NaN where missing; None unless asked
 
 
 class _Layout:
@@ -322,42 +330,52 @@ class _Layout:
             return c3d_parse.ieee_to_dec_bits(values)
         return values.astype(self.dtype)
 
-    def _decode(self, words: np.ndarray):
-        """Observed flag, residual byte and camera-mask byte of each sample (C3D spec)."""
-        v = self.values(words)
-        word = v[..., 3]
-        observed = ~np.isnan(v[..., :3]).any(axis=2) & (word >= 0)
+    def _decode(self, stored: np.ndarray):
+        """Observed flag, residual byte and camera-mask byte of each sample (C3D spec), from the
+        stored words as numbers (:meth:`values`)."""
+        word = stored[..., 3]
+        observed = word >= 0
+        for k in range(3):
+            observed &= ~np.isnan(stored[..., k])
         as_int = np.clip(np.where(observed, word, 0), 0, 0x7FFF).astype(np.int64)  # a sane word is 15 bits
         return observed, as_int & 0xFF, (as_int >> 8) & 0x7F
 
-    def positions(self, raw: bytes, *, zero_is_missing: np.ndarray | None):
-        """(positions (frames, points, 3) in the file's unit with NaN at missing, missing mask,
-        count of the samples read as missing because they were exactly (0, 0, 0)).
+    def decode(self, raw: bytes, *, zero_is_missing: np.ndarray | None, residuals: bool = False) -> "Points":
+        """The point block in one pass over its words: positions (frames, points, 3) in the file's
+        unit with NaN at missing, the missing mask, the count of samples read as missing because
+        they were exactly (0, 0, 0), and (``residuals=True``) residuals in the file's unit, NaN
+        where missing.
 
-        ``zero_is_missing``: boolean (points,) of the columns where an exact (0, 0, 0) is a gap
-        (the markers), or None for none.  A (0, 0, 0) whose residual already flags it missing
-        is a flagged gap, not counted.
+        A sample is missing when a coordinate is NaN or its fourth word is negative (the C3D
+        flag).  ``zero_is_missing``: boolean (points,) of the columns where an exact (0, 0, 0)
+        is a gap (the markers), or None for none.  A (0, 0, 0) whose residual already flags it
+        missing is a flagged gap, not counted.  Only the words of the points are converted
+        (2-D passes, no (frames, points, 4) float64 copy).
         """
-        v = self.values(self.words(raw))
-        pos = np.ascontiguousarray(v[..., :3])
+        words = self.words(raw)
+        if self.dec:
+            words = c3d_parse.dec_bits_to_ieee(words)  # float32, as IEEE numbers
+        pos = words[..., :3].astype(np.float64)
         if not self.is_float:
             pos *= self.scale
-        word = v[..., 3]
-        missing = np.isnan(pos).any(axis=2) | ~(word >= 0)
+        word = words[..., 3]
+        missing = ~(word >= 0)
+        for k in range(3):
+            missing |= np.isnan(pos[..., k])
         zero_coded = 0
         if zero_is_missing is not None:
-            zeros = (pos == 0.0).all(axis=2) & zero_is_missing[None, :] & ~missing
+            zeros = (pos[..., 0] == 0.0) & (pos[..., 1] == 0.0) & (pos[..., 2] == 0.0)
+            zeros &= zero_is_missing[None, :] & ~missing
             zero_coded = int(zeros.sum())
             missing |= zeros
+        res = None
+        if residuals:
+            res_byte = np.clip(np.where(missing, 0, word), 0, 0x7FFF).astype(np.int64) & 0xFF
+            with np.errstate(invalid="ignore", over="ignore"):  # POINT:SCALE may be inf in a corrupt file
+                res = res_byte * abs(self.scale)
+            res[missing] = np.nan
         pos[missing] = np.nan
-        return pos, missing, zero_coded
-
-    def residuals(self, raw: bytes):
-        """(flagged missing, residual in the file's unit, NaN where flagged), both (frames, points)."""
-        observed, res_byte, _ = self._decode(self.words(raw))
-        with np.errstate(invalid="ignore", over="ignore"):  # POINT:SCALE may be inf in a corrupt file
-            res = np.where(observed, res_byte * abs(self.scale), np.nan)
-        return ~observed, res
+        return Points(pos, missing, zero_coded, res)
 
     def limit(self) -> tuple[float, float, str]:
         """The range (lowest, highest, in the file's unit) the file's point words hold, and the
@@ -378,7 +396,7 @@ class _Layout:
         out = bytearray(raw)
         words = self.words(out)
         stored = self.values(words)
-        old_obs, old_res, old_mask = self._decode(words)
+        old_obs, old_res, old_mask = self._decode(stored)
         if not keep_masks:
             old_mask = np.zeros_like(old_mask)
             old_res = np.full_like(old_res, -1)  # force every observed word to be re-encoded
@@ -386,16 +404,20 @@ class _Layout:
         obs = ~trial.missing
         quantum = abs(self.scale)
         res = trial.residuals if trial.residuals is not None else np.zeros(trial.positions.shape[:2])
-        new_res = np.clip(np.rint(np.nan_to_num(res, nan=0.0) / quantum), 0, 255).astype(np.int64)
+        new_res = np.rint(np.nan_to_num(res, nan=0.0) / quantum)
+        np.clip(new_res, 0, 255, out=new_res)
+        new_res = new_res.astype(np.int64)
         pos = np.where(obs[..., None], trial.positions, 0.0)
         lo, hi, what = self.limit()
-        over = obs & ((pos < lo) | (pos > hi)).any(axis=2)
-        if over.any() and not keep_masks:
+        over = None
+        if pos.size and (pos.min() < lo or pos.max() > hi):  # rare: only then the per-sample test
+            over = obs & ((pos < lo) | (pos > hi)).any(axis=2)
+        if over is not None and over.any() and not keep_masks:
             # a fresh file (from another format or a rebuilt one): the samples out of range are the
             # trial's own values (no fill passes the hard guard of 1 km), which this file cannot hold
             raise ValueError(f"{over.sum()} sample(s) lie beyond the C3D's {what} range ({lo:.6g}..{hi:.6g}) "
                              "and cannot be written without loss: write another format")
-        if over.any():
+        if over is not None and over.any():
             # e.g. a fill extrapolated far off the volume: such samples stay missing rather than
             # wrap, become inf or fail the whole save
             warnings.warn(f"{over.sum()} sample(s) lie beyond this C3D's {what} range ({lo:.6g}..{hi:.6g}): "
@@ -406,14 +428,19 @@ class _Layout:
             new_xyz = pos.astype(np.float32).astype(np.float64)
         else:
             new_xyz = np.rint(pos / self.scale)
-        # a sample missing before and after keeps its words too: a zero-coded (0, 0, 0) gap stays
-        # as the file wrote it (and reads back missing by the same rule)
-        was_missing = ~old_obs | ((stored[..., :3] == 0).all(axis=2) & keep_masks)
-        keep = (obs & old_obs & (new_xyz == stored[..., :3]).all(axis=2) & (new_res == old_res)) | (~obs & was_missing)
-        change = ~keep
-        new_word = np.where(obs, (np.where(old_obs, old_mask, 0) << 8) | new_res, -1).astype(np.float64)
+        # kept: observed before and after with the same words, or missing before and after (a
+        # zero-coded (0, 0, 0) gap stays as the file wrote it, and reads back missing by the same
+        # rule); 2-D passes per coordinate, no (frames, points, 3) temporaries
+        same = obs & old_obs & (new_res == old_res)
+        zero = np.ones_like(obs) if keep_masks else np.zeros_like(obs)
+        for k in range(3):
+            same &= new_xyz[..., k] == stored[..., k]
+            if keep_masks:
+                zero &= stored[..., k] == 0
+        change = ~(same | (~obs & (~old_obs | zero)))
         if change.any():
-            fresh = np.concatenate([new_xyz[change], new_word[change][:, None]], axis=1)
+            new_word = np.where(obs[change], (np.where(old_obs[change], old_mask[change], 0) << 8) | new_res[change], -1)
+            fresh = np.concatenate([new_xyz[change], new_word.astype(np.float64)[:, None]], axis=1)
             words[change] = self._encode(fresh)
         return bytes(out)
 
