@@ -227,41 +227,61 @@ def floor(sizes: Sequence[int] = (8, 512), repeats: int = 3) -> list[dict]:
 
 # -- start-up ------------------------------------------------------------------------------
 def startup(repeats: int = 5, path: str | Path | None = None) -> dict:
-    """Wall time (s, best of ``repeats``) of ``python -m markerfill fill IN -o OUT`` on a trial
-    with no gap (``path``, default a 5 202-frame synthetic C3D), and what the import took
-    (``python -X importtime``: markerfill's cumulative import, and whether scipy.interpolate
-    and the lwpca module were imported)."""
+    """Wall time (s, best of ``repeats`` fresh processes) of ``python -m markerfill fill IN -o OUT
+    -q`` on a trial with no gap (``path``, default a 5 202-frame synthetic C3D), and what the import
+    took (``python -X importtime``: markerfill's cumulative import, and whether scipy,
+    scipy.interpolate and the lwpca module were imported).
+
+    Measured two ways: ``wall_s`` with markerfill's bytecode cached, as for an installed package
+    (``PYTHONDONTWRITEBYTECODE`` removed from the environment and one run first, which writes
+    the ``__pycache__`` files), and ``wall_compiled_s`` on a copy of the package without
+    ``__pycache__`` under ``PYTHONDONTWRITEBYTECODE=1`` (every start compiles markerfill's
+    modules; the libraries keep their caches).  ``python_s`` is a bare ``python -c pass``,
+    ``numpy_s`` ``python -c "import numpy"`` (best of 3 each)."""
+    import shutil
+
     from ..io import save
 
-    env = dict(os.environ)
-    src_root = str(Path(__file__).resolve().parents[2])
-    env["PYTHONPATH"] = src_root + os.pathsep + env.get("PYTHONPATH", "")
+    src_root = Path(__file__).resolve().parents[2]
+    rest = os.environ.get("PYTHONPATH", "")
+    cached = {k: v for k, v in os.environ.items() if k != "PYTHONDONTWRITEBYTECODE"}
+    cached["PYTHONPATH"] = str(src_root) + os.pathsep + rest
+
+    def best(argv, env, n):
+        walls = []
+        for _ in range(n):
+            t0 = time.perf_counter()
+            subprocess.run(argv, env=env, check=True, capture_output=True)
+            walls.append(time.perf_counter() - t0)
+        return walls
+
     with tempfile.TemporaryDirectory() as tmp:
         if path is None:
             path = Path(tmp) / "nogap.c3d"
             save(make_trial(n_frames=5202, seed=3), path)
-        walls = []
-        for k in range(repeats):
-            out = Path(tmp) / f"out{k}.c3d"
-            t0 = time.perf_counter()
-            subprocess.run([sys.executable, "-m", "markerfill", "fill", str(path), "-o", str(out), "-q"],
-                           env=env, check=True, capture_output=True)
-            walls.append(time.perf_counter() - t0)
-        res = subprocess.run([sys.executable, "-X", "importtime", "-m", "markerfill", "fill", str(path), "-o",
-                              str(Path(tmp) / "it.c3d"), "-q"], env=env, check=True, capture_output=True, text=True)
-        bare = np.inf
-        for _ in range(3):
-            t0 = time.perf_counter()
-            subprocess.run([sys.executable, "-c", "pass"], env=env, capture_output=True)
-            bare = min(bare, time.perf_counter() - t0)
+        cmd = [sys.executable, "-m", "markerfill", "fill", str(path), "-o", str(Path(tmp) / "out.c3d"), "-q"]
+        shutil.copytree(src_root / "markerfill", Path(tmp) / "src" / "markerfill",
+                        ignore=shutil.ignore_patterns("__pycache__"))
+        compiled = {**os.environ, "PYTHONDONTWRITEBYTECODE": "1",
+                    "PYTHONPATH": str(Path(tmp) / "src") + os.pathsep + rest}
+        best(cmd, cached, 1)  # writes the bytecode cache
+        walls = best(cmd, cached, repeats)
+        walls_compiled = best(cmd, compiled, repeats)
+        res = subprocess.run([sys.executable, "-X", "importtime", *cmd[1:]], env=cached, check=True,
+                             capture_output=True, text=True)
+        bare = min(best([sys.executable, "-c", "pass"], cached, 3))
+        with_numpy = min(best([sys.executable, "-c", "import numpy"], cached, 3))
     cum = {}
     for line in res.stderr.splitlines():
         parts = line.split("|")
         if len(parts) == 3 and parts[1].strip().isdigit():
             cum[parts[2].strip()] = int(parts[1]) / 1e6
-    return {"wall_s": min(walls), "median_s": float(np.median(walls)), "python_s": bare,
+    return {"wall_s": min(walls), "median_s": float(np.median(walls)),
+            "wall_compiled_s": min(walls_compiled), "median_compiled_s": float(np.median(walls_compiled)),
+            "python_s": bare, "numpy_s": with_numpy,
             "import_markerfill_s": cum.get("markerfill", float("nan")),
             "import_cli_s": cum.get("markerfill.cli", float("nan")),
+            "scipy": any(k == "scipy" or k.startswith("scipy.") for k in cum),
             "scipy_interpolate": "scipy.interpolate" in cum,
             "lwpca_imported": any(k.startswith("markerfill.methods.lwpca") for k in cum)}
 

@@ -10,9 +10,6 @@ import threading
 from dataclasses import dataclass, field
 from typing import IO
 
-from ..io import FormatError
-from ..trial import TrialError
-
 
 class ExitStatus(enum.IntEnum):
     OK = 0
@@ -77,6 +74,9 @@ def report_error(exc: BaseException, env: Environment) -> int:
     env.stderr.write(f"markerfill: error: {message}\n")
     if isinstance(exc, UsageError):
         return ExitStatus.USAGE
+    from ..io import FormatError  # here, not at import: `markerfill --help` needs no numpy
+    from ..trial import TrialError
+
     if isinstance(exc, (InputError, FormatError, TrialError, ValueError, KeyError, OSError)):
         return ExitStatus.BAD_INPUT
     return ExitStatus.FAILED

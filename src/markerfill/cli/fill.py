@@ -10,6 +10,7 @@ import argparse
 import json
 import os
 import warnings
+from dataclasses import dataclass, field
 from pathlib import Path
 
 from ._load import add_read_arguments
@@ -150,8 +151,25 @@ def refuse_inputs(option: str, path: Path, inputs: dict[str, list[Path]]) -> Non
                                  f"{option} {path} is {what}{hint}")
 
 
+def check_method_name(name: str) -> None:
+    """Refuse an unknown method name as :func:`make_method` would, without importing the
+    method's module when the name is known (read from the modules' source)."""
+    from ..methods import method_names
+
+    if name not in method_names():
+        make_method(name, {})  # imports them all and says which names exist
+
+
+@dataclass
+class _NothingToFill:
+    """The report of a trial without gaps, made without the fill machinery (start-up)."""
+
+    notes: list[str] = field(default_factory=list)
+
+
 def run(args: argparse.Namespace, env: Environment) -> int:
-    from .. import fill, find_gaps, save
+    from ..gaps import find_gaps
+    from ..io import save
 
     src = Path(args.input)
     if args.in_place:
@@ -167,7 +185,12 @@ def run(args: argparse.Namespace, env: Environment) -> int:
         refuse_inputs("-o", out, inputs)
     if args.max_gap is not None and args.max_gap < 1:
         raise UsageError(f"--max-gap must be a whole number of frames >= 1, got {args.max_gap}")
-    method = make_method(args.method or default_method(), parse_options(args.option))
+    # the method is made (its module imported) before any work when options or training trials
+    # need checking, else only once the trial has gaps: a bad name is refused before any work either way
+    method_name, method_options = args.method or default_method(), parse_options(args.option)
+    method = make_method(method_name, method_options) if method_options or args.train else None
+    if method is None:
+        check_method_name(method_name)
     markers = None
     if args.markers is not None:
         markers = [m.strip() for m in args.markers.split(",") if m.strip()]
@@ -200,28 +223,42 @@ def run(args: argparse.Namespace, env: Environment) -> int:
         if not folder.is_dir():
             raise InputError(f"{path}: {what} folder {folder} does not exist")
 
-    from ..constraints import CONSTRAINTS
     from ._load import load_trial, read_options, reading_notes
 
     constraints = [c.strip() for c in args.constraints.split(",") if c.strip()]
-    unknown = [c for c in constraints if c not in CONSTRAINTS]
-    if unknown:
-        raise UsageError(f"--constraints: unknown {', '.join(unknown)} (known: {', '.join(CONSTRAINTS)})")
+    if constraints:
+        from ..constraints import CONSTRAINTS
+
+        unknown = [c for c in constraints if c not in CONSTRAINTS]
+        if unknown:
+            raise UsageError(f"--constraints: unknown {', '.join(unknown)} (known: {', '.join(CONSTRAINTS)})")
     options = read_options(args)
     trial = load_trial(src, options, env, quiet=args.quiet)
     training = [load_trial(p, options, env, strict=False, quiet=args.quiet) for p in args.train]
     gaps = find_gaps(trial)
+    # no gap and nothing but the output asked for: no method, no fill; a C3D output is then the
+    # input's bytes, checked byte for byte (markerfill.save's unchanged=True)
+    nothing = (len(gaps) == 0 and method is None and markers is None and not to_stdout
+               and all(p is None for p in (report_path, conf_path, plot_path, html_path)))
+    if method is None and not nothing:
+        method = make_method(method_name, method_options)
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
-        filled, report = fill(trial, method, training, max_gap=args.max_gap, edge=args.edge, markers=markers,
-                              constraints=constraints)
-        save(filled, out)  # what the writer warns about becomes a note too
+        if nothing:
+            filled, report = trial, _NothingToFill()
+            save(trial, out, unchanged=True)
+        else:
+            from ..filling import fill
+
+            filled, report = fill(trial, method, training, max_gap=args.max_gap, edge=args.edge,
+                                  markers=markers, constraints=constraints)
+            save(filled, out, unchanged=report.frames_filled == 0)  # what the writer warns about becomes a note too
     for w in caught:
         if str(w.message) not in report.notes:
             report.notes.append(str(w.message))
     report.notes[:0] = reading_notes(trial)
 
-    edge = args.edge or method.default_edge
+    edge = args.edge or (method.default_edge if method is not None else None)
     if report_path is not None or to_stdout:
         data = {
             "input": str(src),

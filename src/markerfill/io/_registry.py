@@ -19,7 +19,7 @@ import numpy as np
 from ..trial import Trial, TrialError
 
 __all__ = ["FORMATS", "FormatError", "load", "save", "format_for", "atomic_write_text", "clean_stale_temps",
-           "new_temp_path", "readback_mismatch", "TEMP_PREFIX", "pid_alive", "current_umask"]
+           "new_temp_path", "readback_mismatch", "samples_mismatch", "bytes_mismatch", "TEMP_PREFIX", "pid_alive", "current_umask"]
 
 #: extension (lower case, with dot) -> module name in this package
 FORMATS = {".c3d": "c3d", ".trc": "trc", ".csv": "csv", ".npz": "npz", ".tsv": "qtm"}
@@ -60,7 +60,8 @@ def load(path: str | os.PathLike, **options) -> Trial:
     return trial
 
 
-def save(trial: Trial, path: str | os.PathLike, *, overwrite: bool = True, verify: bool = True) -> Path:
+def save(trial: Trial, path: str | os.PathLike, *, overwrite: bool = True, verify: bool = True,
+         unchanged: bool = False) -> Path:
     """Write a trial atomically and verified; returns the path written.
 
     The file is written under its own name in a hidden folder of the destination folder
@@ -71,6 +72,13 @@ def save(trial: Trial, path: str | os.PathLike, *, overwrite: bool = True, verif
 
     ``path`` a symbolic link: the link's target is replaced (the link stays a link).  A new
     file gets the mode the umask gives (0666 & ~umask); a file replaced keeps its mode.
+
+    ``unchanged=True``: ``trial`` should hold the samples it was read with (``fill`` found
+    nothing to fill).  A format whose writer keeps its source's bytes (C3D:
+    ``source_bytes(trial)``, which checks the trial's metadata and that those bytes hold its
+    samples by the read-back's rule) then writes the bytes as they were read, which is what its
+    writer would give, and the read-back compares the file written with them byte for byte.
+    Other formats, or a trial whose samples or metadata are not its source's, are written as usual.
     """
     path = Path(path)
     module = format_for(path)
@@ -88,14 +96,18 @@ def save(trial: Trial, path: str | os.PathLike, *, overwrite: bool = True, verif
     tmp = None
     try:
         tmp = new_temp_path(folder, path.name)
+        source = module.source_bytes(trial) if unchanged and hasattr(module, "source_bytes") else None
         with warnings.catch_warnings(record=True) as caught:  # said after success only, naming path
             warnings.simplefilter("always")
-            module.write(trial, tmp)
+            if source is not None:
+                tmp.write_bytes(source)
+            else:
+                module.write(trial, tmp)
         _sync(tmp)
         if os.stat(tmp).st_size == 0:
             raise FormatError(f"{path}: cannot write: the file written is empty; nothing was written")
         if verify:
-            problem = readback_mismatch(module, trial, tmp)
+            problem = bytes_mismatch(tmp, source) if source is not None else readback_mismatch(module, trial, tmp)
             if problem:
                 raise FormatError(f"{path}: cannot write: the file written does not read back as the trial "
                                   f"({problem}); nothing was written")
@@ -246,6 +258,19 @@ def _sync(path: Path) -> None:
 
 
 # -- read-back -------------------------------------------------------------------------------
+def bytes_mismatch(path: Path, data: bytes) -> str:
+    """Why the file at ``path`` does not hold exactly ``data``, or "" when it does."""
+    try:
+        got = Path(path).read_bytes()
+    except OSError as exc:
+        return f"it cannot be read: {_one_line(exc)}"
+    if len(got) != len(data):
+        return f"{len(got)} bytes read back, {len(data)} written"
+    if got != data:
+        return "its bytes differ from those written"
+    return ""
+
+
 def readback_mismatch(module, trial: Trial, path: Path) -> str:
     """Why the file at ``path`` does not hold ``trial``'s samples, or "" when it does.
 
@@ -269,6 +294,14 @@ def readback_mismatch(module, trial: Trial, path: Path) -> str:
         got = np.asarray(got, dtype=np.float64)
     except Exception as exc:  # noqa: BLE001 - anything the reader says is the reason
         return f"it cannot be read: {_one_line(exc)}"
+    return samples_mismatch(trial, got, low, high, atol, rtol)
+
+
+def samples_mismatch(trial: Trial, got: np.ndarray, low: float = -np.inf, high: float = np.inf,
+                     atol: float = 0.0, rtol: float = 0.0) -> str:
+    """Why positions ``got`` (read back, in the trial's unit) do not hold ``trial``'s samples, or
+    "" when they do: :func:`readback_mismatch`'s rule (a sample beyond ``low``..``high`` was
+    written as missing; observed values within ``rtol`` relative + ``atol``, else bit for bit)."""
     want = np.asarray(trial.positions, dtype=np.float64)
     if got.shape != want.shape:
         return f"shape {got.shape} read back, {want.shape} written"

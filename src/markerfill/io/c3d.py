@@ -41,7 +41,7 @@ import numpy as np
 from ..trial import MM_PER_UNIT, Trial, unique_labels
 from . import c3d_parse
 
-__all__ = ["read", "read_points", "read_back", "ReadBack", "write", "EXTRAS_KEY", "KINDS_KEY", "READ_KEY"]
+__all__ = ["read", "read_points", "read_back", "ReadBack", "write", "source_bytes", "EXTRAS_KEY", "KINDS_KEY", "READ_KEY"]
 
 #: key of ``trial.extras`` holding the original file's bytes
 EXTRAS_KEY = "c3d"
@@ -123,8 +123,11 @@ class ReadBack(NamedTuple):
 
 def read_back(path: Path) -> ReadBack:
     """:func:`read_points`, the storage's range and its tolerances, parsing the file once."""
-    raw = Path(path).read_bytes()
-    info = _parse(raw)
+    return _read_back(Path(path).read_bytes())
+
+
+def _read_back(raw: bytes, info=None) -> ReadBack:
+    info = info if info is not None else _parse(raw)
     low, high, _ = _Layout(info).limit()
     step = abs(float(info.scale))
     half_step = 0.0 if info.is_float or not np.isfinite(step) else step / 2.0
@@ -242,6 +245,45 @@ def write(trial: Trial, path: Path) -> None:
         _write_ezc3d(trial, path, base)
         return
     _write_ezc3d(trial, path, None)
+
+
+def source_bytes(trial: Trial) -> bytes | None:
+    """The original file's bytes (``trial.extras["c3d"]``) when they hold ``trial`` exactly, else
+    None: the same frames, points, labels, rate, unit and first frame, and at every sample the
+    trial observes, the file's position and residual bit for bit; a sample the trial misses is
+    missing in the file too, or written there as (0, 0, 0) (a zero-coded gap).
+
+    That is the trial as read, nothing filled: :func:`write` gives these very bytes for it (it
+    re-encodes only samples whose words change), and they read back as the trial by the
+    read-back's rule.  So :func:`markerfill.io.save` with ``unchanged=True`` writes them as they
+    are and checks the file written byte for byte, without encoding the point block and
+    decoding it again; any other trial is written by :func:`write`."""
+    raw = trial.extras.get(EXTRAS_KEY)
+    if (not isinstance(raw, (bytes, bytearray)) or trial.residuals is None
+            or trial.n_frames == 0 or trial.n_markers == 0):
+        return None
+    raw = bytes(raw)
+    try:
+        info = c3d_parse.parse(raw)
+        if not _same_meta(raw, info, trial):
+            return None
+        file = _Layout(info).decode(raw, zero_is_missing=None, residuals=True)  # missing by the flags only
+    except ValueError:
+        return None  # whatever write would say about it, it says
+    pos, got = np.asarray(trial.positions), file.positions
+    if pos.shape != got.shape or np.asarray(trial.residuals).shape != file.residuals.shape:
+        return None
+    observed = ~trial.missing
+    if (observed & file.missing).any():
+        return None
+    differ = trial.residuals != file.residuals
+    gap_in_file = ~file.missing & ~observed  # must be (0, 0, 0): a zero-coded gap
+    for k in range(3):
+        differ |= pos[..., k] != got[..., k]
+        gap_in_file &= got[..., k] == 0
+    if (differ & observed).any() or (~file.missing & ~observed & ~gap_in_file).any():
+        return None
+    return raw
 
 
 def _same_meta(raw: bytes, info, trial: Trial) -> bool:
