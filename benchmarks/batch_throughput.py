@@ -16,6 +16,12 @@ parallelism.
 
     python benchmarks/batch_throughput.py                 # pchip (+ lwpca, pca-r2 if registered)
     python benchmarks/batch_throughput.py --methods pchip --copies 2 --repeats 3 --json out.json
+
+Two source trees compared on a shared, busy machine: ``--trees before=OLD/src after=src
+--rounds 6`` writes the gappy trials once, then runs this script on each tree in turn (a
+fresh process with ``PYTHONPATH`` set to the tree, ``--repeats 1`` on those same trials),
+``--rounds`` times alternating, so that load changes hit both trees; the table gives each
+tree's median and every run.
 """
 
 from __future__ import annotations
@@ -102,11 +108,16 @@ def run(args) -> dict:
     gappy = work / "gappy"
     try:
         fmt = ".c3d"
-        try:
-            files = make_gappy_copies(data, gappy, args.copies, args.seed, fmt)
-        except markerfill.io.FormatError:  # no C3D writer yet
-            fmt = ".npz"
-            files = make_gappy_copies(data, gappy, args.copies, args.seed, fmt)
+        if args.gappy:  # written before (--trees writes them once for every tree)
+            gappy = Path(args.gappy)
+            files, _ = batch.find_trials([gappy])
+            fmt = files[0].suffix if files else fmt
+        else:
+            try:
+                files = make_gappy_copies(data, gappy, args.copies, args.seed, fmt)
+            except markerfill.io.FormatError:  # no C3D writer yet
+                fmt = ".npz"
+                files = make_gappy_copies(data, gappy, args.copies, args.seed, fmt)
         n = len(files)
         print(f"{n} gappy trials ({args.copies} per shared trial, {fmt}) in {gappy}", file=sys.stderr)
         configs = [("local processes", w) for w in (1, 2)]
@@ -203,6 +214,59 @@ def markdown(doc: dict) -> str:
     return "\n".join(lines)
 
 
+def compare_trees(args) -> dict:
+    """Run this script on each of ``args.trees`` (NAME=SRC) in turn, ``args.rounds`` times, on one
+    folder of gappy trials; the runs' rows by tree."""
+    import subprocess
+
+    trees = dict(t.split("=", 1) for t in args.trees)
+    work = Path(tempfile.mkdtemp(prefix="markerfill-batch-trees-"))
+    try:
+        gappy = work / "gappy"
+        files = make_gappy_copies(Path(args.data), gappy, args.copies, args.seed, ".c3d")
+        runs: dict[str, list[dict]] = {name: [] for name in trees}
+        loads = []
+        for rnd in range(args.rounds):
+            for name, src in trees.items():
+                out = work / f"{name}-{rnd}.json"
+                cmd = [sys.executable, str(Path(__file__).resolve()), "--gappy", str(gappy), "--repeats", "1",
+                       "--no-control", "--local-only", "--blas-threads", str(args.blas_threads or "none"),
+                       "--json", str(out), "--methods", *(args.methods or ["lwpca"])]
+                env = {**os.environ, "PYTHONPATH": os.path.abspath(src)}
+                loads.append(os.getloadavg()[0])
+                subprocess.run(cmd, env=env, check=True, capture_output=True)
+                runs[name].append(json.loads(out.read_text()))
+                rows = runs[name][-1]["rows"]
+                print(f"round {rnd + 1} {name}: " + ", ".join(f"{r['workers']}w {r['method']} {r['trials_per_min']:.0f}/min"
+                                                              for r in rows) + f" (load {loads[-1]:.1f})", file=sys.stderr)
+    finally:
+        if not args.keep:
+            import shutil
+
+            shutil.rmtree(work, ignore_errors=True)
+    return {"date_utc": _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds"),
+            "command": " ".join([Path(sys.argv[0]).name, *sys.argv[1:]]), "trials": len(files),
+            "copies": args.copies, "trees": trees, "load_average": [min(loads), max(loads)], "runs": runs}
+
+
+def trees_markdown(doc: dict) -> str:
+    """One row per tree, configuration and method: median trials/min, every run, CPU s per trial."""
+    lines = [f"Measured {doc['date_utc']}, {doc['trials']} trials ({doc['copies']} R-gapped copies of each shared "
+             f"trial, C3D), trees alternating {len(next(iter(doc['runs'].values())))} times, load average "
+             f"{doc['load_average'][0]:.1f}-{doc['load_average'][1]:.1f} at the starts: `{doc['command']}`", "",
+             "| tree | workers | method | trials/min (median) | runs | CPU s/trial (median) | cores used (median) |",
+             "|---|---:|---|---:|---|---:|---:|"]
+    for name, runs in doc["runs"].items():
+        keys = dict.fromkeys((r["workers"], r["method"]) for run in runs for r in run["rows"])
+        for workers, method in keys:
+            rows = [r for run in runs for r in run["rows"] if (r["workers"], r["method"]) == (workers, method)]
+            tpm = [r["trials_per_min"] for r in rows]
+            lines.append(f"| {name} | {workers} | {method} | {statistics.median(tpm):.1f} | "
+                         f"{', '.join(f'{x:.0f}' for x in tpm)} | {statistics.median(r['cpu_per_trial_s'] for r in rows):.3f} | "
+                         f"{statistics.median(r['cores_used'] for r in rows):.2f} |")
+    return "\n".join(lines)
+
+
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("--data", default=str(data_dir()), help="shared trials folder (default: $MARKERFILL_DATA or ../shared/data)")
@@ -217,7 +281,17 @@ def main() -> None:
     p.add_argument("--seed", type=int, default=0, help="base seed of the gaps (default 0)")
     p.add_argument("--json", metavar="PATH", help="also write the results as JSON")
     p.add_argument("--keep", action="store_true", help="keep the temporary folder of gappy trials and outputs")
+    p.add_argument("--gappy", metavar="DIR", help="fill the gappy trials already in DIR instead of writing new ones")
+    p.add_argument("--trees", metavar="NAME=SRC", nargs="+",
+                   help="compare source trees: run this script on each in turn (see the module docstring)")
+    p.add_argument("--rounds", type=int, default=4, help="with --trees: alternations of the trees (default 4)")
     args = p.parse_args()
+    if args.trees:
+        doc = compare_trees(args)
+        if args.json:
+            Path(args.json).write_text(json.dumps(doc, indent=2) + "\n")
+        print(trees_markdown(doc))
+        return
     doc = run(args)
     if args.json:
         Path(args.json).write_text(json.dumps(doc, indent=2) + "\n")

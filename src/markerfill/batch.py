@@ -428,7 +428,7 @@ def fill_one(job: Job) -> TrialResult:
             out = Path(job.output)
             format_for(out)  # an unknown output format fails before any folder is made
             out.parent.mkdir(parents=True, exist_ok=True)
-            save(filled, out)
+            save(filled, out, unchanged=report.frames_filled == 0)  # nothing filled: a C3D is copied, checked
         result.status = "ok"
         result.gaps, result.filled = report.n_gaps, report.n_filled
         result.left, result.frames_filled = report.n_left, report.frames_filled
@@ -470,6 +470,12 @@ def _environment(values: dict[str, str]):
                 os.environ[k] = v
 
 
+#: libraries markerfill imports inside functions (start-up, issue 15), imported by the fork server
+#: once so that each worker does not import them again in its first trial
+LAZY_LIBRARIES = ("scipy.sparse.csgraph", "scipy.spatial.transform", "scipy.spatial.distance",
+                  "scipy.cluster.hierarchy", "scipy.interpolate", "scipy.linalg")
+
+
 def _start_context():
     """forkserver where the platform has it (fresh, thread-safe workers forked from a server
     that has markerfill and its methods imported), else spawn.  Not fork: the workers must be
@@ -483,7 +489,8 @@ def _start_context():
         modules = {__name__, "markerfill.filling", "markerfill.io"}
         modules.update(cls.__module__ for cls in methods.values())
         modules.update(f"markerfill.io.{m}" for m in FORMATS.values())
-        ctx.set_forkserver_preload(sorted(m for m in modules if m.split(".")[0] == "markerfill"))
+        preload = sorted(m for m in modules if m.split(".")[0] == "markerfill")
+        ctx.set_forkserver_preload(preload + list(LAZY_LIBRARIES))  # an absent library is skipped
         return ctx
     return multiprocessing.get_context("spawn")
 
@@ -770,7 +777,7 @@ def run_batch(
     try:
         if train_from_session and jobs:
             jobs = _scan_partners(plan, jobs, executor, results, on_result, on_scan, max_train)
-        for job, res in _stream(executor, fill_one, jobs, crashed):
+        for job, res in _stream(executor, fill_one, _largest_first(jobs), crashed):
             results[str(job.input)] = res
             if on_result:
                 on_result(res)
@@ -781,6 +788,19 @@ def run_batch(
         exc.results = [results[k] for k in plan.order if k in results]
         raise
     return [results[k] for k in plan.order if k in results]
+
+
+def _largest_first(jobs: Sequence[Job]) -> list[Job]:
+    """The jobs in the order they are submitted: largest input file first (ties in plan order),
+    so that the last trials to start are short ones and no worker waits long at the end of a
+    batch for one big trial (results are still returned in the plan's order)."""
+    def size(job: Job) -> int:
+        try:
+            return os.stat(job.input).st_size
+        except OSError:
+            return 0
+
+    return sorted(jobs, key=lambda j: -size(j))
 
 
 def _scan_partners(plan, jobs, executor, results, on_result, on_scan, max_train=None) -> list[Job]:
