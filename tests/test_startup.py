@@ -239,3 +239,31 @@ def test_chosen_command(argv, command):
     from markerfill.cli import _chosen_command
 
     assert _chosen_command(argv) == command
+
+
+# -- batch workers -----------------------------------------------------------------------------
+def _worker_modules() -> list[str]:
+    return sorted(m for m in sys.modules if m.startswith("markerfill.methods.") or m == "scipy.sparse.csgraph")
+
+
+def test_batch_workers_start_with_the_methods_imported():
+    """The fork server imports every method module (and the lazily imported scipy parts) once,
+    so that no worker imports them in its first trial; the owner does not import them."""
+    from markerfill import batch
+    from markerfill.methods.base import _method_modules
+
+    with batch.LocalExecutor(1) as ex:
+        got = ex.submit(_worker_modules).result()
+    assert {f"markerfill.methods.{m}" for m in _method_modules()} <= set(got)
+    if "forkserver" in __import__("multiprocessing").get_all_start_methods():
+        assert "scipy.sparse.csgraph" in got
+
+
+def test_batch_submits_largest_input_first(tmp_path):
+    from markerfill import batch
+
+    for name, frames in (("a", 50), ("b", 400), ("c", 150)):
+        markerfill.save(make_trial(n_frames=frames, seed=1), tmp_path / f"{name}.c3d")
+    plan = batch.plan_batch([tmp_path], tmp_path / "out", method="pchip", force=True)
+    assert [j.input.stem for j in batch._largest_first(plan.jobs)] == ["b", "c", "a"]
+    assert [j.input.stem for j in plan.jobs] == ["a", "b", "c"]  # the plan (and the results) keep input order

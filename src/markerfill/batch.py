@@ -20,6 +20,7 @@ from __future__ import annotations
 import contextlib
 import csv
 import glob
+import importlib
 import io
 import json
 import multiprocessing
@@ -478,19 +479,16 @@ LAZY_LIBRARIES = ("scipy.sparse.csgraph", "scipy.spatial.transform", "scipy.spat
 
 def _start_context():
     """forkserver where the platform has it (fresh, thread-safe workers forked from a server
-    that has markerfill and its methods imported), else spawn.  Not fork: the workers must be
+    that has markerfill, its methods and the libraries they import imported), else spawn.  Not fork: the workers must be
     started in their own environment (BLAS threads) and forking a process with threads (a
     Dask client, a GUI) is unsafe."""
-    from .methods import available_methods
-
-    methods = available_methods()  # imported here too: a bad method module fails early
     if "forkserver" in multiprocessing.get_all_start_methods():
         ctx = multiprocessing.get_context("forkserver")
         modules = {__name__, "markerfill.filling", "markerfill.io"}
-        modules.update(cls.__module__ for cls in methods.values())
         modules.update(f"markerfill.io.{m}" for m in FORMATS.values())
-        preload = sorted(m for m in modules if m.split(".")[0] == "markerfill")
-        ctx.set_forkserver_preload(preload + list(LAZY_LIBRARIES))  # an absent library is skipped
+        # the method modules are imported by the server itself (_import_methods_in_server, when it
+        # imports this module), not here: the owner never needs them all (0.5-0.8 s of every start)
+        ctx.set_forkserver_preload(sorted(modules) + list(LAZY_LIBRARIES))  # an absent library is skipped
         return ctx
     return multiprocessing.get_context("spawn")
 
@@ -549,6 +547,23 @@ def _die_with_parent() -> None:
         _set_parent_death_signal()
         if os.getppid() != int(owner):  # the parent died before the request took hold
             os._exit(1)
+
+
+def _import_methods_in_server() -> None:
+    """Run on import, in a fork server (or spawned worker) started by a LocalExecutor (found as
+    :func:`_die_with_parent` finds it): import every method module once, so that the workers
+    forked from it have them all.  A module that fails to import is skipped here (the server
+    must run): a trial that asks for its method fails, naming the error."""
+    owner = os.environ.get(_PARENT_VAR)
+    if not (owner and owner.isdigit() and int(owner) == os.getppid()):
+        return
+    from .methods.base import _method_modules
+
+    for name in _method_modules():
+        try:
+            importlib.import_module(f"{__package__}.methods.{name}")
+        except Exception:  # noqa: BLE001 - said by the trials that use it
+            pass
 
 
 class LocalExecutor:
@@ -889,3 +904,4 @@ def write_summary(results: Sequence[TrialResult], path: str | os.PathLike, *, me
 
 
 _die_with_parent()
+_import_methods_in_server()
