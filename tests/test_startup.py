@@ -267,3 +267,15 @@ def test_batch_submits_largest_input_first(tmp_path):
     plan = batch.plan_batch([tmp_path], tmp_path / "out", method="pchip", force=True)
     assert [j.input.stem for j in batch._largest_first(plan.jobs)] == ["b", "c", "a"]
     assert [j.input.stem for j in plan.jobs] == ["a", "b", "c"]  # the plan (and the results) keep input order
+
+
+def test_speed_startup_measures_both_ways(nogap):
+    """``bench.speed.startup``: a fill without gaps in fresh processes, bytecode cached and not;
+    no scipy and no lwpca imported; the Markdown shows both walls."""
+    from markerfill.bench import speed
+
+    got = speed.startup(repeats=1, path=nogap)
+    assert got["wall_s"] > 0 and got["wall_compiled_s"] > 0 and got["python_s"] > 0
+    assert not got["scipy"] and not got["lwpca_imported"]
+    text = speed.markdown([], start=got)
+    assert "bytecode cached" in text and "compiling it at every start" in text

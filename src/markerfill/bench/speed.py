@@ -345,9 +345,11 @@ def markdown(rows: list[dict], floor_rows: list[dict] | None = None, start: dict
         out.append("")
     if start:
         out += ["## Start-up: `python -m markerfill fill` on a 5 202-frame trial with no gap", "",
-                f"- wall {start['wall_s']:.3f} s best (median {start['median_s']:.3f} s); bare Python {start['python_s']:.3f} s",
+                f"- wall {start['wall_s']:.3f} s best (median {start['median_s']:.3f} s) with markerfill's bytecode cached "
+                f"(an installed package); {start['wall_compiled_s']:.3f} s (median {start['median_compiled_s']:.3f} s) "
+                f"compiling it at every start; bare Python {start['python_s']:.3f} s, `import numpy` {start['numpy_s']:.3f} s",
                 f"- importing markerfill {start['import_markerfill_s']:.3f} s, the CLI {start['import_cli_s']:.3f} s "
-                f"(`-X importtime`); scipy.interpolate imported: {start['scipy_interpolate']}; "
+                f"(`-X importtime`); scipy imported: {start['scipy']}; scipy.interpolate: {start['scipy_interpolate']}; "
                 f"lwpca imported: {start['lwpca_imported']}", ""]
     out.append("Time ~ size^b fitted by least squares in log-log over the sizes run.  "
                "Peak memory: tracemalloc peak of one `markerfill.fill` call (numpy buffers included), MiB, "
