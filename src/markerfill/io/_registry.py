@@ -324,8 +324,14 @@ def samples_mismatch(trial: Trial, got: np.ndarray, low: float = -np.inf, high: 
     both = ~want_missing & ~got_missing
     with np.errstate(invalid="ignore"):  # NaN where a sample is missing: not compared
         if rtol or atol:
-            # float32 of a float64 lies within half an ulp; int16 words within half a step
-            off = np.abs(want - got) > rtol * np.abs(want) + atol * (1 + 1e-6)
+            # float32 of a float64 lies within half an ulp; int16 words within half a step:
+            # |want - got| > rtol |want| + atol (1 + 1e-6), in place
+            diff = np.subtract(want, got)
+            np.abs(diff, out=diff)
+            tol = np.abs(want)
+            tol *= rtol
+            tol += atol * (1 + 1e-6)
+            off = diff > tol
         else:
             off = want != got
     n_off = int(np.count_nonzero(off & both[..., None]))

@@ -360,27 +360,11 @@ class _Layout:
             self.n_frames, self.n_points, 4
         )
 
-    def values(self, words: np.ndarray) -> np.ndarray:
-        """The stored words as float64 numbers (DEC floats converted; integers as integers)."""
-        if self.dec:
-            return c3d_parse.dec_bits_to_ieee(words).astype(np.float64)
-        return words.astype(np.float64)
-
     def _encode(self, values: np.ndarray) -> np.ndarray:
-        """float64 numbers as stored words (inverse of :meth:`values` for float storage)."""
+        """float64 numbers as stored words (DEC floats converted; integers cast)."""
         if self.dec:
             return c3d_parse.ieee_to_dec_bits(values)
         return values.astype(self.dtype)
-
-    def _decode(self, stored: np.ndarray):
-        """Observed flag, residual byte and camera-mask byte of each sample (C3D spec), from the
-        stored words as numbers (:meth:`values`)."""
-        word = stored[..., 3]
-        observed = word >= 0
-        for k in range(3):
-            observed &= ~np.isnan(stored[..., k])
-        as_int = np.clip(np.where(observed, word, 0), 0, 0x7FFF).astype(np.int64)  # a sane word is 15 bits
-        return observed, as_int & 0xFF, (as_int >> 8) & 0x7F
 
     def decode(self, raw: bytes, *, zero_is_missing: np.ndarray | None, residuals: bool = False) -> "Points":
         """The point block in one pass over its words: positions (frames, points, 3) in the file's
@@ -437,11 +421,20 @@ class _Layout:
         """
         out = bytearray(raw)
         words = self.words(out)
-        stored = self.values(words)
-        old_obs, old_res, old_mask = self._decode(stored)
-        if not keep_masks:
-            old_mask = np.zeros_like(old_mask)
-            old_res = np.full_like(old_res, -1)  # force every observed word to be re-encoded
+        # the stored numbers in their own type (float32, DEC converted to float32, or int16):
+        # compared as they are, no float64 copy of the block
+        stored = c3d_parse.dec_bits_to_ieee(words) if self.dec else words
+        word = stored[..., 3]
+        old_obs = word >= 0
+        if self.is_float:
+            for k in range(3):
+                old_obs &= ~np.isnan(stored[..., k])
+        if keep_masks:
+            as_int = np.clip(np.where(old_obs, word, 0), 0, 0x7FFF).astype(np.int64)  # a sane word is 15 bits
+            old_res, old_mask = as_int & 0xFF, (as_int >> 8) & 0x7F
+        else:
+            old_mask = np.zeros(old_obs.shape, np.int64)
+            old_res = np.full(old_obs.shape, -1, np.int64)  # force every observed word to be re-encoded
 
         obs = ~trial.missing
         quantum = abs(self.scale)
@@ -449,11 +442,11 @@ class _Layout:
         new_res = np.rint(np.nan_to_num(res, nan=0.0) / quantum)
         np.clip(new_res, 0, 255, out=new_res)
         new_res = new_res.astype(np.int64)
-        pos = np.where(obs[..., None], trial.positions, 0.0)
+        pos = trial.positions  # NaN where missing: no sample compared or written there
         lo, hi, what = self.limit()
         over = None
-        if pos.size and (pos.min() < lo or pos.max() > hi):  # rare: only then the per-sample test
-            over = obs & ((pos < lo) | (pos > hi)).any(axis=2)
+        if pos.size and (np.fmin.reduce(pos, axis=None) < lo or np.fmax.reduce(pos, axis=None) > hi):
+            over = obs & ((pos < lo) | (pos > hi)).any(axis=2)  # rare: only then the per-sample test
         if over is not None and over.any() and not keep_masks:
             # a fresh file (from another format or a rebuilt one): the samples out of range are the
             # trial's own values (no fill passes the hard guard of 1 km), which this file cannot hold
@@ -465,11 +458,9 @@ class _Layout:
             warnings.warn(f"{over.sum()} sample(s) lie beyond this C3D's {what} range ({lo:.6g}..{hi:.6g}): "
                           "written as missing", stacklevel=3)
             obs = obs & ~over
-            pos = np.where(obs[..., None], pos, 0.0)
-        if self.is_float:
-            new_xyz = pos.astype(np.float32).astype(np.float64)
-        else:
-            new_xyz = np.rint(pos / self.scale)
+            pos = np.where(over[..., None], np.nan, pos)
+        with np.errstate(invalid="ignore"):
+            new_xyz = pos.astype(np.float32) if self.is_float else np.rint(pos / self.scale)
         # kept: observed before and after with the same words, or missing before and after (a
         # zero-coded (0, 0, 0) gap stays as the file wrote it, and reads back missing by the same
         # rule); 2-D passes per coordinate, no (frames, points, 3) temporaries
@@ -481,8 +472,10 @@ class _Layout:
                 zero &= stored[..., k] == 0
         change = ~(same | (~obs & (~old_obs | zero)))
         if change.any():
-            new_word = np.where(obs[change], (np.where(old_obs[change], old_mask[change], 0) << 8) | new_res[change], -1)
-            fresh = np.concatenate([new_xyz[change], new_word.astype(np.float64)[:, None]], axis=1)
+            ch_obs = obs[change]
+            new_word = np.where(ch_obs, (np.where(old_obs[change], old_mask[change], 0) << 8) | new_res[change], -1)
+            xyz = np.where(ch_obs[:, None], new_xyz[change].astype(np.float64), 0.0)
+            fresh = np.concatenate([xyz, new_word.astype(np.float64)[:, None]], axis=1)
             words[change] = self._encode(fresh)
         return bytes(out)
 
