@@ -251,7 +251,7 @@ def source_bytes(trial: Trial) -> bytes | None:
     """The original file's bytes (``trial.extras["c3d"]``) when they hold ``trial`` exactly, else
     None: the same frames, points, labels, rate, unit and first frame, and at every sample the
     trial observes, the file's position and residual bit for bit; a sample the trial misses is
-    missing in the file too, or written there as (0, 0, 0) (a zero-coded gap).
+    missing in the file too, or a marker's (0, 0, 0) there (a zero-coded gap).
 
     That is the trial as read, nothing filled: :func:`write` gives these very bytes for it (it
     re-encodes only samples whose words change), and they read back as the trial by the
@@ -268,6 +268,7 @@ def source_bytes(trial: Trial) -> bytes | None:
         if not _same_meta(raw, info, trial):
             return None
         file = _Layout(info).decode(raw, zero_is_missing=None, residuals=True)  # missing by the flags only
+        markers = _marker_columns(raw, info, c3d_parse.labels(raw, info)[: info.n_points])
     except ValueError:
         return None  # whatever write would say about it, it says
     pos, got = np.asarray(trial.positions), file.positions
@@ -277,7 +278,7 @@ def source_bytes(trial: Trial) -> bytes | None:
     if (observed & file.missing).any():
         return None
     differ = trial.residuals != file.residuals
-    gap_in_file = ~file.missing & ~observed  # must be (0, 0, 0): a zero-coded gap
+    gap_in_file = ~file.missing & ~observed & markers[None, :]  # must be (0, 0, 0): a zero-coded gap
     for k in range(3):
         differ |= pos[..., k] != got[..., k]
         gap_in_file &= got[..., k] == 0
