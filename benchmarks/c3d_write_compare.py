@@ -87,9 +87,12 @@ def main() -> int:
         got.append(pickle.loads(res.stdout))
     a, b = got
     differ = [k for k in a if a[k] != b.get(k)]
-    print(f"{len(files)} files, {len(a)} cases: {len(differ)} differ; "
-          f"{sum(v[0] == 'error' for v in a.values())} refused with an error by both, "
-          f"{sum(v[0] != 'error' and bool(v[1]) for v in a.values())} read-back mismatches in both")
+    def count(res: dict) -> str:
+        errors = sum(v[0] == "error" for v in res.values())
+        mismatches = sum(v[0] != "error" and bool(v[1]) for v in res.values())
+        return f"{errors} refused with an error, {mismatches} read-back mismatches"
+
+    print(f"{len(files)} files, {len(a)} cases: {len(differ)} differ; first tree {count(a)}; second {count(b)}")
     for k in differ[:20]:
         print(f"  {k[0]} change {k[1]}:\n    {a[k]}\n    {b.get(k)}")
     return 1 if differ else 0

@@ -279,3 +279,29 @@ def test_speed_startup_measures_both_ways(nogap):
     assert not got["scipy"] and not got["lwpca_imported"]
     text = speed.markdown([], start=got)
     assert "bytecode cached" in text and "compiling it at every start" in text
+
+
+def test_model_output_zero_made_missing_is_written_missing(tmp_path):
+    """A model output's (0, 0, 0) is a value, not a zero-coded gap: made missing, the C3D
+    writer re-encodes it as missing (it kept the words, and the save's read-back refused it)."""
+    from conftest import conformance_file
+
+    src = conformance_file("c3d-org/sample09/PlugInC3D.c3d")
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        trial = markerfill.load(src)
+    kinds = np.array(trial.extras["point_kinds"])
+    zero = (trial.positions == 0).all(axis=2) & (kinds != "marker")[None, :]
+    if not zero.any():
+        pytest.skip("no model output of exactly (0, 0, 0) in PlugInC3D.c3d")
+    row, col = np.argwhere(zero)[0]
+    changed = trial.copy()
+    changed.positions[row, col] = np.nan
+    out = tmp_path / "out.c3d"
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        markerfill.save(changed, out)
+        back = markerfill.load(out)
+    assert np.isnan(back.positions[row, col]).all()
+    others = ~changed.missing
+    np.testing.assert_array_equal(back.positions[others], changed.positions[others])

@@ -466,7 +466,9 @@ class _Layout:
         # zero-coded (0, 0, 0) gap stays as the file wrote it, and reads back missing by the same
         # rule); 2-D passes per coordinate, no (frames, points, 3) temporaries
         same = obs & old_obs & (new_res == old_res)
-        zero = np.ones_like(obs) if keep_masks else np.zeros_like(obs)
+        # (a model output's (0, 0, 0) is a value, not a gap: made missing, it is re-encoded)
+        zero = (np.broadcast_to(_marker_columns(raw, self.info, c3d_parse.labels(raw, self.info)), obs.shape).copy()
+                if keep_masks else np.zeros_like(obs))
         for k in range(3):
             same &= new_xyz[..., k] == stored[..., k]
             if keep_masks:
