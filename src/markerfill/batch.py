@@ -20,6 +20,7 @@ from __future__ import annotations
 import contextlib
 import csv
 import glob
+import importlib
 import io
 import json
 import multiprocessing
@@ -428,7 +429,7 @@ def fill_one(job: Job) -> TrialResult:
             out = Path(job.output)
             format_for(out)  # an unknown output format fails before any folder is made
             out.parent.mkdir(parents=True, exist_ok=True)
-            save(filled, out)
+            save(filled, out, unchanged=report.frames_filled == 0)  # nothing filled: a C3D is copied, checked
         result.status = "ok"
         result.gaps, result.filled = report.n_gaps, report.n_filled
         result.left, result.frames_filled = report.n_left, report.frames_filled
@@ -470,20 +471,24 @@ def _environment(values: dict[str, str]):
                 os.environ[k] = v
 
 
+#: libraries markerfill imports inside functions (start-up, issue 15), imported by the fork server
+#: once so that each worker does not import them again in its first trial
+LAZY_LIBRARIES = ("scipy.sparse.csgraph", "scipy.spatial.transform", "scipy.spatial.distance",
+                  "scipy.cluster.hierarchy", "scipy.interpolate", "scipy.linalg")
+
+
 def _start_context():
     """forkserver where the platform has it (fresh, thread-safe workers forked from a server
-    that has markerfill and its methods imported), else spawn.  Not fork: the workers must be
+    that has markerfill, its methods and the libraries they import imported), else spawn.  Not fork: the workers must be
     started in their own environment (BLAS threads) and forking a process with threads (a
     Dask client, a GUI) is unsafe."""
-    from .methods import available_methods
-
-    methods = available_methods()  # imported here too: a bad method module fails early
     if "forkserver" in multiprocessing.get_all_start_methods():
         ctx = multiprocessing.get_context("forkserver")
         modules = {__name__, "markerfill.filling", "markerfill.io"}
-        modules.update(cls.__module__ for cls in methods.values())
         modules.update(f"markerfill.io.{m}" for m in FORMATS.values())
-        ctx.set_forkserver_preload(sorted(m for m in modules if m.split(".")[0] == "markerfill"))
+        # the method modules are imported by the server itself (_import_methods_in_server, when it
+        # imports this module), not here: the owner never needs them all (0.5-0.8 s of every start)
+        ctx.set_forkserver_preload(sorted(modules) + list(LAZY_LIBRARIES))  # an absent library is skipped
         return ctx
     return multiprocessing.get_context("spawn")
 
@@ -542,6 +547,23 @@ def _die_with_parent() -> None:
         _set_parent_death_signal()
         if os.getppid() != int(owner):  # the parent died before the request took hold
             os._exit(1)
+
+
+def _import_methods_in_server() -> None:
+    """Run on import, in a fork server (or spawned worker) started by a LocalExecutor (found as
+    :func:`_die_with_parent` finds it): import every method module once, so that the workers
+    forked from it have them all.  A module that fails to import is skipped here (the server
+    must run): a trial that asks for its method fails, naming the error."""
+    owner = os.environ.get(_PARENT_VAR)
+    if not (owner and owner.isdigit() and int(owner) == os.getppid()):
+        return
+    from .methods.base import _method_modules
+
+    for name in _method_modules():
+        try:
+            importlib.import_module(f"{__package__}.methods.{name}")
+        except Exception:  # noqa: BLE001 - said by the trials that use it
+            pass
 
 
 class LocalExecutor:
@@ -770,7 +792,7 @@ def run_batch(
     try:
         if train_from_session and jobs:
             jobs = _scan_partners(plan, jobs, executor, results, on_result, on_scan, max_train)
-        for job, res in _stream(executor, fill_one, jobs, crashed):
+        for job, res in _stream(executor, fill_one, _largest_first(jobs), crashed):
             results[str(job.input)] = res
             if on_result:
                 on_result(res)
@@ -781,6 +803,19 @@ def run_batch(
         exc.results = [results[k] for k in plan.order if k in results]
         raise
     return [results[k] for k in plan.order if k in results]
+
+
+def _largest_first(jobs: Sequence[Job]) -> list[Job]:
+    """The jobs in the order they are submitted: largest input file first (ties in plan order),
+    so that the last trials to start are short ones and no worker waits long at the end of a
+    batch for one big trial (results are still returned in the plan's order)."""
+    def size(job: Job) -> int:
+        try:
+            return os.stat(job.input).st_size
+        except OSError:
+            return 0
+
+    return sorted(jobs, key=lambda j: -size(j))
 
 
 def _scan_partners(plan, jobs, executor, results, on_result, on_scan, max_train=None) -> list[Job]:
@@ -869,3 +904,4 @@ def write_summary(results: Sequence[TrialResult], path: str | os.PathLike, *, me
 
 
 _die_with_parent()
+_import_methods_in_server()
