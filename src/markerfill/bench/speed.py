@@ -169,8 +169,9 @@ def lwpca_shapes(gappy: Trial, **options) -> tuple[list[tuple[int, int]], float]
 
         def wrapper(ga, gz, gza, energy, _orig=orig):
             xu = sys._getframe(1).f_locals.get("xu")
-            # rows of the Gram: xu is (rows, d), or (members, rows, d) when the members are stacked
-            shapes.append((int(xu.shape[-2]) if xu is not None else -1, int(ga.shape[0])))
+            # rows of the Gram: xu is (rows, d), or (members, rows, d) with the members' Grams stacked
+            for _ in range(ga.shape[0] if ga.ndim == 3 else 1):
+                shapes.append((int(xu.shape[-2]) if xu is not None else -1, int(ga.shape[-1])))
             return _orig(ga, gz, gza, energy)
 
         mod._mapping = wrapper

@@ -151,8 +151,8 @@ def _fill_piece(m, miss, x_all, r_all, obs, n_frames_row, dist, p, j, a, b, a0, 
     ga *= sw[:, None] * sw[None, :]
     fills = []
     resid = np.nan
-    for k in range(n_members):
-        u, ut, tmat = _mapping(ga[k], ga[k] * keep[:, None] * keep[None, :], ga[k] * keep[:, None], p.energy)
+    maps = _mapping(ga, ga * (keep[:, None] * keep[None, :]), ga * keep[:, None], p.energy)
+    for k, (u, ut, tmat) in enumerate(maps):
         rj = ut @ (tmat @ u[c3].T)  # the three columns of R = Ũ T Uᵀ that give marker j
         pred = (tc[k] * sw[None, :]) @ rj + mu[k, c3]
         vals = pred[:nt]

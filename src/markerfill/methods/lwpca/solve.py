@@ -39,6 +39,11 @@ def _principal(gram: np.ndarray, energy: float) -> tuple[np.ndarray, np.ndarray,
     conditioning does not reach them, and it is several times faster.
     """
     vals, vecs = np.linalg.eigh(gram)  # LAPACK syevd, with less call overhead than scipy's
+    return _descending(vals, vecs, energy)
+
+
+def _descending(vals: np.ndarray, vecs: np.ndarray, energy: float) -> tuple[np.ndarray, np.ndarray, int]:
+    """:func:`_principal` from ``eigh``'s ascending result."""
     vals, vecs = np.clip(vals[::-1], 0.0, None), vecs[:, ::-1]
     total = vals.sum()
     if total <= 0:
@@ -48,19 +53,27 @@ def _principal(gram: np.ndarray, energy: float) -> tuple[np.ndarray, np.ndarray,
 
 
 
-def _mapping(ga: np.ndarray, gz: np.ndarray, gza: np.ndarray, energy: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def _mapping(ga: np.ndarray, gz: np.ndarray, gza: np.ndarray, energy: float):
     """Eigenspaces U (of ``ga`` = AᵀA) and Ũ (of ``gz`` = ÃᵀÃ), the same k for both, and the
-    k x k map T = argmin ||Ã Ũ T - A U|| (Eq. 2), from ``gza`` = ÃᵀA.
+    k x k map T = argmin ||Ã Ũ T - A U|| (Eq. 2), from ``gza`` = ÃᵀA: (U, Ũ, T).
 
     The columns of Ã Ũ are orthogonal with squared norms λ̃, so the least-squares solution is a
     diagonal division (pseudo-inverse below 1e-12 λ̃_max): exact and as stable as lstsq.
+    Stacked Grams (M, d, d) give a list of M maps, every ``eigh`` in one LAPACK loop.
     """
-    u, _, ka = _principal(ga, energy)
-    ut, lam_z, kt = _principal(gz, energy)
-    k = max(ka, kt, 1)
-    u, ut, lam_z = u[:, :k], ut[:, :k], lam_z[:k]
-    inv = np.where(lam_z > 1e-12 * max(lam_z[0], 1e-300), 1.0 / np.maximum(lam_z, 1e-300), 0.0)
-    return u, ut, inv[:, None] * (ut.T @ gza @ u)
+    if ga.ndim == 2:
+        return _mapping(ga[None], gz[None], gza[None], energy)[0]
+    m = ga.shape[0]
+    vals, vecs = np.linalg.eigh(np.concatenate([ga, gz]))
+    maps = []
+    for i in range(m):
+        u, _, ka = _descending(vals[i], vecs[i], energy)
+        ut, lam_z, kt = _descending(vals[m + i], vecs[m + i], energy)
+        k = max(ka, kt, 1)
+        u, ut, lam_z = u[:, :k], ut[:, :k], lam_z[:k]
+        inv = np.where(lam_z > 1e-12 * max(lam_z[0], 1e-300), 1.0 / np.maximum(lam_z, 1e-300), 0.0)
+        maps.append((u, ut, inv[:, None] * (ut.T @ gza[i] @ u)))
+    return maps
 
 
 
