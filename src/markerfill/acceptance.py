@@ -298,19 +298,26 @@ def rigid_fill(pos: np.ndarray, ctx: np.ndarray, j: int, a: int, b: int, count: 
     chosen = cand[np.argsort(spread, kind="stable")[:count]]
     if not np.isfinite(np.sort(spread)[:count]).all():
         return None
-    common = np.flatnonzero(obs[:, j] & obs[:, chosen].all(axis=1))
-    if common.size < 10:
+    key = (j, *(int(k) for k in chosen))
+    if key not in cache:  # j's mean position in the frame of these neighbours, where all are seen
+        common = np.flatnonzero(obs[:, j] & obs[:, chosen].all(axis=1))
+        if common.size < 10:
+            cache[key] = None
+        else:
+            first = pos[common[0]][chosen]
+            template = first - first.mean(axis=0)
+            pts = pos[common][:, chosen]
+            c = pts.mean(axis=1, keepdims=True)
+            rot = rotations_onto(pts - c, template)
+            cache[key] = (template, np.matmul(pos[common, j][:, None, :] - c, rot)[:, 0].mean(axis=0))
+    if cache[key] is None:
         return None
-    ref = pos[:, chosen]
-    template = ref[common[0]] - ref[common[0]].mean(axis=0)
+    template, local = cache[key]
 
     def frames(rows):
-        pts = ref[rows]
+        pts = pos[rows][:, chosen]
         c = pts.mean(axis=1, keepdims=True)
         return c, rotations_onto(pts - c, template)
-
-    c, rot = frames(common)
-    local = np.matmul(pos[common, j][:, None, :] - c, rot)[:, 0].mean(axis=0)
 
     def carried(rows):
         cc, rr = frames(rows)
