@@ -19,7 +19,7 @@ submodule (``markerfill.io``, ``markerfill.batch``, ...) is imported when first 
 from __future__ import annotations
 
 import importlib
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
 
 #: public name -> the module that defines it (imported on first use)
 _WHERE = {
@@ -77,7 +77,7 @@ def _version() -> str:
         return "0.0.0+unknown"
 
 
-def __getattr__(name: str):
+def __getattr__(name: str) -> Any:
     if name == "__version__":
         value = _version()
     elif name in _WHERE:
