@@ -126,3 +126,21 @@ def test_plugin_c3d_foot_at_the_end_moves_with_the_observed_heel():
         assert ((dist > d.min() - 200) & (dist < d.max() + 200)).all(), labels[j]
         assert np.isnan(got[nothing, j]).all()
     assert nothing[-5:].all()  # the trial's last frames show no marker (the case above is not empty)
+
+
+@pytest.mark.parametrize("relative", ["c3d-org/sample02/pc_real.c3d", "c3d-org/sample09/PlugInC3D.c3d"])
+def test_no_written_fill_of_a_real_trial_carries_an_estimate_above_the_leave_bound(relative):
+    """A piece whose estimated error is above LEAVE_BOUND_MM is re-solved or left, and a re-solve
+    with fewer predictors is held to the same bound with its own estimate (on pc_real LFT3's end
+    piece once kept the rejected fill's 446 mm estimate)."""
+    import warnings
+
+    from markerfill.acceptance import LEAVE_BOUND_MM
+
+    path = conformance_file(relative)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        _, report = fill(load(path), "lwpca")
+    written = [o for o in report.outcomes if o.filled and o.expected_error_max is not None]
+    assert written
+    assert max(o.expected_error_max for o in written) <= LEAVE_BOUND_MM

@@ -152,7 +152,7 @@ def accept(trial_mm, values: np.ndarray, gaps: Sequence[Gap], method, training=(
     for g, piece, _ in failed:  # failed fills are no context for the others' fallbacks
         ctx[piece.first: piece.last + 1, g.marker] = pos[piece.first: piece.last + 1, g.marker]
     if failed:
-        _fallbacks(trial_mm, ctx, failed, method, training, ranges, checks, grounded)
+        _fallbacks(trial_mm, ctx, failed, method, training, ranges, checks, grounded, conf)
     # write back: what each piece ended with
     for g, pieces in out.pieces.items():
         for p in pieces:
@@ -210,11 +210,15 @@ def _check(ctx, g: Gap, a: int, b: int, ranges, grounded) -> str | None:
     return why
 
 
-def _fallbacks(trial_mm, ctx, failed, method, training, ranges, checks, grounded=None) -> None:
-    """Re-solve the failed pieces in ``ctx`` (written in place where a fallback passes)."""
+def _fallbacks(trial_mm, ctx, failed, method, training, ranges, checks, grounded=None, conf=None) -> None:
+    """Re-solve the failed pieces in ``ctx`` (written in place where a fallback passes).
+
+    The re-run with fewer predictors is held to the same estimated-error bound as the first fill
+    (:data:`LEAVE_BOUND_MM`), and where it is taken its own estimate replaces the first fill's in
+    ``conf``."""
     pos = trial_mm.positions
     short = short_piece(trial_mm.rate)
-    fewer = _fewer_predictors(trial_mm, [(g, p) for g, p, _ in failed], method, training)
+    fewer, fewer_conf = _fewer_predictors(trial_mm, [(g, p) for g, p, _ in failed], method, training)
     rigid_cache: dict = {}
     for g, piece, reason in failed:
         j, a, b = g.marker, piece.first, piece.last
@@ -234,8 +238,16 @@ def _fallbacks(trial_mm, ctx, failed, method, training, ranges, checks, grounded
             ctx[a: b + 1, j] = vals
             why = _check(ctx, g, a, b, ranges, grounded) if checks else (
                 None if hard_guard(vals).all() else "non-finite or out-of-range values")
+            own = None
+            if name.endswith("(fewer predictors)") and conf is not None:
+                own = np.full(b - a + 1, np.nan) if fewer_conf is None else fewer_conf[a: b + 1, j]
+                est = own[np.isfinite(own)]
+                if why is None and checks and est.size and est.max() > LEAVE_BOUND_MM:
+                    why = f"estimated error up to {est.max():.0f} mm (above the {LEAVE_BOUND_MM:.0f} mm bound)"
             if why is None:
                 piece.model = name
+                if own is not None:
+                    conf[a: b + 1, j] = own  # the estimate of the fill that is written
                 break
             ctx[a: b + 1, j] = pos[a: b + 1, j]
             tried.append(f"{name}: {why}")
@@ -244,17 +256,18 @@ def _fallbacks(trial_mm, ctx, failed, method, training, ranges, checks, grounded
         piece.reason = "; ".join(tried)
 
 
-def _fewer_predictors(trial_mm, pieces, method, training) -> np.ndarray | None:
+def _fewer_predictors(trial_mm, pieces, method, training) -> tuple[np.ndarray | None, np.ndarray | None]:
     """The method re-run on the failed pieces with only well-observed markers as predictors
-    (observed in :data:`WELL_OBSERVED` of the frames; the pieces' own markers kept): values
-    (frames, markers, 3) mm, or None when that leaves the predictors unchanged or it fails."""
+    (observed in :data:`WELL_OBSERVED` of the frames; the pieces' own markers kept): (values
+    (frames, markers, 3) mm, its estimated error (frames, markers) mm or None), or (None, None)
+    when that leaves the predictors unchanged or it fails."""
     pos = trial_mm.positions
     seen = (~np.isnan(pos).any(axis=2)).mean(axis=0)
     drop = (seen < WELL_OBSERVED) & trial_mm.fillable
     for g, _ in pieces:
         drop[g.marker] = False
     if not drop.any():
-        return None
+        return None, None
     positions = trial_mm.positions.copy()
     positions[:, drop] = np.nan
     reduced = trial_mm._copy_with(positions=positions, residuals=None)  # no method reads residuals
@@ -262,8 +275,8 @@ def _fewer_predictors(trial_mm, pieces, method, training) -> np.ndarray | None:
     try:  # a method may re-solve its own way (``auto``: the candidates its gaps chose)
         got = getattr(method, "refill", method.fill)(reduced, gaps, training)
     except Exception:  # noqa: BLE001 - a fallback that fails is just not taken
-        return None
-    return np.asarray(got.positions, dtype=float)
+        return None, None
+    return np.asarray(got.positions, dtype=float), got.confidence
 
 
 def rigid_fill(pos: np.ndarray, ctx: np.ndarray, j: int, a: int, b: int, count: int = 3,
