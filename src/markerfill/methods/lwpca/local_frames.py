@@ -51,10 +51,12 @@ def _rigid_subset(pos: np.ndarray, ref: np.ndarray, count: int) -> np.ndarray:
 
 class _RowFrames:
     """Local frames of every training and window row (``x_all``), fitted once per set of
-    reference markers and shared by every gap piece that uses the same set.
+    reference markers and shared by the pieces that ask for the same set: the rigid fallback
+    (:func:`.fallbacks._rigid_fallback`), which needs any row of the window; the regression's
+    own frames are fitted to each piece's rows (:func:`_piece_frames`).
 
-    A frame depends only on its row and its reference markers, so the pieces of one gap, and
-    gaps whose markers share neighbours, reuse one fit instead of refitting their rows.  The
+    A frame depends only on its row and its reference markers, so pieces that share
+    neighbours reuse one fit instead of refitting their rows.  The
     template (any fixed shape of the set: its first complete row) only fixes a constant
     rotation of the frame, which the regression is invariant to.
     """
