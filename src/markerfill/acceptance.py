@@ -100,8 +100,9 @@ def accept(trial_mm, values: np.ndarray, gaps: Sequence[Gap], method, training=(
     """
     pos = trial_mm.positions
     checks = checks and getattr(method, "model_based", True)  # interpolators: the hard guard only
-    values = np.array(values, dtype=float, copy=copy or None)
-    conf = None if confidence is None else np.array(confidence, dtype=float, copy=copy or None)
+    as_array = np.array if copy else np.asarray  # (asarray: no copy of a float64 array handed over)
+    values = as_array(values, dtype=float)
+    conf = None if confidence is None else as_array(confidence, dtype=float)
     if not checks and not constraints:  # the hard guard only: one piece per gap, no copies
         fast = _guard_only(values, gaps, method.name)
         if fast is not None:
