@@ -15,7 +15,13 @@ import argparse
 import markerfill.constraints as _c
 _ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
 _ap.add_argument("--factor", type=float, default=_c.REACH_FACTOR, help="REACH_FACTOR to try (default: the module's)")
-_c.REACH_FACTOR = _ap.parse_args().factor
+_ap.add_argument("--min-common", type=int, default=_c.GROUNDED_MIN_COMMON,
+                 help="GROUNDED_MIN_COMMON to try (default: the module's)")
+_ap.add_argument("--inside", action="store_true",
+                 help="also check pieces of gaps inside the trial (both sides observed)")
+_args = _ap.parse_args()
+_c.REACH_FACTOR = _args.factor
+_c.GROUNDED_MIN_COMMON = _args.min_common
 
 import numpy as np, markerfill as mf
 from markerfill.constraints import GroundedRanges, check_grounded, split_gap, unobserved_edge
@@ -39,8 +45,8 @@ def check(truth, gappy, usable, tag):
         # runs
         d = np.diff(np.r_[0, m.astype(int), 0]); st = np.flatnonzero(d == 1); en = np.flatnonzero(d == -1) - 1
         for a0, b0 in zip(st, en):
-            if not (a0 == 0 or b0 == n - 1): continue
-            at_end = b0 == n - 1
+            if not (a0 == 0 or b0 == n - 1 or _args.inside): continue
+            at_end = a0 > 0
             cut = unobserved_edge(seen_any, a0, b0)
             if cut is not None:
                 if cut[1] == b0: b0 = cut[0] - 1
@@ -50,7 +56,7 @@ def check(truth, gappy, usable, tag):
                 if not punched[a:b+1, j].all(): continue  # truth known over the whole piece
                 ctx = np.where(np.isnan(gappy), truth, gappy)
                 tot += 1
-                why = check_grounded(ctx, j, a, b, g, at_end=at_end)
+                why = check_grounded(ctx, j, a, b, g, at_end=at_end, motion=(a0 == 0 or b0 == n - 1))
                 if why:
                     fail += 1; fails.append((tag, j, a, b, why))
 for p in real:

@@ -160,8 +160,15 @@ def test_faithful_variant_runs_and_is_finite():
     truth = make_trial(n_frames=400, seed=15, noise_mm=0.2)
     other = make_trial(n_frames=400, seed=16, noise_mm=0.2)
     gappy, mask = punch_gaps(truth, 3, 300, 360, rng=15)
-    filled, _ = fill(gappy, "lwpca", [other], refine=False)
-    assert np.isfinite(filled.positions[mask]).all()
+    raw, _ = fill(gappy, "lwpca", [other], refine=False, checks=False)
+    assert np.isfinite(raw.positions[mask]).all()
+    # with the checks, the paper's fill without the ramp steps into some gaps (76 mm where the
+    # marker moves 12 mm per frame): what is written is finite, what is not is said
+    filled, report = fill(gappy, "lwpca", [other], refine=False)
+    written = ~np.isnan(filled.positions).any(axis=2)
+    assert np.isfinite(filled.positions[written]).all()
+    for o in report.outcomes:
+        assert all(p.model is not None or p.reason for p in o.pieces)
 
 
 def test_distances_symmetric_zero_diagonal():

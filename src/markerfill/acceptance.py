@@ -11,9 +11,10 @@ what is written:
    step, distances to the rigid neighbours inside their observed range; and for a piece of a
    gap that touches the trial's start or end (the fill is extrapolated: one-sided), distances to
    the markers observed at its frames inside their observed range
-   (:func:`markerfill.constraints.check_grounded`); frames at the trial's edge where no marker
-   is observed at all, more than :func:`short_piece` of them, are left (nothing for an
-   extrapolation to follow);
+   (:func:`markerfill.constraints.check_grounded`); frames where no marker is observed at all
+   are left (nothing for a fill to follow) when more than :func:`short_piece` of them touch the
+   trial's start or end, or a run of them inside the trial is longer than
+   :func:`whole_frames_limit`;
 3. a piece that fails is re-solved by the fallbacks, in order: the same method with fewer,
    better-observed predictors (markers observed in at least :data:`WELL_OBSERVED` of the
    frames), a rigid fill on the three most rigid neighbours observed through the piece, PCHIP
@@ -30,11 +31,12 @@ from typing import Sequence
 
 import numpy as np
 
-from .constraints import (GroundedRanges, apply_constraints, check_grounded, check_piece, hard_guard, linear_ramp,
-                          observed_ranges, split_gap, unobserved_edge)
+from .constraints import (STEP_FACTOR, GroundedRanges, apply_constraints, check_edge_steps, check_grounded, check_piece,
+                          hard_guard, linear_ramp,
+                          observed_ranges, split_gap, unobserved_runs)
 from .gaps import Gap
 
-__all__ = ["Accepted", "Piece", "accept", "short_piece", "ERROR_BOUND_MM", "LEAVE_BOUND_MM", "MIN_PIECE",
+__all__ = ["Accepted", "Piece", "accept", "short_piece", "whole_frames_limit", "ERROR_BOUND_MM", "LEAVE_BOUND_MM", "MIN_PIECE",
            "WELL_OBSERVED"]
 
 #: a gap is cut into pieces (each checked and, if it fails, re-solved on its own) of at least
@@ -42,11 +44,20 @@ __all__ = ["Accepted", "Piece", "accept", "short_piece", "ERROR_BOUND_MM", "LEAV
 MIN_PIECE = 30
 #: "better-observed" predictors for the first fallback: markers observed in this fraction of frames
 WELL_OBSERVED = 0.75
+#: the rigid fallback's carriers must be observed with the marker over as many frames as the
+#: piece spans, at least 10 and at most this many
+RIGID_MIN_COMMON = 30
 #: an estimated error (mm, the largest over a gap) above this flags the gap in the report
 ERROR_BOUND_MM = 100.0
 #: why frames at the trial's start or end where no marker is observed (more than
 #: :func:`short_piece` of them) are left
 NOTHING_OBSERVED = "no marker observed in these frames at the trial's edge: nothing for an extrapolation to follow"
+#: why a longer run of frames inside the trial where no marker is observed
+#: (:func:`whole_frames_limit`) is left
+NOTHING_OBSERVED_INSIDE = ("no marker observed in these frames, longer than the whole-frame gaps a fill is "
+                           "checked on: nothing for a fill to follow")
+#: the longest whole-frame gap (frames) the benchmark protocol checks a fill on (scenario F12)
+WHOLE_FRAMES_CHECKED = 12
 #: a piece whose estimated error (mm, its largest) is above this is not written as the method
 #: gave it: it goes to the fallbacks like a piece that fails a check, else it is left
 LEAVE_BOUND_MM = 300.0
@@ -127,10 +138,9 @@ def accept(trial_mm, values: np.ndarray, gaps: Sequence[Gap], method, training=(
     failed: list[tuple[Gap, Piece, str]] = []
     for g in gaps:
         pieces = []
-        for a, b in _pieces(miss, seen_any, g, checks, short_piece(trial_mm.rate)):
-            if a < 0:  # frames at the trial's edge where nothing is observed: left, no context
-                a = -a - 1
-                pieces.append(Piece(a, b, None, NOTHING_OBSERVED))
+        for a, b, left in _pieces(miss, seen_any, g, checks, short_piece(trial_mm.rate)):
+            if left is not None:  # frames where nothing is observed: left, no context
+                pieces.append(Piece(a, b, None, left))
                 ctx[a: b + 1, g.marker] = pos[a: b + 1, g.marker]
                 continue
             written = ok[a: b + 1, g.marker]
@@ -149,11 +159,17 @@ def accept(trial_mm, values: np.ndarray, gaps: Sequence[Gap], method, training=(
             pieces.append(piece)
             if reason is not None:
                 failed.append((g, piece, reason))
+            elif checks and conf is not None:
+                _prefer_interpolation(ctx, pos, conf, g, piece, short_piece(trial_mm.rate), ranges, grounded)
         out.pieces[g] = pieces
     for g, piece, _ in failed:  # failed fills are no context for the others' fallbacks
         ctx[piece.first: piece.last + 1, g.marker] = pos[piece.first: piece.last + 1, g.marker]
     if failed:
         _fallbacks(trial_mm, ctx, failed, method, training, ranges, checks, grounded, conf)
+        if checks and conf is not None:  # the re-run's fills of short pieces, as the first fill's
+            for g, piece, _ in failed:
+                if (piece.model or "").endswith("(fewer predictors)"):
+                    _prefer_interpolation(ctx, pos, conf, g, piece, short_piece(trial_mm.rate), ranges, grounded)
     # write back: what each piece ended with
     for g, pieces in out.pieces.items():
         for p in pieces:
@@ -164,6 +180,40 @@ def accept(trial_mm, values: np.ndarray, gaps: Sequence[Gap], method, training=(
                 conf[rows, g.marker] = np.nan
     np.copyto(values, np.nan, where=~miss[:, :, None])  # (a boolean index would build index arrays)
     return out
+
+
+def _prefer_interpolation(ctx, pos, conf, g: Gap, piece: Piece, short: int, ranges, grounded) -> None:
+    """A short piece (at most ``short`` frames) observed on both sides whose fill passed the checks
+    but is flagged (estimated error above :data:`ERROR_BOUND_MM`), or steps (into, inside or out
+    of it) more than :data:`STEP_FACTOR` x the marker's own largest observed step, is
+    interpolated instead, if the interpolation passes the same checks: across a tenth of a
+    second between two observed samples it is bounded by the marker's own acceleration, where
+    the model says by its own estimate that it is unsure, or jumps (docs/plausibility.md §2.3)."""
+    j, a, b = g.marker, piece.first, piece.last
+    if b - a + 1 > short or a == 0 or b == pos.shape[0] - 1:
+        return
+    if np.isnan(pos[a - 1, j]).any() or np.isnan(pos[b + 1, j]).any():
+        return
+    est = conf[a: b + 1, j]
+    est = est[np.isfinite(est)]
+    flagged = bool(est.size) and est.max() > ERROR_BOUND_MM
+    own = ranges.max_step[j] if ranges is not None else np.nan
+    steps = np.linalg.norm(np.diff(ctx[a - 1: b + 2, j], axis=0), axis=1)
+    jumps = bool(np.isfinite(own)) and bool((steps > STEP_FACTOR * own).any())
+    if not (flagged or jumps):
+        return
+    vals = interpolate_piece(ctx, j, a, b)
+    if vals is None or not np.isfinite(vals).all():
+        return
+    kept = ctx[a: b + 1, j].copy()
+    ctx[a: b + 1, j] = vals
+    if _check(ctx, g, a, b, ranges, grounded) is not None:
+        ctx[a: b + 1, j] = kept
+        return
+    piece.model = "pchip"
+    why = (f"estimated error up to {est.max():.0f} mm, above the {ERROR_BOUND_MM:.0f} mm flag" if flagged else
+           f"a {steps.max():.0f} mm step, over {STEP_FACTOR:g}x the marker's largest observed step ({own:.0f} mm)")
+    piece.reason = f"short piece between observed samples: pchip preferred to the method's fill ({why})"
 
 
 def _guard_only(values: np.ndarray, gaps: Sequence[Gap], name: str) -> dict | None:
@@ -185,29 +235,57 @@ def _one_sided(g: Gap, n_frames: int) -> bool:
     return g.first == 0 or g.last == n_frames - 1
 
 
-def _pieces(miss: np.ndarray, seen_any: np.ndarray, g: Gap, checks: bool, short: int) -> list[tuple[int, int]]:
-    """The gap's pieces (:func:`split_gap`); with ``checks``, for a gap at the trial's edge, the
-    frames at that edge where no usable marker is observed, if more than ``short`` of them, are
-    cut off the pieces into one of their own, given as (-first - 1, last) (it is left:
-    :data:`NOTHING_OBSERVED`); a few such frames stay, held to the marker's own reach
-    (:func:`markerfill.constraints.check_grounded`)."""
+def _pieces(miss: np.ndarray, seen_any: np.ndarray, g: Gap, checks: bool, short: int
+            ) -> list[tuple[int, int, str | None]]:
+    """The gap's pieces (:func:`split_gap`) as (first, last, why it is left or None).
+
+    With ``checks``, runs of frames where no usable marker is observed (whole-frame gaps:
+    nothing for a fill to follow) are cut off into pieces of their own that are left: at the
+    trial's start or end when more than ``short`` frames (:data:`NOTHING_OBSERVED`), inside the
+    trial when longer than :func:`whole_frames_limit` (:data:`NOTHING_OBSERVED_INSIDE`).
+    Shorter runs stay in their pieces (the method's whole-frame fill, held to the marker's own
+    reach by the checks)."""
     pieces = split_gap(miss, g.marker, g.first, g.last, MIN_PIECE)
-    cut = unobserved_edge(seen_any, g.first, g.last) if checks and _one_sided(g, miss.shape[0]) else None
-    if cut is None or cut[1] - cut[0] + 1 <= short:
-        return pieces
-    c0, c1 = cut
-    rest = [(max(a, c1 + 1), b) if c0 == g.first else (a, min(b, c0 - 1)) for a, b in pieces]
-    rest = [(a, b) for a, b in rest if a <= b]
-    edge = [(-c0 - 1, c1)]
-    return edge + rest if c0 == g.first else rest + edge
+    if not checks:
+        return [(a, b, None) for a, b in pieces]
+    n = miss.shape[0]
+    inside = max(WHOLE_FRAMES_CHECKED, short)  # whole_frames_limit(rate)
+    left = [(a, b, NOTHING_OBSERVED if (a == 0 or b == n - 1) else NOTHING_OBSERVED_INSIDE)
+            for a, b in unobserved_runs(seen_any, g.first, g.last)
+            if b - a + 1 > (short if (a == 0 or b == n - 1) else inside)]
+    if not left:
+        return [(a, b, None) for a, b in pieces]
+    out: list[tuple[int, int, str | None]] = []
+    for a, b in pieces:  # each piece less the runs that are left
+        for c0, c1, _ in left:
+            if c1 < a or c0 > b:
+                continue
+            if c0 > a:
+                out.append((a, c0 - 1, None))
+            a = c1 + 1
+        if a <= b:
+            out.append((a, b, None))
+    out.extend(left)
+    return sorted(out)
+
+
+def whole_frames_limit(rate: float) -> int:
+    """Longest run of frames inside a trial where no marker is observed that a model-based fill
+    may cross: the longest whole-frame gap the protocol checks (:data:`WHOLE_FRAMES_CHECKED`),
+    at least :func:`short_piece`."""
+    return max(WHOLE_FRAMES_CHECKED, short_piece(rate))
 
 
 def _check(ctx, g: Gap, a: int, b: int, ranges, grounded) -> str | None:
-    """The checks of one piece: :func:`check_piece`, and for a gap at the trial's edge
-    :func:`check_grounded` too."""
+    """The checks of one piece: :func:`check_piece`, :func:`check_edge_steps`, then
+    :func:`check_grounded` (its distance part for every piece, its motion part for a gap at the
+    trial's edge)."""
     why = check_piece(ctx, g.marker, a, b, ranges)
-    if why is None and grounded is not None and _one_sided(g, ctx.shape[0]):
-        why = check_grounded(ctx, g.marker, a, b, grounded, at_end=g.last == ctx.shape[0] - 1)
+    if why is None and grounded is not None:
+        why = check_edge_steps(ctx, grounded.obs, g.marker, a, b, ranges)
+    if why is None and grounded is not None:
+        one_sided = _one_sided(g, ctx.shape[0])
+        why = check_grounded(ctx, g.marker, a, b, grounded, at_end=g.last == ctx.shape[0] - 1, motion=one_sided)
     return why
 
 
@@ -283,7 +361,8 @@ def _fewer_predictors(trial_mm, pieces, method, training) -> tuple[np.ndarray | 
 def rigid_fill(pos: np.ndarray, ctx: np.ndarray, j: int, a: int, b: int, count: int = 3,
                usable: np.ndarray | None = None, cache: dict | None = None) -> np.ndarray | None:
     """Marker ``j`` on rows a..b carried rigidly with the ``count`` markers observed (in ``pos``)
-    through those rows whose distance to it varies least where both are observed: its mean
+    through those rows whose distance to it varies least where both are observed (over as many
+    frames as the piece spans, :data:`RIGID_MIN_COMMON` at most): its mean
     position in their frame, ramped to meet ``ctx`` at the piece's edges.  ``usable`` (markers,)
     masks the markers that may carry it (the trial's ``fillable``: a model output stored as a
     point, an ankle power, is no position).  ``cache``: a dict kept over the pieces of one trial
@@ -307,8 +386,12 @@ def rigid_fill(pos: np.ndarray, ctx: np.ndarray, j: int, a: int, b: int, count: 
         d = np.where(both, d, np.nan)
         n_common = both.sum(axis=0)
         with np.errstate(all="ignore"):
-            cache[j] = np.where(n_common >= 10, np.nanstd(np.where(n_common >= 10, d, 0.0), axis=0), np.inf)
-    spread = cache[j][cand]
+            cache[j] = (np.where(n_common >= 10, np.nanstd(np.where(n_common >= 10, d, 0.0), axis=0), np.inf),
+                        n_common)
+    spread, n_common = cache[j][0][cand], cache[j][1][cand]
+    # a distance seen steady over fewer frames than the piece spans says little of it (a foot
+    # "rigid" with the other leg over 13 frames carried it through a stance at 40 mm per frame)
+    spread = np.where(n_common >= min(RIGID_MIN_COMMON, max(10, b - a + 1)), spread, np.inf)
     chosen = cand[np.argsort(spread, kind="stable")[:count]]
     if not np.isfinite(np.sort(spread)[:count]).all():
         return None

@@ -19,7 +19,7 @@ import numpy as np
 from .gaps import Gap
 
 __all__ = ["edge_jumps", "linear_ramp", "ramp_weights", "ObservedRanges", "observed_ranges", "hard_guard",
-           "check_piece", "GroundedRanges", "check_grounded", "unobserved_edge", "plausibility_counts", "split_gap", "apply_constraints", "CONSTRAINTS"]
+           "check_piece", "check_edge_steps", "GroundedRanges", "check_grounded", "unobserved_edge", "unobserved_runs", "plausibility_counts", "split_gap", "apply_constraints", "CONSTRAINTS"]
 
 
 def edge_jumps(observed: np.ndarray, filled: np.ndarray, gaps: Sequence[Gap]) -> np.ndarray:
@@ -304,6 +304,30 @@ def check_piece(context: np.ndarray, marker: int, first: int, last: int, ranges:
     return None
 
 
+def check_edge_steps(context: np.ndarray, observed: np.ndarray, marker: int, first: int, last: int,
+                     ranges: ObservedRanges) -> str | None:
+    """Why the fill of rows first..last of ``marker`` (in ``context``, mm) steps into or out of
+    an observed edge faster than the marker can change its speed, or None.
+
+    At an edge whose two frames outside the piece are observed (``observed``: frames x markers),
+    the step from the observed sample into the fill may be at most :data:`STEP_FACTOR` x the
+    marker's own step between those two frames + the trial's pooled largest step
+    (:attr:`ObservedRanges.pooled_step`): a foot standing still does not start moving at 90 mm
+    per frame.  No true value of 2 012 gap edges (real and clean trials) fails it
+    (docs/plausibility.md §1)."""
+    n = context.shape[0]
+    for edge, inside, prev in ((first - 1, first, first - 2), (last + 1, last, last + 2)):
+        if not (0 <= prev < n and 0 <= edge < n) or not (observed[edge, marker] and observed[prev, marker]):
+            continue
+        speed = float(np.linalg.norm(context[edge, marker] - context[prev, marker]))
+        step = float(np.linalg.norm(context[inside, marker] - context[edge, marker]))
+        limit = STEP_FACTOR * speed + ranges.pooled_step
+        if step > limit:
+            return (f"a {step:.0f} mm step {'into' if inside == first else 'out of'} the gap where the marker moves "
+                    f"{speed:.0f} mm per frame (limit {limit:.0f} mm)")
+    return None
+
+
 # -- one-sided pieces: the fill must move with what is observed at its frames -----------------
 #: a one-sided piece (its gap touches the trial's start or end, so no observed sample on the far
 #: side ties the fill down) is checked at every frame against this many markers observed there,
@@ -312,6 +336,11 @@ GROUNDED_NEIGHBOURS = 3
 #: frames a marker and an observed neighbour must share for the pair to count (the distance's
 #: observed range is the reference); a marker with no such neighbour is not checked this way
 GROUNDED_MIN_COMMON = MIN_COMMON
+#: ... for the distance part alone: neighbours observed with it as many frames as the piece spans
+#: and at least this many (a one-sided piece: at most :data:`GROUNDED_MIN_COMMON`).  Short trials
+#: with heavy gaps rarely have pairs observed together 100 frames, and their fills were then not
+#: checked at all; a range seen over fewer frames than the fill spans says little of it
+GROUNDED_MIN_COMMON_DISTANCE = 30
 #: at a frame of a one-sided piece where no such neighbour is observed, the fill may move from its
 #: anchor (the marker's nearest known sample on the observed side) at most this many times the
 #: farthest the marker is observed to move over as many frames (rounded up to a power of two),
@@ -333,10 +362,18 @@ class GroundedRanges:
         n = self.pos.shape[1]
         usable = np.ones(n, bool) if usable is None else np.asarray(usable, bool)
         self.obs = ~np.isnan(self.pos).any(axis=2) & usable[None, :]
-        self._cache: dict[int, tuple[np.ndarray, np.ndarray, np.ndarray]] = {}
+        self._cache: dict = {}
 
-    def of(self, marker: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """(spread, lo, hi), each (markers,) mm, for ``marker`` against every marker."""
+    def of(self, marker: int, min_common: int | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(spread, lo, hi), each (markers,) mm, for ``marker`` against every marker; spread is
+        inf for pairs observed together in fewer than ``min_common`` frames (default
+        :data:`GROUNDED_MIN_COMMON`)."""
+        spread, lo, hi, count = self._of(marker)
+        need = GROUNDED_MIN_COMMON if min_common is None else min_common
+        return np.where(count >= need, spread, np.inf), lo, hi
+
+    def _of(self, marker: int) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """(spread, lo, hi, frames observed together) for ``marker`` against every marker, kept."""
         if marker not in self._cache:
             both = self.obs[:, marker: marker + 1] & self.obs
             both[:, marker] = False
@@ -345,10 +382,10 @@ class GroundedRanges:
             count = both.sum(axis=0)
             mean = d.sum(axis=0) / np.maximum(count, 1)
             spread = np.sqrt((np.where(both, d - mean, 0.0) ** 2).sum(axis=0) / np.maximum(count, 1))
-            spread = np.where(count >= GROUNDED_MIN_COMMON, spread, np.inf)
+            spread = np.where(count >= 2, spread, np.inf)
             lo = np.where(both, d, np.inf).min(axis=0)
             hi = np.where(both, d, -np.inf).max(axis=0)
-            self._cache[marker] = (spread, lo, hi)
+            self._cache[marker] = (spread, lo, hi, count)
         return self._cache[marker]
 
     def reach(self, marker: int, lags: np.ndarray, other: int | None = None) -> np.ndarray:
@@ -386,31 +423,55 @@ def _reach_envelope(x: np.ndarray, ok: np.ndarray) -> np.ndarray:
 
 
 def check_grounded(context: np.ndarray, marker: int, first: int, last: int, grounded: GroundedRanges,
-                   at_end: bool = True) -> str | None:
-    """Why the fill of a one-sided piece (rows first..last of ``marker``, in ``context``, mm) does
-    not move with the markers observed at its frames, or None.
+                   at_end: bool = True, motion: bool = True) -> str | None:
+    """Why the fill of a piece (rows first..last of ``marker``, in ``context``, mm) does not move
+    with the markers observed at its frames, or None.
 
     At every frame the distance to the :data:`GROUNDED_NEIGHBOURS` markers *observed* there (not
-    fills) whose distance to it varies least must stay inside its observed range widened by
-    :data:`DISTANCE_MARGIN` of its width + :data:`DISTANCE_MARGIN_REL` of its largest value +
-    :data:`GROUNDED_MARGIN_MM`; and its position relative to each of them may change, from their
-    last frame together on the observed side, at most :data:`REACH_FACTOR` x the largest change
-    of that relative position observed over as many frames, + :data:`GROUNDED_MARGIN_MM` (a
-    drift across the line to a neighbour hardly changes the distance).  At a frame where no
-    such marker is observed the
-    fill may move from its anchor (the marker's nearest known sample before the piece, ``at_end``:
-    the gap runs to the trial's end; else after it) at most :data:`REACH_FACTOR` x the farthest
-    the marker is observed to move over as many frames, + :data:`GROUNDED_MARGIN_MM`.
+    fills) whose distance to it varies least (observed with it over at least as many frames as the
+    piece spans and :data:`GROUNDED_MIN_COMMON_DISTANCE`; for a one-sided piece at most
+    :data:`GROUNDED_MIN_COMMON`) must stay inside its observed range widened by :data:`DISTANCE_MARGIN` of
+    its width + :data:`DISTANCE_MARGIN_REL` of its largest value + :data:`GROUNDED_MARGIN_MM`.
+    With ``motion`` (a one-sided piece: its gap touches the trial's start or end), also, against
+    neighbours observed with it :data:`GROUNDED_MIN_COMMON` frames: its position relative to each
+    of them may change, from their last frame together on the observed side, at most
+    :data:`REACH_FACTOR` x the largest change of that relative position observed over as many
+    frames, + :data:`GROUNDED_MARGIN_MM` (a drift across the line to a neighbour hardly changes
+    the distance).  At a frame where no such marker is observed the fill may move from its
+    anchor (the marker's nearest known sample before the piece, ``at_end``: the gap runs to the
+    trial's end; else after it) at most :data:`REACH_FACTOR` x the farthest the marker is
+    observed to move over as many frames, + :data:`GROUNDED_MARGIN_MM`.
     The rigid-neighbour check of :func:`check_piece` compares a fill with its neighbours' values,
     fills included: a cluster filled together (a foot's markers at the trial's end) passes it
-    whatever it does.  This check ties the extrapolation to observations.  A marker that shares
-    :data:`GROUNDED_MIN_COMMON` observed frames with no marker is not checked (nothing to refer to)."""
+    whatever it does.  This check ties the fill to observations.  A marker that shares too few
+    observed frames with every marker is not checked (nothing to refer to)."""
+    vals = context[first: last + 1, marker]
+    need = max(GROUNDED_MIN_COMMON_DISTANCE, last - first + 1)
+    if motion:  # (one-sided: as before the distance part had its own reference, 100 frames at most)
+        need = min(GROUNDED_MIN_COMMON, need)
+    spread, lo, hi = grounded.of(marker, need)
+    order = np.argsort(spread, kind="stable")
+    order = order[np.isfinite(spread[order])]
+    if order.size:
+        seen = grounded.obs[first: last + 1][:, order]
+        used = seen & (np.cumsum(seen, axis=1) <= GROUNDED_NEIGHBOURS)
+        d = np.linalg.norm(vals[:, None, :] - grounded.pos[first: last + 1][:, order], axis=2)
+        lo, hi = lo[order], hi[order]
+        tol = DISTANCE_MARGIN * (hi - lo) + DISTANCE_MARGIN_REL * hi + GROUNDED_MARGIN_MM
+        with np.errstate(invalid="ignore"):
+            excess = np.where(used, np.maximum(lo - tol - d, d - hi - tol), -np.inf)
+        if (excess > 0).any():
+            r, c = np.unravel_index(int(np.argmax(excess)), excess.shape)
+            return (f"{'extrapolated ' if motion else ''}away from the markers observed there: distance to one "
+                    f"leaves its observed "
+                    f"range ({lo[c]:.0f}-{hi[c]:.0f} mm) by {excess[r, c]:.0f} mm")
+    if not motion:
+        return None
     spread, lo, hi = grounded.of(marker)
     order = np.argsort(spread, kind="stable")
     order = order[np.isfinite(spread[order])]
     if not order.size:
         return None
-    vals = context[first: last + 1, marker]
     seen = grounded.obs[first: last + 1][:, order]
     used = seen & (np.cumsum(seen, axis=1) <= GROUNDED_NEIGHBOURS)
     unsupported = ~used.any(axis=1)
@@ -418,15 +479,6 @@ def check_grounded(context: np.ndarray, marker: int, first: int, last: int, grou
         why = _beyond_reach(context, marker, first, last, unsupported, grounded, at_end)
         if why is not None:
             return why
-    d = np.linalg.norm(vals[:, None, :] - grounded.pos[first: last + 1][:, order], axis=2)
-    lo, hi = lo[order], hi[order]
-    tol = DISTANCE_MARGIN * (hi - lo) + DISTANCE_MARGIN_REL * hi + GROUNDED_MARGIN_MM
-    with np.errstate(invalid="ignore"):
-        excess = np.where(used, np.maximum(lo - tol - d, d - hi - tol), -np.inf)
-    if (excess > 0).any():
-        r, c = np.unravel_index(int(np.argmax(excess)), excess.shape)
-        return (f"extrapolated away from the markers observed there: distance to one leaves its observed "
-                f"range ({lo[c]:.0f}-{hi[c]:.0f} mm) by {excess[r, c]:.0f} mm")
     # the fill's motion relative to each observed neighbour, from their last frame together
     known = np.isfinite(context[:, marker]).all(axis=1)
     for c in np.flatnonzero(used.any(axis=0)):
@@ -488,6 +540,17 @@ def unobserved_edge(observed: np.ndarray, first: int, last: int) -> tuple[int, i
     if first == 0 and (not seen.size or seen[0] > 0):
         return 0, (int(seen[0]) - 1 if seen.size else last)
     return None
+
+
+def unobserved_runs(observed: np.ndarray, first: int, last: int) -> list[tuple[int, int]]:
+    """Rows (first, last) of every run of frames inside rows first..last where no marker is
+    observed (``observed``: frames x markers, usable markers only): whole-frame gaps, where a
+    fill has no observed marker to follow."""
+    none = ~observed[first: last + 1].any(axis=1)
+    if not none.any():
+        return []
+    edges = np.flatnonzero(np.diff(np.concatenate([[0], none.astype(np.int8), [0]])))
+    return [(first + int(s), first + int(e) - 1) for s, e in zip(edges[::2], edges[1::2])]
 
 
 def plausibility_counts(gappy: np.ndarray, filled: np.ndarray, volume_margin: float = VOLUME_MARGIN,
