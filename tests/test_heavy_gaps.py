@@ -6,7 +6,8 @@ import numpy as np
 import pytest
 
 from markerfill import fill
-from markerfill.acceptance import NOTHING_OBSERVED_INSIDE, RIGID_MIN_COMMON, rigid_fill, whole_frames_limit
+from markerfill.acceptance import (NOTHING_OBSERVED_INSIDE, RIGID_MIN_COMMON, interpolation_error, rigid_fill,
+                                   whole_frames_limit)
 from markerfill.bench import protocol
 from markerfill.bench.runner import load_truth
 from markerfill.constraints import GroundedRanges, check_edge_steps, check_grounded, observed_ranges
@@ -106,10 +107,27 @@ def test_a_short_flagged_piece_is_interpolated_when_that_passes_the_checks():
     assert piece.model == "pchip" and "pchip preferred" in piece.reason
     err = np.linalg.norm(out.positions[150:156, j] - truth.positions[150:156, j], axis=1)
     assert err.max() < 20.0
-    # not flagged: the method's own fill is kept
-    out, rep = fill(gappy, _Offset(truth, offset=0.0, estimate=5.0))
+    # not flagged, and estimated below what interpolation is validated at: the fill is kept
+    out, rep = fill(gappy, _Offset(truth, offset=0.0, estimate=0.01))
     assert rep.outcomes[0].pieces[0].model == "offset-test"
     assert np.array_equal(out.positions[150:156, j], truth.positions[150:156, j])
+
+
+def test_a_piece_is_interpolated_where_that_validates_better_than_the_fill_estimates():
+    truth = make_trial(n_frames=300, seed=7)
+    gappy = truth.copy()
+    j = truth.labels.index("RTOE")
+    length = 20  # longer than short_piece (12 frames at 120 Hz), within VALIDATE_INTERPOLATION_S
+    gappy.positions[150:150 + length, j] = np.nan
+    ref = interpolation_error(gappy.positions, j, length)
+    assert ref is not None and ref > 0
+    worse = _Offset(truth, offset=ref / 2, estimate=4 * ref)  # unsure of itself: interpolation validates better
+    out, rep = fill(gappy, worse)
+    piece = rep.outcomes[0].pieces[0]
+    assert piece.model == "pchip" and "validated" in piece.reason
+    sure = _Offset(truth, offset=ref / 2, estimate=ref / 4)
+    out, rep = fill(gappy, sure)
+    assert rep.outcomes[0].pieces[0].model == "offset-test"
 
 
 def test_rigid_carriers_must_be_seen_with_the_marker_long_enough():

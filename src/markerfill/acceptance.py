@@ -44,6 +44,10 @@ __all__ = ["Accepted", "Piece", "accept", "short_piece", "whole_frames_limit", "
 MIN_PIECE = 30
 #: "better-observed" predictors for the first fallback: markers observed in this fraction of frames
 WELL_OBSERVED = 0.75
+#: a piece between observed samples up to this long (s) is interpolated instead of the method's
+#: fill where the interpolation's error, validated on the marker's own observed stretches, is
+#: below the fill's estimated error (:func:`_prefer_interpolation`)
+VALIDATE_INTERPOLATION_S = 0.4
 #: the rigid fallback's carriers must be observed with the marker over as many frames as the
 #: piece spans, at least 10 and at most this many
 RIGID_MIN_COMMON = 30
@@ -136,6 +140,7 @@ def accept(trial_mm, values: np.ndarray, gaps: Sequence[Gap], method, training=(
     grounded = GroundedRanges(pos, usable) if checks else None
     seen_any = ~miss & usable[None, :]
     failed: list[tuple[Gap, Piece, str]] = []
+    interp_cache: dict = {}  # interpolation errors validated per (marker, length)
     for g in gaps:
         pieces = []
         for a, b, left in _pieces(miss, seen_any, g, checks, short_piece(trial_mm.rate)):
@@ -160,7 +165,7 @@ def accept(trial_mm, values: np.ndarray, gaps: Sequence[Gap], method, training=(
             if reason is not None:
                 failed.append((g, piece, reason))
             elif checks and conf is not None:
-                _prefer_interpolation(ctx, pos, conf, g, piece, short_piece(trial_mm.rate), ranges, grounded)
+                _prefer_interpolation(ctx, pos, conf, g, piece, trial_mm.rate, ranges, grounded, interp_cache)
         out.pieces[g] = pieces
     for g, piece, _ in failed:  # failed fills are no context for the others' fallbacks
         ctx[piece.first: piece.last + 1, g.marker] = pos[piece.first: piece.last + 1, g.marker]
@@ -169,7 +174,7 @@ def accept(trial_mm, values: np.ndarray, gaps: Sequence[Gap], method, training=(
         if checks and conf is not None:  # the re-run's fills of short pieces, as the first fill's
             for g, piece, _ in failed:
                 if (piece.model or "").endswith("(fewer predictors)"):
-                    _prefer_interpolation(ctx, pos, conf, g, piece, short_piece(trial_mm.rate), ranges, grounded)
+                    _prefer_interpolation(ctx, pos, conf, g, piece, trial_mm.rate, ranges, grounded, interp_cache)
     # write back: what each piece ended with
     for g, pieces in out.pieces.items():
         for p in pieces:
@@ -182,25 +187,48 @@ def accept(trial_mm, values: np.ndarray, gaps: Sequence[Gap], method, training=(
     return out
 
 
-def _prefer_interpolation(ctx, pos, conf, g: Gap, piece: Piece, short: int, ranges, grounded) -> None:
-    """A short piece (at most ``short`` frames) observed on both sides whose fill passed the checks
-    but is flagged (estimated error above :data:`ERROR_BOUND_MM`), or steps (into, inside or out
-    of it) more than :data:`STEP_FACTOR` x the marker's own largest observed step, is
-    interpolated instead, if the interpolation passes the same checks: across a tenth of a
-    second between two observed samples it is bounded by the marker's own acceleration, where
-    the model says by its own estimate that it is unsure, or jumps (docs/plausibility.md §2.3)."""
+def _prefer_interpolation(ctx, pos, conf, g: Gap, piece: Piece, rate: float, ranges, grounded,
+                          cache: dict) -> None:
+    """A piece between two observed samples of its marker, whose fill passed the checks, is
+    interpolated (PCHIP) instead when the interpolation passes the same checks and
+
+    - the piece is at most :func:`short_piece` frames and the fill is flagged (estimated error
+      above :data:`ERROR_BOUND_MM`) or steps (into, inside or out of it) more than
+      :data:`STEP_FACTOR` x the marker's own largest observed step; or
+    - the piece is at most :data:`VALIDATE_INTERPOLATION_S` long and the interpolation's error,
+      validated on the marker's own observed stretches of the piece's length
+      (:func:`interpolation_error`), is below the fill's mean estimated error.
+
+    Across a short stretch between two observed samples an interpolation is bounded by the
+    marker's own acceleration; a model trained on a short, heavily gapped trial may be far
+    worse there (pc_real.c3d: lwpca 20 mm, PCHIP 7 mm on pieces of up to 0.2 s), and on the clean
+    trials far better (1.5-2.7 mm against 3-35 mm): the trial itself says which
+    (docs/plausibility.md §2.2)."""
     j, a, b = g.marker, piece.first, piece.last
-    if b - a + 1 > short or a == 0 or b == pos.shape[0] - 1:
+    length = b - a + 1
+    if length > max(short_piece(rate), int(round(VALIDATE_INTERPOLATION_S * rate))) or a == 0 or b == pos.shape[0] - 1:
         return
     if np.isnan(pos[a - 1, j]).any() or np.isnan(pos[b + 1, j]).any():
         return
     est = conf[a: b + 1, j]
     est = est[np.isfinite(est)]
-    flagged = bool(est.size) and est.max() > ERROR_BOUND_MM
-    own = ranges.max_step[j] if ranges is not None else np.nan
-    steps = np.linalg.norm(np.diff(ctx[a - 1: b + 2, j], axis=0), axis=1)
-    jumps = bool(np.isfinite(own)) and bool((steps > STEP_FACTOR * own).any())
-    if not (flagged or jumps):
+    why = None
+    if length <= short_piece(rate):
+        own = ranges.max_step[j] if ranges is not None else np.nan
+        steps = np.linalg.norm(np.diff(ctx[a - 1: b + 2, j], axis=0), axis=1)
+        if est.size and est.max() > ERROR_BOUND_MM:
+            why = f"estimated error up to {est.max():.0f} mm, above the {ERROR_BOUND_MM:.0f} mm flag"
+        elif np.isfinite(own) and (steps > STEP_FACTOR * own).any():
+            why = f"a {steps.max():.0f} mm step, over {STEP_FACTOR:g}x the marker's largest observed step ({own:.0f} mm)"
+    if why is None and est.size:
+        key = ("interp", j, length)
+        if key not in cache:
+            cache[key] = interpolation_error(pos, j, length)
+        err = cache[key]
+        if err is not None and err < est.mean():
+            why = (f"its error validated on the marker's own stretches of {length} frames, {err:.0f} mm, is below "
+                   f"the fill's estimate, {est.mean():.0f} mm")
+    if why is None:
         return
     vals = interpolate_piece(ctx, j, a, b)
     if vals is None or not np.isfinite(vals).all():
@@ -211,9 +239,32 @@ def _prefer_interpolation(ctx, pos, conf, g: Gap, piece: Piece, short: int, rang
         ctx[a: b + 1, j] = kept
         return
     piece.model = "pchip"
-    why = (f"estimated error up to {est.max():.0f} mm, above the {ERROR_BOUND_MM:.0f} mm flag" if flagged else
-           f"a {steps.max():.0f} mm step, over {STEP_FACTOR:g}x the marker's largest observed step ({own:.0f} mm)")
-    piece.reason = f"short piece between observed samples: pchip preferred to the method's fill ({why})"
+    piece.reason = f"between observed samples: pchip preferred to the method's fill ({why})"
+
+
+def interpolation_error(pos: np.ndarray, j: int, length: int, support: int = 10, count: int = 8) -> float | None:
+    """Mean 3-D error (mm) of PCHIP over ``length`` frames of marker ``j``, validated where the
+    answer is known: at up to ``count`` evenly spaced stretches where the marker is observed
+    over the ``length`` frames and the frame on each side, interpolated from up to ``support``
+    observed frames on each side.  None where the marker has no such stretch."""
+    from scipy.interpolate import PchipInterpolator  # noqa: PLC0415
+
+    n = pos.shape[0]
+    seen = np.isfinite(pos[:, j]).all(axis=1)
+    c = np.concatenate([[0], np.cumsum(seen)])
+    starts = np.arange(1, n - length)
+    if not starts.size:
+        return None
+    starts = starts[c[starts + length + 1] - c[starts - 1] == length + 2]
+    if not starts.size:
+        return None
+    errs = []
+    for s in starts[np.unique(np.linspace(0, starts.size - 1, count).round().astype(int))]:
+        rows = np.r_[max(0, s - support): s, s + length: min(n, s + length + support)]
+        rows = rows[seen[rows]]
+        vals = PchipInterpolator(rows, pos[rows, j], axis=0)(np.arange(s, s + length))
+        errs.append(np.linalg.norm(vals - pos[s: s + length, j], axis=1).mean())
+    return float(np.mean(errs))
 
 
 def _guard_only(values: np.ndarray, gaps: Sequence[Gap], name: str) -> dict | None:
