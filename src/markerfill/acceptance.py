@@ -8,9 +8,11 @@ what is written:
 2. the plausibility checks of :func:`markerfill.constraints.check_piece` on every gap piece (a
    gap cut where the set of other missing markers changes, pieces of at least
    :data:`MIN_PIECE` frames): finite and in range, inside the observed volume, no implausible
-   step, distances to the rigid neighbours inside their observed range; and for a piece of a
-   gap that touches the trial's start or end (the fill is extrapolated: one-sided), distances to
-   the markers observed at its frames inside their observed range
+   step, distances to the rigid neighbours inside their observed range; no step into or out
+   of the gap faster than the marker can change speed
+   (:func:`markerfill.constraints.check_edge_steps`); distances to the markers observed at its
+   frames inside their observed range, and for a piece of a gap that touches the trial's start
+   or end (the fill is extrapolated: one-sided) its motion relative to them too
    (:func:`markerfill.constraints.check_grounded`); frames where no marker is observed at all
    are left (nothing for a fill to follow) when more than :func:`short_piece` of them touch the
    trial's start or end, or a run of them inside the trial is longer than
@@ -19,7 +21,10 @@ what is written:
    better-observed predictors (markers observed in at least :data:`WELL_OBSERVED` of the
    frames), a rigid fill on the three most rigid neighbours observed through the piece, PCHIP
    interpolation for a piece of at most :func:`short_piece` frames; the first that passes the
-   same checks is written, and if none does the piece is left missing with the reasons.
+   same checks is written, and if none does the piece is left missing with the reasons;
+4. a piece between two observed samples whose fill passed is interpolated instead where the
+   trial says that is better (:func:`_prefer_interpolation`: short and flagged or jumping, or
+   up to :data:`VALIDATE_INTERPOLATION_S` with PCHIP's validated error below the estimate).
 
 All positions are mm, rows are 0-based frames.
 """
