@@ -7,7 +7,8 @@
 
 Trials: real ones where $MARKERFILL_DATA / $MARKERFILL_CONFORMANCE have them (cmu/135_02 with
 8 scenario-R-like gaps, gait/Eb015pr and c3d-org sample09/PlugInC3D with their own gaps) and
-synthetic ones (a 26-marker 3 000-frame session with 200 gaps; 82 markers, 8 gaps).  ``--save``
+synthetic ones (a 26-marker 3 000-frame session with 200 gaps; 82 markers, 8 gaps; with ``--heavy``
+also ``bench.speed``'s 512-gap 20 000-frame trial and 800-gap session).  ``--save``
 keeps the fills, and ``--against`` that file prints the largest difference (mm) from them.
 """
 
@@ -25,7 +26,7 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 
 
-def trials():
+def trials(heavy: bool = False):
     import markerfill
     from markerfill.bench import speed
     from markerfill.synthetic import punch_gaps
@@ -44,13 +45,16 @@ def trials():
     session = speed._bodies(26, 3000, 5)
     out.append(("synthetic-session", punch_gaps(session, 200, 10, 240, rng=5)[0]))
     out.append(("synthetic-82", speed.make_case("markers", 82)[0]))
+    if heavy:
+        out.append(("gaps-512", speed.make_case("gaps", 512)[0]))
+        out.append(("session-800", speed.make_case("session", 800)[0]))
     return out
 
 
-def fills(methods):
+def fills(methods, heavy: bool = False):
     import markerfill
 
-    for name, trial in trials():
+    for name, trial in trials(heavy):
         for m in methods:
             with warnings.catch_warnings():
                 warnings.simplefilter("ignore")
@@ -62,6 +66,7 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--methods", default="lwpca,pchip,pca-r2")
     ap.add_argument("--save", metavar="NPZ", help="also save the filled positions (to diff two trees)")
+    ap.add_argument("--heavy", action="store_true", help="also the 512-gap trial and the 800-gap session (slow)")
     ap.add_argument("--against", metavar="NPZ", help="print the largest difference (mm) from a --save file")
     args = ap.parse_args(argv)
     from threadpoolctl import threadpool_limits
@@ -69,7 +74,7 @@ def main(argv=None) -> int:
     saved = {}
     ref = np.load(args.against) if args.against else None
     with threadpool_limits(1):  # BLAS threads change the rounding: one, as every command uses
-        results = list(fills(args.methods.split(",")))
+        results = list(fills(args.methods.split(","), args.heavy))
     for name, m, filled, rep in results:
         pos = np.ascontiguousarray(filled.positions)
         h = hashlib.sha256(pos.tobytes()).hexdigest()[:16]

@@ -204,7 +204,7 @@ def polar_rotations(h: np.ndarray) -> np.ndarray:
     return out
 
 
-def plane_rotations(points: np.ndarray, template: np.ndarray) -> np.ndarray:
+def plane_rotations(points: np.ndarray, template: np.ndarray, centroids: np.ndarray | None = None) -> np.ndarray:
     """Rotations (..., F, 3, 3), (points[f] - mean) @ R[f] ≈ template - mean, for three points.
 
     Three points span a plane: R carries the points' plane normal onto the template's and,
@@ -213,11 +213,15 @@ def plane_rotations(points: np.ndarray, template: np.ndarray) -> np.ndarray:
     normal as a fourth point, symmetric in the points, and several times cheaper than a polar
     decomposition per frame.  NaN where a triangle is degenerate.  ``points`` (..., F, 3, 3)
     and ``template`` (..., 3, 3) broadcast over their leading axes (several templates at once).
+    ``centroids`` (..., F, 1, 3): the points' centroids ``(p0 + p1 + p2) / 3`` where the caller
+    has them already (the same values; saves their computation).
     """
     def unit(v):
         return v / np.sqrt(np.einsum("...i,...i->...", v, v))[..., None]
 
-    pc = points - ((points[..., 0, :] + points[..., 1, :] + points[..., 2, :]) / 3.0)[..., None, :]  # (sum: faster than mean)
+    if centroids is None:
+        centroids = ((points[..., 0, :] + points[..., 1, :] + points[..., 2, :]) / 3.0)[..., None, :]  # (sum: faster than mean)
+    pc = points - centroids
     tc = (template - template.mean(axis=-2, keepdims=True))[..., None, :, :]  # (..., 1, 3, 3)
     u = pc[..., 1, :] - pc[..., 0, :]
     n = unit(_cross(u, pc[..., 2, :] - pc[..., 0, :]))

@@ -144,7 +144,7 @@ def _subsets(available: int, size: int, count: int) -> list[tuple[int, ...]]:
 
 
 
-def _piece_frames(x, test, nt, jp, colsu, p, info):
+def _piece_frames(x, test, nt, jp, colsu, p, info, both=None):
     """The members of a piece's fill, stacked: (training rows (M, N, markers, 3), test rows
     (M, T, markers, 3), frames of the test rows (centroids (M, T, 1, 3), rotations (M, T, 3, 3)
     or None) or None), each member's rows in its own frame.  One member per frame: the global
@@ -154,7 +154,8 @@ def _piece_frames(x, test, nt, jp, colsu, p, info):
     A local frame is fitted to the rows the piece uses only (its training rows ``x`` and test
     rows ``test``, where the predictors are observed by construction), all members in one
     vectorised fit; its template (the first training row's shape) only fixes a constant
-    rotation, which the regression is invariant to."""
+    rotation, which the regression is invariant to.  ``both``: ``x`` and ``test`` already
+    stacked in one array (``x`` and ``test`` its views), which saves a copy."""
     if p.frame == "global":
         return x[None], test[None], None
     ref = np.arange(colsu.size) != jp
@@ -162,13 +163,15 @@ def _piece_frames(x, test, nt, jp, colsu, p, info):
         order = _rigid_order(x, ref, jp)
         sets = [np.sort(order[list(ranks)]) for ranks in _subsets(order.size, 3, p.ensemble)]
         if sets:
-            both = np.concatenate([x, test])
+            if both is None:
+                both = np.concatenate([x, test])
             idx = np.array(sets)  # (M, 3) reference markers of each member
             pts = np.moveaxis(both[:, idx], 1, 0)  # (M, N + T, 3, 3)
             c = (pts[:, :, 0] + pts[:, :, 1] + pts[:, :, 2])[:, :, None] / 3.0  # (mean: slow on small axes)
             with np.errstate(invalid="ignore", divide="ignore"):
-                rot = plane_rotations(pts, x[0, idx])
-            for k in np.flatnonzero(~np.isfinite(rot).all(axis=(2, 3)).all(axis=1)):
+                rot = plane_rotations(pts, x[0, idx], centroids=c)
+            # a rotation's entries are bounded: one sum per member is finite iff all of them are
+            for k in np.flatnonzero(~np.isfinite(rot.reshape(rot.shape[0], -1).sum(axis=1))):
                 bad = ~np.isfinite(rot[k]).all(axis=(1, 2))  # degenerate triangles: the general fit
                 rot[k, bad] = rotations_onto(pts[k, bad] - c[k, bad], x[0, idx[k]] - x[0, idx[k]].mean(axis=0))
             local = np.matmul(both[None] - c, rot)

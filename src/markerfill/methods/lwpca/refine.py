@@ -9,12 +9,11 @@ samples at the gap's edges.  Each filled frame gets an estimated error (:mod:`.c
 
 from __future__ import annotations
 
-import dataclasses
 import math
 
 import numpy as np
 
-from ...constraints import linear_ramp
+from ...constraints import ramp_weights
 from ...gaps import runs
 from . import confidence as _confidence_model
 from .fallbacks import _no_map
@@ -74,9 +73,36 @@ def _solve_own(m: np.ndarray, target: np.ndarray, chunks: list[tuple[np.ndarray,
 
 
 
+def _edge_rows(miss, j, colsu, e0, side, limit):
+    """Rows of the observed run of marker j next to a gap edge (from row ``e0`` going ``side``,
+    stopping at its next missing sample or the window's end) where every column of ``colsu``
+    is observed too: the first ``limit`` of them, nearest first."""
+    L = miss.shape[0]
+    found: list[int] = []
+    span = 4 * limit
+    while 0 <= e0 < L and len(found) < limit:
+        e1 = min(e0 + span, L) if side > 0 else max(e0 - span, -1)
+        rows = np.arange(e0, e1, side)
+        stop = np.flatnonzero(miss[rows, j])
+        if stop.size:
+            rows = rows[: stop[0]]
+        ok = rows[~miss[np.ix_(rows, colsu)].any(axis=1)]
+        found += ok[: limit - len(found)].tolist()
+        if stop.size:
+            break
+        e0, span = e1, 2 * span
+    return found
+
+
+
 def _fill_piece(m, miss, x_all, r_all, obs, n_frames_row, dist, p, j, a, b, a0, b0, rows_frames, info):
     """Fill rows a0..b0 of marker j (a piece of the gap a..b): ((b0-a0+1, 3) mm, the estimated
-    error of each row, mm) or None."""
+    error of each row, mm) or None.
+
+    The arithmetic of every value is fixed (fills are compared by hash across reorganisations,
+    benchmarks/speed_hashes.py); what is arranged for speed is only how many arrays are built:
+    the piece's training and test rows gathered in one pass, the masked coordinates of the pose
+    weights reused by the residual, the members' ramps applied together."""
     L = m.shape[0]
     cand = ~miss[a0: b0 + 1].any(axis=0)  # predictors: observed through the whole piece
     cand[j] = False
@@ -86,43 +112,48 @@ def _fill_piece(m, miss, x_all, r_all, obs, n_frames_row, dist, p, j, a, b, a0, 
         # the others would never enter its Gram, and skipping them keeps its mean and pose scale local
         reach = reach_frames(p.sigma_t)
         rj = rj & (r_all > a0 - reach) & (r_all < b0 + reach)
-    if rj.sum() < 8 or not cand.any():
+    n_rj = int(np.count_nonzero(rj))
+    if n_rj < 8 or not cand.any():
         return _no_map(m, x_all, obs, dist, rows_frames, p, j, a, b, a0, b0, cand, info)
-    frac = obs[rj].mean(axis=0)
-    cand &= frac >= 0.5  # a predictor the training rows rarely show would cost most rows
+    # a predictor the training rows rarely show would cost most rows: kept where seen in at least
+    # half of them (counts: 2 c >= n is the exact test of c / n >= 0.5)
+    cand &= 2 * np.count_nonzero(obs[rj], axis=0) >= n_rj
+    sigma_s = p.sigma_s
     if p.sigma_s_rich is not None and n_frames_row[rj].sum() >= p.rich_rows:
         # enough training rows for the marker afford more predictors: a wider spatial mask
-        p = dataclasses.replace(p, sigma_s=p.sigma_s_rich)
-    if math.isfinite(p.sigma_s) and p.min_weight > 0:
+        sigma_s = p.sigma_s_rich
+    if math.isfinite(sigma_s) and p.min_weight > 0:
         # markers whose spatial weight is negligible are left out (the mask zeroes them anyway):
         # fewer columns, a much smaller eigenproblem; the nearest 4 always stay
-        near = np.exp(-(dist[j] / p.sigma_s) ** 2) >= p.min_weight
+        near = np.exp(-(dist[j] / sigma_s) ** 2) >= p.min_weight
         order = np.argsort(np.where(cand, dist[j], np.inf), kind="stable")[:4]
         near[order] = True
         cand &= near
-    colsu = np.flatnonzero(cand | (np.arange(cand.size) == j))
+    cand[j] = True
+    colsu = np.flatnonzero(cand)
     jp = int(np.searchsorted(colsu, j))
     rows = rj & obs[:, colsu].all(axis=1)
-    if rows.sum() < 8:
+    n_x = int(np.count_nonzero(rows))
+    if n_x < 8:
+        cand[j] = False
         return _no_map(m, x_all, obs, dist, rows_frames, p, j, a, b, a0, b0, cand, info)
-    x = x_all[np.ix_(np.flatnonzero(rows), colsu)]
     ridx = r_all[rows]
-    seg = m[a0: b0 + 1, colsu]
     # edge rows (observed j next to the gap) for the ramp: only at the gap's real edges
-    edges = []
-    for side, e0, at_edge in ((-1, a0 - 1, a0 == a), (1, b0 + 1, b0 == b)):
-        er = []
-        e = e0
-        while at_edge and 0 <= e < L and not miss[e, j] and len(er) < p.edge_frames:
-            if not miss[e, colsu].any():
-                er.append(e)
-            e += side
-        edges.append((er, not at_edge))  # not at_edge: a cut inside the gap
+    edges = [(_edge_rows(miss, j, colsu, a0 - 1, -1, p.edge_frames) if a0 == a else [], a0 != a),
+             (_edge_rows(miss, j, colsu, b0 + 1, 1, p.edge_frames) if b0 == b else [], b0 != b)]
     erows = edges[0][0] + edges[1][0]
-    test = np.concatenate([seg, m[erows][:, colsu]]) if erows else seg
-    nt = seg.shape[0]
-
-    xl, tl, frames = _piece_frames(x, test, nt, jp, colsu, p, info)
+    nt = b0 - a0 + 1
+    # the training rows, then the piece's rows and its edge rows (the window m is x_all's tail),
+    # gathered in one pass: (rows, markers, 3) mm
+    start = x_all.shape[0] - L
+    at = np.concatenate([np.flatnonzero(rows), np.arange(start + a0, start + b0 + 1),
+                         np.asarray(erows, dtype=np.intp) + start])
+    # (a C-ordered copy, as x_all[np.ix_(rows, colsu)] gives: the layout of what BLAS is handed
+    # decides its rounding, so every array below keeps the layout it always had)
+    flat = x_all.reshape(x_all.shape[0], -1)
+    both = flat[at[:, None], (3 * colsu[:, None] + np.arange(3)).ravel()].reshape(at.size, colsu.size, 3)
+    x, test = both[:n_x], both[n_x:]
+    xl, tl, frames = _piece_frames(x, test, nt, jp, colsu, p, info, both=both)
 
     nm = colsu.size
     d = 3 * nm
@@ -132,7 +163,7 @@ def _fill_piece(m, miss, x_all, r_all, obs, n_frames_row, dist, p, j, a, b, a0, 
     keep[c3] = False
     dt = np.maximum(np.maximum(a0 - ridx, ridx - b0), 0).astype(float)
     trow = np.exp(-(dt / p.sigma_t) ** 2) if math.isfinite(p.sigma_t) else np.ones(ridx.size)
-    sm = np.exp(-(dist[j, colsu] / p.sigma_s) ** 2) if math.isfinite(p.sigma_s) else np.ones(nm)
+    sm = np.exp(-(dist[j, colsu] / sigma_s) ** 2) if math.isfinite(sigma_s) else np.ones(nm)
     sw = np.repeat(sm, 3)
     # every member at once: (M, rows, 3 x markers), de-meaned in its own frame
     xf = xl.reshape(n_members, -1, d)
@@ -140,39 +171,47 @@ def _fill_piece(m, miss, x_all, r_all, obs, n_frames_row, dist, p, j, a, b, a0, 
     xc = xf - mu[:, None]
     tc = tl.reshape(n_members, -1, d) - mu[:, None]
     tc[:, :, c3] = 0.0
+    swk = sw[keep]
+    xt = None  # the first member's masked, weighted training coordinates (pose weights, residual)
     if p.sigma_pose is not None:  # measured in the first member's frame, shared by the others
-        trow = trow * _pose_weights((xc[0] * sw)[:, keep], (tc[0, :nt: max(1, nt // _POSE_FRAMES)] * sw)[:, keep], p.sigma_pose)
+        xt = xc[0][:, keep] * swk
+        trow = trow * _pose_weights(xt, (tc[0, :nt: max(1, nt // _POSE_FRAMES)] * sw)[:, keep], p.sigma_pose)
     use = trow > _TINY_WEIGHT
-    if use.sum() < 8:
+    n_use = int(np.count_nonzero(use))
+    if n_use < 8:
         return None
-    xu, t2 = (xc, trow ** 2) if use.all() else (xc[:, use], trow[use] ** 2)  # no copy when all rows count
+    if n_use == use.size:
+        xu, t2 = xc, trow ** 2  # no copy when all rows count
+    else:
+        xu, t2 = xc[:, use], trow[use] ** 2
+        xt = None  # (xt[use] would hold the same values in another layout)
     # Grams of A_w = T X S and Ã_w = T Z S (Z: X with marker j zeroed) from C = Xᵀ T² X, per member
     ga = np.matmul((xu * t2[:, None]).transpose(0, 2, 1), xu)
     ga *= sw[:, None] * sw[None, :]
-    fills = []
-    resid = np.nan
     maps = _mapping(ga, ga * (keep[:, None] * keep[None, :]), ga * keep[:, None], p.energy)
+    tcw = tc * sw
+    preds = []
+    resid = np.nan
     for k, (u, ut, tmat) in enumerate(maps):
         rj = ut @ (tmat @ u[c3].T)  # the three columns of R = Ũ T Uᵀ that give marker j
-        pred = (tc[k] * sw[None, :]) @ rj + mu[k, c3]
-        vals = pred[:nt]
+        preds.append(tcw[k] @ rj + mu[k, c3])
         if k == 0:  # the model's weighted error on its own training rows (for the confidence)
-            res = xu[0][:, c3] - (xu[0][:, keep] * sw[keep]) @ rj[keep]
+            res = xu[0][:, c3] - (xu[0][:, keep] * swk if xt is None else xt) @ rj[keep]
             resid = float(np.sqrt((t2 @ np.einsum("ij,ij->i", res, res)) / t2.sum()))
-        if p.ramp:
-            offs = []
-            pos = nt
-            for er, inner in edges:
-                if er:
-                    obs_local = tl[k, pos: pos + len(er), jp]
-                    offs.append((obs_local - pred[pos: pos + len(er)]).mean(axis=0))
-                    pos += len(er)
-                else:
-                    # a cut inside the gap: fade to 0 there; the trial's edge: one-sided
-                    offs.append(np.zeros(3) if inner else None)
-            vals = linear_ramp(vals, offs[0], offs[1], p.ramp_decay)
-        fills.append(vals)
-    stack = np.stack(fills)  # (M, nt, 3) in each member's frame
+    pred = np.stack(preds)  # (M, nt + edge rows, 3) in each member's frame
+    stack = pred[:, :nt]
+    if p.ramp:
+        offs = []
+        pos = nt
+        for er, inner in edges:
+            if er:
+                offs.append([(tl[k, pos: pos + len(er), jp] - pred[k, pos: pos + len(er)]).mean(axis=0)
+                             for k in range(n_members)])
+                pos += len(er)
+            else:
+                # a cut inside the gap: fade to 0 there; the trial's edge: one-sided
+                offs.append(np.zeros((n_members, 3)) if inner else None)
+        stack = _ramp_members(stack, offs[0], offs[1], p.ramp_decay)
     if frames is not None:
         c_t, rot = frames
         stack = stack[:, :, None, :]
@@ -181,13 +220,26 @@ def _fill_piece(m, miss, x_all, r_all, obs, n_frames_row, dist, p, j, a, b, a0, 
         stack = (stack + c_t[:, :nt])[:, :, 0]
     mean = stack.mean(axis=0)
     spread = np.sqrt(((stack - mean) ** 2).sum(axis=2).mean(axis=0))  # (nt,), 0 with one member
-    rows = np.arange(nt, dtype=float)
+    steps = np.arange(nt, dtype=float)
     tau = np.full(nt, np.inf)  # frames to the nearest observed edge of the piece
     if edges[0][0]:
-        tau = np.minimum(tau, rows + 1.0)
+        tau = np.minimum(tau, steps + 1.0)
     if edges[1][0]:
-        tau = np.minimum(tau, nt - rows)
+        tau = np.minimum(tau, nt - steps)
     return mean, _confidence_model._piece_confidence(spread, resid, tau)
+
+
+
+def _ramp_members(values, before, after, decay):
+    """:func:`markerfill.constraints.linear_ramp` of every member's fill at once: ``values``
+    (M, rows, 3) mm, ``before`` / ``after`` one offset (3,) per member or None (that side
+    unknown); the same arithmetic per element."""
+    wb, wa = ramp_weights(values.shape[1], before is not None, after is not None, decay)
+    out = values.copy()
+    for wt, off in ((wb, before), (wa, after)):
+        if off is not None:
+            out += wt[None, :, None] * np.asarray(off, dtype=float)[:, None, :]
+    return out
 
 
 
