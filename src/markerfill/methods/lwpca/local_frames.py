@@ -17,7 +17,8 @@ def _rigid_order(x: np.ndarray, ref: np.ndarray, j: int) -> np.ndarray:
     varies over the training rows ``x`` (F, n, 3), most rigid first: j's own segment first."""
     idx = np.flatnonzero(ref & (np.arange(ref.size) != j))
     step = max(1, x.shape[0] // 400)
-    dist = np.linalg.norm(x[::step, idx] - x[::step, j: j + 1], axis=2)
+    v = x[::step, idx] - x[::step, j: j + 1]
+    dist = np.sqrt(np.add.reduce(v * v, axis=2))  # np.linalg.norm's own arithmetic, one copy fewer
     return idx[np.argsort(dist.std(axis=0), kind="stable")]
 
 

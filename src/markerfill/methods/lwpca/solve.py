@@ -65,12 +65,18 @@ def _mapping(ga: np.ndarray, gz: np.ndarray, gza: np.ndarray, energy: float):
         return _mapping(ga[None], gz[None], gza[None], energy)[0]
     m = ga.shape[0]
     vals, vecs = np.linalg.eigh(np.concatenate([ga, gz]))
+    # :func:`_descending` of all 2M at once (the same values: a row's sum and cumsum are the 1-D
+    # ones, and counting the fractions below ``energy`` is searchsorted on a sorted row)
+    lam = np.clip(vals[:, ::-1], 0.0, None)
+    vecs = vecs[:, :, ::-1]
+    total = lam.sum(axis=1)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        below = np.cumsum(lam, axis=1) / total[:, None] < energy - 1e-12
+    ks = np.where(total > 0, np.minimum(np.count_nonzero(below, axis=1) + 1, lam.shape[1]), 0).tolist()
     maps = []
     for i in range(m):
-        u, _, ka = _descending(vals[i], vecs[i], energy)
-        ut, lam_z, kt = _descending(vals[m + i], vecs[m + i], energy)
-        k = max(ka, kt, 1)
-        u, ut, lam_z = u[:, :k], ut[:, :k], lam_z[:k]
+        k = max(ks[i], ks[m + i], 1)
+        u, ut, lam_z = vecs[i][:, :k], vecs[m + i][:, :k], lam[m + i][:k]
         inv = np.where(lam_z > 1e-12 * max(lam_z[0], 1e-300), 1.0 / np.maximum(lam_z, 1e-300), 0.0)
         maps.append((u, ut, inv[:, None] * (ut.T @ gza[i] @ u)))
     return maps
