@@ -175,9 +175,12 @@ def _piece_frames(x, test, nt, jp, colsu, p, info, both=None):
             for k in np.flatnonzero(~np.isfinite(rot.reshape(rot.shape[0], -1).sum(axis=1))):
                 bad = ~np.isfinite(rot[k]).all(axis=(1, 2))  # degenerate triangles: the general fit
                 rot[k, bad] = rotations_onto(pts[k, bad] - c[k, bad], x[0, idx[k]] - x[0, idx[k]].mean(axis=0))
-            local = np.matmul(both[None] - c, rot)
+            # member by member: one (rows, markers, 3) temporary instead of M (issue 15: memory)
+            local = np.empty((idx.shape[0],) + both.shape)
+            for k in range(idx.shape[0]):
+                np.matmul(both - c[k], rot[k], out=local[k])
             n_x = x.shape[0]
-            return local[:, :n_x], local[:, n_x:], (c[:, n_x:], rot[:, n_x:])
+            return local[:, :n_x], local[:, n_x:], (c[:, n_x:].copy(), rot[:, n_x:].copy())
     elif p.frame == "local":
         order = _rigid_order(x, ref, jp)
         members = []

@@ -227,13 +227,14 @@ class LWPCA(FillMethod):
                                  p.train_step if refined else 1, _reach(p0, p1, p.sigma_t) if refined else None)
             conf = np.full(tw.shape, np.nan)
             if refined:
-                vals = _solve_own(pos[w0:w1], tw, chunks, dist, p, info, conf)
+                vals = _solve_own(pos[w0:w1], tw, chunks, dist, p, info, conf, trial_rows=(pos, w0))
             else:
                 vals = _solve_window(pos[w0:w1], tw, chunks, dist, p, info)
             sel = tw & ~np.isnan(vals).any(axis=2)
             block = out.positions[w0:w1]
             block[sel] = vals[sel]
             confidence[w0:w1][sel] = conf[sel]
+            del vals, conf, sel, block, chunks  # before the next window's arrays (peak memory)
         info = {k: (v if isinstance(v, str) else "; ".join(sorted(set(v)))) for k, v in info.items() if not k.startswith("_")}
         out.info = info or None
         if np.isfinite(confidence).any():

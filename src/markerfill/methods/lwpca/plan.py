@@ -99,7 +99,8 @@ def _chunks_for(length: int, w0: int, w1: int, sources: list[np.ndarray], self_p
                 cands.append((-score, order, st, arr))
     cands.sort(key=lambda c: c[:3])
     # every ``step``-th frame of a training trial's chunk (consecutive frames are near copies)
-    out = [(arr[::step], np.arange(0, arr.shape[0], step)) for *_, arr in cands[:n_chunks]]
+    out = _Chunks((arr[::step], np.arange(0, arr.shape[0], step)) for *_, arr in cands[:n_chunks])
+    out.own_starts = [None] * len(out)
     if self_pos is not None:
         f = self_pos.shape[0]
         near = []
@@ -114,4 +115,81 @@ def _chunks_for(length: int, w0: int, w1: int, sources: list[np.ndarray], self_p
                 if en - st < 8:
                     continue
             out.append((self_pos[st:en], np.arange(en - st) + (st - w0 if true_offsets else 0)))
+            out.own_starts.append(st)
     return out
+
+
+
+class _Chunks(list):
+    """:func:`_chunks_for`'s list of (array, window rows), with ``own_starts``: for each chunk,
+    the trial frame its first row is (the trial's own chunks, views of its positions), or None
+    (a training trial's chunk)."""
+
+    own_starts: list
+
+
+
+class _StackedRows:
+    """A window's training rows as one (rows, markers, 3) mm stack: the chunks in order, then
+    the window's own rows; the trial's own rows are not copied (issue 15: that copy was the
+    largest array of a fill on a short trial) but gathered from the trial's positions when a
+    piece asks for them (:meth:`gather`), the same values as in the stacked copy.
+    ``stack[key]`` builds the whole stack once, for the code that indexes it freely (the rigid
+    fallback)."""
+
+    def __init__(self, chunks, window: np.ndarray, trial_rows: tuple[np.ndarray, int] | None = None):
+        starts = getattr(chunks, "own_starts", None)
+        pos, w0 = trial_rows if trial_rows is not None else (None, 0)
+        lazy = pos is not None and starts is not None and pos.flags.c_contiguous
+        train, frames = [], []
+        if lazy:
+            for (arr, _), st in zip(chunks, starts):
+                if st is None:
+                    if frames:  # a training chunk after the trial's own: keep the plain stack
+                        lazy = False
+                        break
+                    train.append(arr)
+                else:
+                    frames.append(np.arange(st, st + arr.shape[0]))
+            frames.append(np.arange(w0, w0 + window.shape[0]))
+        self._parts = [arr for arr, _ in chunks] + [window]
+        self._whole = None
+        n_rows = sum(a.shape[0] for a in self._parts)
+        self.shape = (n_rows,) + window.shape[1:]
+        if lazy:
+            self._train = np.concatenate(train).reshape(-1, window.shape[1] * 3) if train else None
+            self._n_train = sum(a.shape[0] for a in train)
+            self._frame_of = np.concatenate(frames)
+            self._flat = pos.reshape(pos.shape[0], -1)
+        else:
+            self._flat = None
+
+    def observed(self) -> np.ndarray:
+        """(rows, markers) bool: the marker observed (no NaN coordinate) on that row."""
+        return np.concatenate([~np.isnan(a).any(axis=2) for a in self._parts])
+
+    def gather(self, at: np.ndarray, cols: np.ndarray) -> np.ndarray:
+        """Rows ``at`` (indices into the stack), markers ``cols``: a C-ordered (rows, markers,
+        3) copy, as ``stack[np.ix_(at, cols)]``."""
+        c3 = (3 * cols[:, None] + np.arange(3)).ravel()
+        if self._flat is None:
+            flat = self.whole().reshape(self.shape[0], -1)
+            out = flat[at[:, None], c3]
+        else:
+            k = self._n_train
+            first = at < k  # rows of the training chunks (copied, thinned) come first
+            if not first.any():
+                out = self._flat[self._frame_of[at - k][:, None], c3]
+            else:
+                out = np.empty((at.size, c3.size))
+                out[first] = self._train[at[first][:, None], c3]
+                out[~first] = self._flat[self._frame_of[at[~first] - k][:, None], c3]
+        return out.reshape(at.size, cols.size, 3)
+
+    def whole(self) -> np.ndarray:
+        if self._whole is None:
+            self._whole = np.concatenate(self._parts)
+        return self._whole
+
+    def __getitem__(self, key):
+        return self.whole()[key]

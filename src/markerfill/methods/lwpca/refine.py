@@ -19,7 +19,7 @@ from . import confidence as _confidence_model
 from .fallbacks import _no_map
 from .local_frames import _BodyFrame, _RowFrames, _piece_frames
 from .params import _Params
-from .plan import _segments
+from .plan import _segments, _StackedRows
 from .solve import _TINY_WEIGHT, _mapping, reach_frames
 
 _POSE_FRAMES = 50  # frames of a gap piece (evenly spaced) that pose distances are measured to
@@ -27,7 +27,8 @@ _POSE_FRAMES = 50  # frames of a gap piece (evenly spaced) that pose distances a
 
 
 def _solve_own(m: np.ndarray, target: np.ndarray, chunks: list[tuple[np.ndarray, np.ndarray]],
-               dist: np.ndarray, p: _Params, info: dict, confidence: np.ndarray | None = None) -> np.ndarray:
+               dist: np.ndarray, p: _Params, info: dict, confidence: np.ndarray | None = None,
+               trial_rows: tuple[np.ndarray, int] | None = None) -> np.ndarray:
     """The refined solve of one window: every gap (or piece of a gap) filled by its own map.
 
     For a piece of a gap (marker j, rows a..b), the predictors are the markers observed through
@@ -37,23 +38,24 @@ def _solve_own(m: np.ndarray, target: np.ndarray, chunks: list[tuple[np.ndarray,
     (temporal distance to a..b, skeleton distance to j) and regressed through the eigenspaces
     as in Eq. 1-2; the fill is ramped to the observed edges.  Returns (L, n, 3), NaN elsewhere;
     ``confidence`` (L, n), if given, receives the estimated error of each filled entry (mm).
+    ``trial_rows`` (the trial's positions, the window's first frame): where ``m`` and the
+    trial's own chunks come from, so their rows are gathered from there, not copied
+    (:class:`.plan._StackedRows`).
     """
     L, n = m.shape[:2]
     out = np.full(m.shape, np.nan)
     miss = np.isnan(m).any(axis=2)
-    xs, rs = [], []
+    rs = []
     frames_per_row = []  # frames of training data each row stands for (thinned chunks: the step)
     for arr, idx in chunks:  # rows keep their window row: self chunks lie outside the window
-        xs.append(arr)
         rs.append(idx)
         frames_per_row.append(np.full(idx.size, idx[1] - idx[0] if idx.size > 1 else 1))
-    xs.append(m)
     rs.append(np.arange(L))
     frames_per_row.append(np.ones(L, dtype=int))
-    x_all = np.concatenate(xs)
+    x_all = _StackedRows(chunks, m, trial_rows)  # every chunk row, then the window's
     r_all = np.concatenate(rs)
     n_frames_row = np.concatenate(frames_per_row)
-    obs = ~np.isnan(x_all).any(axis=2)
+    obs = x_all.observed()
     rows_frames = _RowFrames(x_all, obs, x_all.shape[0] - L)
     for j, a, b in runs(miss.T):
         if not target[a: b + 1, j].any():
@@ -150,10 +152,10 @@ def _fill_piece(m, miss, x_all, r_all, obs, n_frames_row, dist, p, j, a, b, a0, 
                          np.asarray(erows, dtype=np.intp) + start])
     # (a C-ordered copy, as x_all[np.ix_(rows, colsu)] gives: the layout of what BLAS is handed
     # decides its rounding, so every array below keeps the layout it always had)
-    flat = x_all.reshape(x_all.shape[0], -1)
-    both = flat[at[:, None], (3 * colsu[:, None] + np.arange(3)).ravel()].reshape(at.size, colsu.size, 3)
+    both = x_all.gather(at, colsu)
     x, test = both[:n_x], both[n_x:]
     xl, tl, frames = _piece_frames(x, test, nt, jp, colsu, p, info, both=both)
+    del both, x, test
 
     nm = colsu.size
     d = 3 * nm
@@ -165,12 +167,15 @@ def _fill_piece(m, miss, x_all, r_all, obs, n_frames_row, dist, p, j, a, b, a0, 
     trow = np.exp(-(dt / p.sigma_t) ** 2) if math.isfinite(p.sigma_t) else np.ones(ridx.size)
     sm = np.exp(-(dist[j, colsu] / sigma_s) ** 2) if math.isfinite(sigma_s) else np.ones(nm)
     sw = np.repeat(sm, 3)
-    # every member at once: (M, rows, 3 x markers), de-meaned in its own frame
-    xf = xl.reshape(n_members, -1, d)
-    mu = xf.mean(axis=1)  # (M, d)
-    xc = xf - mu[:, None]
+    # every member at once: (M, rows, 3 x markers), de-meaned in its own frame (in place: the
+    # members' arrays are the largest of a fill on a short trial, issue 15: memory)
+    xc = xl.reshape(n_members, -1, d)
+    mu = xc.mean(axis=1)  # (M, d)
+    xc -= mu[:, None]
     tc = tl.reshape(n_members, -1, d) - mu[:, None]
     tc[:, :, c3] = 0.0
+    t_edge = tl[:, nt:, jp].copy()  # the edge rows' observed marker j, in each member's frame
+    del xl, tl
     swk = sw[keep]
     xt = None  # the first member's masked, weighted training coordinates (pose weights, residual)
     if p.sigma_pose is not None:  # measured in the first member's frame, shared by the others
@@ -183,10 +188,18 @@ def _fill_piece(m, miss, x_all, r_all, obs, n_frames_row, dist, p, j, a, b, a0, 
     if n_use == use.size:
         xu, t2 = xc, trow ** 2  # no copy when all rows count
     else:
-        xu, t2 = xc[:, use], trow[use] ** 2
+        # the rows that count, moved to the front of each member's array in place (the same
+        # values and layout as the copy xc[:, use], without a second array of that size)
+        for k in range(n_members):
+            xc[k, :n_use] = xc[k][use]
+        xu, t2 = xc[:, :n_use], trow[use] ** 2
         xt = None  # (xt[use] would hold the same values in another layout)
-    # Grams of A_w = T X S and Ã_w = T Z S (Z: X with marker j zeroed) from C = Xᵀ T² X, per member
-    ga = np.matmul((xu * t2[:, None]).transpose(0, 2, 1), xu)
+    del xc
+    # Grams of A_w = T X S and Ã_w = T Z S (Z: X with marker j zeroed) from C = Xᵀ T² X, per
+    # member (one weighted temporary at a time)
+    ga = np.empty((n_members, d, d))
+    for k in range(n_members):
+        np.matmul((xu[k] * t2[:, None]).T, xu[k], out=ga[k])
     ga *= sw[:, None] * sw[None, :]
     maps = _mapping(ga, ga * (keep[:, None] * keep[None, :]), ga * keep[:, None], p.energy)
     tcw = tc * sw
@@ -205,7 +218,7 @@ def _fill_piece(m, miss, x_all, r_all, obs, n_frames_row, dist, p, j, a, b, a0, 
         pos = nt
         for er, inner in edges:
             if er:
-                offs.append([(tl[k, pos: pos + len(er), jp] - pred[k, pos: pos + len(er)]).mean(axis=0)
+                offs.append([(t_edge[k, pos - nt: pos - nt + len(er)] - pred[k, pos: pos + len(er)]).mean(axis=0)
                              for k in range(n_members)])
                 pos += len(er)
             else:
