@@ -567,7 +567,8 @@ def preset_skeleton(trial: Trial, preset: str, *, training=(), n_extra: int = 2)
         for a in idx:
             for b in idx:
                 group_pairs[a, b] = a != b
-    in_preset = np.array([k in set(_preset_labels(name)) for k in keys], dtype=bool)
+    wanted = set(_preset_labels(name))
+    in_preset = np.array([k in wanted for k in keys], dtype=bool)
     # First the preset's own pairs only: when every usable marker is in the preset and its
     # edges join them all, the spanning forest and the extra links add nothing, and the
     # statistics of all other pairs (most of the cost on long trials) are never needed.

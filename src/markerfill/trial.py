@@ -10,6 +10,7 @@ the trial's unit, so observed samples are never touched.
 from __future__ import annotations
 
 import copy
+import functools
 import re
 import warnings
 from dataclasses import dataclass, field, fields
@@ -37,6 +38,7 @@ def strip_prefix(label: str) -> str:
     return label.rsplit(":", 1)[-1].strip()
 
 
+@functools.lru_cache(maxsize=4096)  # a pure function of the label, asked per column per fill
 def is_unlabelled(label: str) -> bool:
     """True for points a system could not label: empty names, ``*N`` (Vicon, HDM05) and
     ``Unlabeled N`` (OptiTrack Motive).

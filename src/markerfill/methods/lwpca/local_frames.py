@@ -11,6 +11,13 @@ import numpy as np
 from ...bodyframe import plane_rotations, rotations_onto
 
 
+#: members' arrays (members x rows x 3 markers) larger than this many float64 are worked on one
+#: member at a time (one temporary of a member's size instead of all members'; the same
+#: arithmetic either way): the largest arrays of a fill on a short trial (issue 15: memory),
+#: while small pieces keep the fewer, stacked calls (speed)
+_MEMBER_LOOP_ELEMENTS = 1 << 16
+
+
 # -- body frames ------------------------------------------------------------------------------
 def _rigid_order(x: np.ndarray, ref: np.ndarray, j: int) -> np.ndarray:
     """Reference markers (indices into ``ref``) by how little their distance to marker ``j``
@@ -175,10 +182,14 @@ def _piece_frames(x, test, nt, jp, colsu, p, info, both=None):
             for k in np.flatnonzero(~np.isfinite(rot.reshape(rot.shape[0], -1).sum(axis=1))):
                 bad = ~np.isfinite(rot[k]).all(axis=(1, 2))  # degenerate triangles: the general fit
                 rot[k, bad] = rotations_onto(pts[k, bad] - c[k, bad], x[0, idx[k]] - x[0, idx[k]].mean(axis=0))
-            # member by member: one (rows, markers, 3) temporary instead of M (issue 15: memory)
-            local = np.empty((idx.shape[0],) + both.shape)
-            for k in range(idx.shape[0]):
-                np.matmul(both - c[k], rot[k], out=local[k])
+            del pts
+            if idx.shape[0] * both.size > _MEMBER_LOOP_ELEMENTS:
+                # member by member: one (rows, markers, 3) temporary instead of M (issue 15: memory)
+                local = np.empty((idx.shape[0],) + both.shape)
+                for k in range(idx.shape[0]):
+                    np.matmul(both - c[k], rot[k], out=local[k])
+            else:
+                local = np.matmul(both[None] - c, rot)
             n_x = x.shape[0]
             return local[:, :n_x], local[:, n_x:], (c[:, n_x:].copy(), rot[:, n_x:].copy())
     elif p.frame == "local":

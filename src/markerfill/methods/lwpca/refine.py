@@ -17,7 +17,7 @@ from ...constraints import ramp_weights
 from ...gaps import runs
 from . import confidence as _confidence_model
 from .fallbacks import _no_map
-from .local_frames import _BodyFrame, _RowFrames, _piece_frames
+from .local_frames import _MEMBER_LOOP_ELEMENTS, _BodyFrame, _RowFrames, _piece_frames
 from .params import _Params
 from .plan import _segments, _StackedRows
 from .solve import _TINY_WEIGHT, _mapping, reach_frames
@@ -170,6 +170,7 @@ def _fill_piece(m, miss, x_all, r_all, obs, n_frames_row, dist, p, j, a, b, a0, 
     # every member at once: (M, rows, 3 x markers), de-meaned in its own frame (in place: the
     # members' arrays are the largest of a fill on a short trial, issue 15: memory)
     xc = xl.reshape(n_members, -1, d)
+    large = xc.size > _MEMBER_LOOP_ELEMENTS
     mu = xc.mean(axis=1)  # (M, d)
     xc -= mu[:, None]
     tc = tl.reshape(n_members, -1, d) - mu[:, None]
@@ -188,18 +189,25 @@ def _fill_piece(m, miss, x_all, r_all, obs, n_frames_row, dist, p, j, a, b, a0, 
     if n_use == use.size:
         xu, t2 = xc, trow ** 2  # no copy when all rows count
     else:
-        # the rows that count, moved to the front of each member's array in place (the same
-        # values and layout as the copy xc[:, use], without a second array of that size)
-        for k in range(n_members):
-            xc[k, :n_use] = xc[k][use]
-        xu, t2 = xc[:, :n_use], trow[use] ** 2
         xt = None  # (xt[use] would hold the same values in another layout)
+        t2 = trow[use] ** 2
+        if large:
+            # the rows that count, moved to the front of each member's array in place (the same
+            # values and layout per member as the copy xc[:, use], without a second such array)
+            for k in range(n_members):
+                xc[k, :n_use] = xc[k][use]
+            xu = xc[:, :n_use]
+        else:
+            xu = xc[:, use]
     del xc
     # Grams of A_w = T X S and Ã_w = T Z S (Z: X with marker j zeroed) from C = Xᵀ T² X, per
-    # member (one weighted temporary at a time)
-    ga = np.empty((n_members, d, d))
-    for k in range(n_members):
-        np.matmul((xu[k] * t2[:, None]).T, xu[k], out=ga[k])
+    # member (large: one weighted temporary at a time)
+    if large:
+        ga = np.empty((n_members, d, d))
+        for k in range(n_members):
+            np.matmul((xu[k] * t2[:, None]).T, xu[k], out=ga[k])
+    else:
+        ga = np.matmul((xu * t2[:, None]).transpose(0, 2, 1), xu)
     ga *= sw[:, None] * sw[None, :]
     maps = _mapping(ga, ga * (keep[:, None] * keep[None, :]), ga * keep[:, None], p.energy)
     tcw = tc * sw
