@@ -241,7 +241,15 @@ def plane_rotations(points: np.ndarray, template: np.ndarray, centroids: np.ndar
     cs, sn = (cs / r)[..., None], (sn / r)[..., None]
     # the in-plane axes turned by θ, and the normal, onto the template's (b1, b2, bn)
     cols = np.stack([cs * e1 - sn * e2, sn * e1 + cs * e2, n], axis=-1)  # (..., F, 3, 3): axes as columns
-    return np.matmul(cols, np.stack([b1, b2, bn], axis=-2))
+    onto = np.stack([b1, b2, bn], axis=-2)  # (..., 1, 3, 3)
+    f = cols.shape[-3]
+    if onto.shape[-3] != 1 or f == 0:
+        return np.matmul(cols, onto)
+    # one (3F x 3) @ (3 x 3) product per template instead of F small ones (the same values:
+    # BLAS sums each entry's 3 terms alike either way; issue 15, per-call cost)
+    lead = cols.shape[:-3]
+    onto = np.broadcast_to(onto, lead + (1, 3, 3)).reshape(-1, 3, 3)
+    return np.matmul(cols.reshape(-1, 3 * f, 3), onto).reshape(cols.shape)
 
 
 # -- the weighted fit --------------------------------------------------------------------------
