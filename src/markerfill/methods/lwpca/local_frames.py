@@ -152,7 +152,24 @@ def _subsets(available: int, size: int, count: int) -> list[tuple[int, ...]]:
 
 
 
-def _piece_frames(x, test, nt, jp, colsu, p, info, both=None):
+class _Members:
+    """A piece's members, each its rows in its own frame: ``rows(k0, k1)`` gives members
+    k0:k1 (training rows (m, N, markers, 3), test rows (m, T, markers, 3)), taken from stacked
+    arrays or computed when asked; ``groups`` the (k0, k1) to ask for: all at once, or one at
+    a time where the members' arrays are large (:data:`_MEMBER_LOOP_ELEMENTS`); ``frames`` the
+    test rows' frames, as :func:`_piece_frames` returns them."""
+
+    def __init__(self, count, rows, frames, one_by_one=False):
+        self.count, self.rows, self.frames = count, rows, frames
+        self.groups = [(k, k + 1) for k in range(count)] if one_by_one else [(0, count)]
+
+    @classmethod
+    def stacked(cls, xl, tl, frames):
+        return cls(xl.shape[0], lambda k0, k1: (xl[k0:k1], tl[k0:k1]), frames)
+
+
+
+def _piece_frames(x, test, nt, jp, colsu, p, info, both=None, lazy=False):
     """The members of a piece's fill, stacked: (training rows (M, N, markers, 3), test rows
     (M, T, markers, 3), frames of the test rows (centroids (M, T, 1, 3), rotations (M, T, 3, 3)
     or None) or None), each member's rows in its own frame.  One member per frame: the global
@@ -163,7 +180,12 @@ def _piece_frames(x, test, nt, jp, colsu, p, info, both=None):
     rows ``test``, where the predictors are observed by construction), all members in one
     vectorised fit; its template (the first training row's shape) only fixes a constant
     rotation, which the regression is invariant to.  ``both``: ``x`` and ``test`` already
-    stacked in one array (``x`` and ``test`` its views), which saves a copy."""
+    stacked in one array (``x`` and ``test`` its views), which saves a copy.  ``lazy``: a
+    :class:`_Members` instead, whose local-frame members are computed one at a time where they
+    are large (the same values)."""
+    if lazy:
+        got = _piece_frames(x, test, nt, jp, colsu, p, info, both=both, lazy=None)
+        return got if isinstance(got, _Members) else _Members.stacked(*got)
     if p.frame == "global":
         return x[None], test[None], None
     ref = np.arange(colsu.size) != jp
@@ -183,15 +205,21 @@ def _piece_frames(x, test, nt, jp, colsu, p, info, both=None):
                 bad = ~np.isfinite(rot[k]).all(axis=(1, 2))  # degenerate triangles: the general fit
                 rot[k, bad] = rotations_onto(pts[k, bad] - c[k, bad], x[0, idx[k]] - x[0, idx[k]].mean(axis=0))
             del pts
-            if idx.shape[0] * both.size > _MEMBER_LOOP_ELEMENTS:
-                # member by member: one (rows, markers, 3) temporary instead of M (issue 15: memory)
-                local = np.empty((idx.shape[0],) + both.shape)
-                for k in range(idx.shape[0]):
-                    np.matmul(both - c[k], rot[k], out=local[k])
-            else:
-                local = np.matmul(both[None] - c, rot)
             n_x = x.shape[0]
-            return local[:, :n_x], local[:, n_x:], (c[:, n_x:].copy(), rot[:, n_x:].copy())
+            frames = (c[:, n_x:].copy(), rot[:, n_x:].copy())
+            if idx.shape[0] * both.size > _MEMBER_LOOP_ELEMENTS:
+                # member by member: one member's (rows, markers, 3) at a time (issue 15: memory)
+                def rows(k0, k1):
+                    local = np.matmul(both - c[k0], rot[k0])[None]
+                    return local[:, :n_x], local[:, n_x:]
+
+                members = _Members(idx.shape[0], rows, frames, one_by_one=True)
+                if lazy is None:
+                    return members
+                local = np.concatenate([np.matmul(both - c[k], rot[k])[None] for k in range(idx.shape[0])])
+                return local[:, :n_x], local[:, n_x:], frames
+            local = np.matmul(both[None] - c, rot)
+            return local[:, :n_x], local[:, n_x:], frames
     elif p.frame == "local":
         order = _rigid_order(x, ref, jp)
         members = []

@@ -17,7 +17,7 @@ from ...constraints import ramp_weights
 from ...gaps import runs
 from . import confidence as _confidence_model
 from .fallbacks import _no_map
-from .local_frames import _MEMBER_LOOP_ELEMENTS, _BodyFrame, _RowFrames, _piece_frames
+from .local_frames import _BodyFrame, _RowFrames, _piece_frames
 from .params import _Params
 from .plan import _segments, _StackedRows
 from .solve import _TINY_WEIGHT, _mapping, reach_frames
@@ -154,12 +154,13 @@ def _fill_piece(m, miss, x_all, r_all, obs, n_frames_row, dist, p, j, a, b, a0, 
     # decides its rounding, so every array below keeps the layout it always had)
     both = x_all.gather(at, colsu)
     x, test = both[:n_x], both[n_x:]
-    xl, tl, frames = _piece_frames(x, test, nt, jp, colsu, p, info, both=both)
+    members = _piece_frames(x, test, nt, jp, colsu, p, info, both=both, lazy=True)
+    frames = members.frames
     del both, x, test
 
     nm = colsu.size
     d = 3 * nm
-    n_members = xl.shape[0]
+    n_members = members.count
     c3 = slice(3 * jp, 3 * jp + 3)
     keep = np.ones(d, dtype=bool)  # every coordinate but marker j's
     keep[c3] = False
@@ -167,47 +168,56 @@ def _fill_piece(m, miss, x_all, r_all, obs, n_frames_row, dist, p, j, a, b, a0, 
     trow = np.exp(-(dt / p.sigma_t) ** 2) if math.isfinite(p.sigma_t) else np.ones(ridx.size)
     sm = np.exp(-(dist[j, colsu] / sigma_s) ** 2) if math.isfinite(sigma_s) else np.ones(nm)
     sw = np.repeat(sm, 3)
-    # every member at once: (M, rows, 3 x markers), de-meaned in its own frame (in place: the
-    # members' arrays are the largest of a fill on a short trial, issue 15: memory)
-    xc = xl.reshape(n_members, -1, d)
-    large = xc.size > _MEMBER_LOOP_ELEMENTS
-    mu = xc.mean(axis=1)  # (M, d)
-    xc -= mu[:, None]
-    tc = tl.reshape(n_members, -1, d) - mu[:, None]
-    tc[:, :, c3] = 0.0
-    t_edge = tl[:, nt:, jp].copy()  # the edge rows' observed marker j, in each member's frame
-    del xl, tl
     swk = sw[keep]
-    xt = None  # the first member's masked, weighted training coordinates (pose weights, residual)
-    if p.sigma_pose is not None:  # measured in the first member's frame, shared by the others
-        xt = xc[0][:, keep] * swk
-        trow = trow * _pose_weights(xt, (tc[0, :nt: max(1, nt // _POSE_FRAMES)] * sw)[:, keep], p.sigma_pose)
-    use = trow > _TINY_WEIGHT
-    n_use = int(np.count_nonzero(use))
-    if n_use < 8:
-        return None
-    if n_use == use.size:
-        xu, t2 = xc, trow ** 2  # no copy when all rows count
-    else:
-        xt = None  # (xt[use] would hold the same values in another layout)
-        t2 = trow[use] ** 2
-        if large:
-            # the rows that count, moved to the front of each member's array in place (the same
-            # values and layout per member as the copy xc[:, use], without a second such array)
-            for k in range(n_members):
-                xc[k, :n_use] = xc[k][use]
+    # the members in groups (all at once, or one at a time where their arrays are large: issue
+    # 15, memory), each (m, rows, 3 x markers) de-meaned in its own frame, in place; the pose
+    # weights are measured in the first member's frame and shared by the others
+    mus, tcs, t_edges, grams = [], [], [], []
+    xt = xu0 = t2 = use = None  # xt: the first member's masked, weighted training coordinates
+    n_use = 0
+    for g0, g1 in members.groups:
+        xl, tl = members.rows(g0, g1)
+        xc = xl.reshape(g1 - g0, -1, d)
+        mu = xc.mean(axis=1)  # (m, d)
+        xc -= mu[:, None]
+        tc = tl.reshape(g1 - g0, -1, d) - mu[:, None]
+        tc[:, :, c3] = 0.0
+        t_edges.append(tl[:, nt:, jp].copy())  # the edge rows' observed marker j, in each frame
+        del xl, tl
+        if g0 == 0:
+            if p.sigma_pose is not None:
+                xt = xc[0][:, keep] * swk
+                trow = trow * _pose_weights(xt, (tc[0, :nt: max(1, nt // _POSE_FRAMES)] * sw)[:, keep], p.sigma_pose)
+            use = trow > _TINY_WEIGHT
+            n_use = int(np.count_nonzero(use))
+            if n_use < 8:
+                return None
+            if n_use == use.size:
+                t2 = trow ** 2
+            else:
+                t2 = trow[use] ** 2
+                xt = None  # (xt[use] would hold the same values in another layout)
+        if n_use == use.size:
+            xu = xc  # no copy when all rows count
+        elif g1 - g0 == 1:
+            # the rows that count, moved to the front in place (the same values and layout as
+            # the copy xc[:, use], without a second array of that size)
+            xc[0, :n_use] = xc[0][use]
             xu = xc[:, :n_use]
         else:
             xu = xc[:, use]
-    del xc
-    # Grams of A_w = T X S and Ã_w = T Z S (Z: X with marker j zeroed) from C = Xᵀ T² X, per
-    # member (large: one weighted temporary at a time)
-    if large:
-        ga = np.empty((n_members, d, d))
-        for k in range(n_members):
-            np.matmul((xu[k] * t2[:, None]).T, xu[k], out=ga[k])
-    else:
-        ga = np.matmul((xu * t2[:, None]).transpose(0, 2, 1), xu)
+        del xc
+        # Grams of A_w = T X S and Ã_w = T Z S (Z: X with marker j zeroed) from C = Xᵀ T² X
+        grams.append(np.matmul((xu * t2[:, None]).transpose(0, 2, 1), xu))
+        if g0 == 0:
+            xu0 = xu[0]  # for the first member's residual
+        del xu
+        mus.append(mu)
+        tcs.append(tc)
+    mu = np.concatenate(mus) if len(mus) > 1 else mus[0]
+    tc = np.concatenate(tcs) if len(tcs) > 1 else tcs[0]
+    t_edge = np.concatenate(t_edges) if len(t_edges) > 1 else t_edges[0]
+    ga = np.concatenate(grams) if len(grams) > 1 else grams[0]
     ga *= sw[:, None] * sw[None, :]
     maps = _mapping(ga, ga * (keep[:, None] * keep[None, :]), ga * keep[:, None], p.energy)
     tcw = tc * sw
@@ -217,7 +227,7 @@ def _fill_piece(m, miss, x_all, r_all, obs, n_frames_row, dist, p, j, a, b, a0, 
         rj = ut @ (tmat @ u[c3].T)  # the three columns of R = Ũ T Uᵀ that give marker j
         preds.append(tcw[k] @ rj + mu[k, c3])
         if k == 0:  # the model's weighted error on its own training rows (for the confidence)
-            res = xu[0][:, c3] - (xu[0][:, keep] * swk if xt is None else xt) @ rj[keep]
+            res = xu0[:, c3] - (xu0[:, keep] * swk if xt is None else xt) @ rj[keep]
             resid = float(np.sqrt((t2 @ np.einsum("ij,ij->i", res, res)) / t2.sum()))
     pred = np.stack(preds)  # (M, nt + edge rows, 3) in each member's frame
     stack = pred[:, :nt]
