@@ -161,17 +161,20 @@ def _lwpca_modules() -> list:
 
 def lwpca_shapes(gappy: Trial, **options) -> tuple[list[tuple[int, int]], float]:
     """The (rows, columns) of every weighted Gram lwpca builds for this fill (one per map), and
-    the fill's time (s).  Recorded by wrapping ``_mapping`` and reading its caller's ``xu``."""
+    the fill's time (s).  Recorded by wrapping ``_mapping`` and reading its caller's ``n_use``
+    (the Gram's rows) or, in older trees, ``xu`` (the rows themselves)."""
     shapes: list[tuple[int, int]] = []
     patched = []
     for mod in _lwpca_modules():
         orig = mod._mapping
 
         def wrapper(ga, gz, gza, energy, _orig=orig):
-            xu = sys._getframe(1).f_locals.get("xu")
-            # rows of the Gram: xu is (rows, d), or (members, rows, d) with the members' Grams stacked
+            caller = sys._getframe(1).f_locals
+            xu = caller.get("xu")
+            # rows of the Gram: n_use, or xu's (rows, d) / (members, rows, d) with the Grams stacked
+            rows = caller.get("n_use", int(xu.shape[-2]) if xu is not None else -1)
             for _ in range(ga.shape[0] if ga.ndim == 3 else 1):
-                shapes.append((int(xu.shape[-2]) if xu is not None else -1, int(ga.shape[-1])))
+                shapes.append((int(rows), int(ga.shape[-1])))
             return _orig(ga, gz, gza, energy)
 
         mod._mapping = wrapper
