@@ -201,7 +201,6 @@ def distance_stats(positions: np.ndarray, *, chunk: int | None = None, pairs: np
     pos = np.asarray(positions, dtype=np.float64)
     n_frames, n_markers = pos.shape[:2]
     observed = ~np.isnan(pos).any(axis=2)
-    filled = np.where(observed[..., None], pos, 0.0)
     if pairs is None:
         a, b = np.triu_indices(n_markers, 1)  # each pair once
     else:
@@ -213,13 +212,14 @@ def distance_stats(positions: np.ndarray, *, chunk: int | None = None, pairs: np
     width = max(a.size, 2)
     if chunk is None:
         chunk = max(1, 2**16 // width)
-    weight = observed.astype(np.float64)
     sums = np.zeros((3, width))  # frames with both observed, sum of d, sum of d^2
     # Blocks of frames, each vectorised over (frames, pairs); sums of d and d^2 are exact enough
-    # in float64 for mm-scale distances (d ~ 1e3, spread ~ 1: 1e-10 relative).
+    # in float64 for mm-scale distances (d ~ 1e3, spread ~ 1: 1e-10 relative).  Missing samples
+    # are zeroed block by block (no trial-sized copy: issue 15, peak memory).
     for start in range(0, n_frames, chunk):
-        p = filled[start:start + chunk]
-        o = weight[start:start + chunk]
+        seen = observed[start:start + chunk]
+        p = np.where(seen[..., None], pos[start:start + chunk], 0.0)
+        o = seen.astype(np.float64)
         rows = p.shape[0]
         blk = np.zeros((3, rows + 1, width))
         blk[:, 0] = sums

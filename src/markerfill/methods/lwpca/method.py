@@ -225,16 +225,15 @@ class LWPCA(FillMethod):
             refined = p.alpha == "own" and p.pattern == "span"
             chunks = _chunks_for(w1 - w0, w0, w1, sources, self_pos, needed, self.n_chunks, refined,
                                  p.train_step if refined else 1, _reach(p0, p1, p.sigma_t) if refined else None)
-            conf = np.full(tw.shape, np.nan)
-            if refined:
-                vals = _solve_own(pos[w0:w1], tw, chunks, dist, p, info, conf, trial_rows=(pos, w0))
+            if refined:  # written into the fill's own arrays (no window-sized copies: peak memory)
+                _solve_own(pos[w0:w1], tw, chunks, dist, p, info, confidence[w0:w1], trial_rows=(pos, w0),
+                           out=out.positions[w0:w1])
             else:
                 vals = _solve_window(pos[w0:w1], tw, chunks, dist, p, info)
-            sel = tw & ~np.isnan(vals).any(axis=2)
-            block = out.positions[w0:w1]
-            block[sel] = vals[sel]
-            confidence[w0:w1][sel] = conf[sel]
-            del vals, conf, sel, block, chunks  # before the next window's arrays (peak memory)
+                sel = tw & ~np.isnan(vals).any(axis=2)
+                out.positions[w0:w1][sel] = vals[sel]
+                del vals, sel
+            del chunks  # before the next window's arrays (peak memory)
         info = {k: (v if isinstance(v, str) else "; ".join(sorted(set(v)))) for k, v in info.items() if not k.startswith("_")}
         out.info = info or None
         if np.isfinite(confidence).any():

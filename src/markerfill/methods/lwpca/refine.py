@@ -28,7 +28,7 @@ _POSE_FRAMES = 50  # frames of a gap piece (evenly spaced) that pose distances a
 
 def _solve_own(m: np.ndarray, target: np.ndarray, chunks: list[tuple[np.ndarray, np.ndarray]],
                dist: np.ndarray, p: _Params, info: dict, confidence: np.ndarray | None = None,
-               trial_rows: tuple[np.ndarray, int] | None = None) -> np.ndarray:
+               trial_rows: tuple[np.ndarray, int] | None = None, out: np.ndarray | None = None) -> np.ndarray:
     """The refined solve of one window: every gap (or piece of a gap) filled by its own map.
 
     For a piece of a gap (marker j, rows a..b), the predictors are the markers observed through
@@ -40,10 +40,14 @@ def _solve_own(m: np.ndarray, target: np.ndarray, chunks: list[tuple[np.ndarray,
     ``confidence`` (L, n), if given, receives the estimated error of each filled entry (mm).
     ``trial_rows`` (the trial's positions, the window's first frame): where ``m`` and the
     trial's own chunks come from, so their rows are gathered from there, not copied
-    (:class:`.plan._StackedRows`).
+    (:class:`.plan._StackedRows`).  ``out`` (L, n, 3): the fill is written there instead of
+    into a new array (the rows whose three coordinates are all filled, with their confidence:
+    what a caller would copy; issue 15, memory) and returned.
     """
     L, n = m.shape[:2]
-    out = np.full(m.shape, np.nan)
+    direct = out is not None
+    if not direct:
+        out = np.full(m.shape, np.nan)
     miss = np.isnan(m).any(axis=2)
     rs = []
     frames_per_row = []  # frames of training data each row stands for (thinned chunks: the step)
@@ -68,6 +72,8 @@ def _solve_own(m: np.ndarray, target: np.ndarray, chunks: list[tuple[np.ndarray,
             if got is not None:
                 vals, sd = got
                 sel = target[a0: b0 + 1, j]
+                if direct:
+                    sel = sel & ~np.isnan(vals).any(axis=1)
                 out[a0: b0 + 1, j][sel] = vals[sel]
                 if confidence is not None:
                     confidence[a0: b0 + 1, j][sel] = sd[sel]
