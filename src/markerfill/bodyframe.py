@@ -204,7 +204,7 @@ def polar_rotations(h: np.ndarray) -> np.ndarray:
     return out
 
 
-def plane_rotations(points: np.ndarray, template: np.ndarray) -> np.ndarray:
+def plane_rotations(points: np.ndarray, template: np.ndarray, centroids: np.ndarray | None = None) -> np.ndarray:
     """Rotations (..., F, 3, 3), (points[f] - mean) @ R[f] ≈ template - mean, for three points.
 
     Three points span a plane: R carries the points' plane normal onto the template's and,
@@ -213,11 +213,15 @@ def plane_rotations(points: np.ndarray, template: np.ndarray) -> np.ndarray:
     normal as a fourth point, symmetric in the points, and several times cheaper than a polar
     decomposition per frame.  NaN where a triangle is degenerate.  ``points`` (..., F, 3, 3)
     and ``template`` (..., 3, 3) broadcast over their leading axes (several templates at once).
+    ``centroids`` (..., F, 1, 3): the points' centroids ``(p0 + p1 + p2) / 3`` where the caller
+    has them already (the same values; saves their computation).
     """
     def unit(v):
         return v / np.sqrt(np.einsum("...i,...i->...", v, v))[..., None]
 
-    pc = points - ((points[..., 0, :] + points[..., 1, :] + points[..., 2, :]) / 3.0)[..., None, :]  # (sum: faster than mean)
+    if centroids is None:
+        centroids = ((points[..., 0, :] + points[..., 1, :] + points[..., 2, :]) / 3.0)[..., None, :]  # (sum: faster than mean)
+    pc = points - centroids
     tc = (template - template.mean(axis=-2, keepdims=True))[..., None, :, :]  # (..., 1, 3, 3)
     u = pc[..., 1, :] - pc[..., 0, :]
     n = unit(_cross(u, pc[..., 2, :] - pc[..., 0, :]))
@@ -237,7 +241,15 @@ def plane_rotations(points: np.ndarray, template: np.ndarray) -> np.ndarray:
     cs, sn = (cs / r)[..., None], (sn / r)[..., None]
     # the in-plane axes turned by θ, and the normal, onto the template's (b1, b2, bn)
     cols = np.stack([cs * e1 - sn * e2, sn * e1 + cs * e2, n], axis=-1)  # (..., F, 3, 3): axes as columns
-    return np.matmul(cols, np.stack([b1, b2, bn], axis=-2))
+    onto = np.stack([b1, b2, bn], axis=-2)  # (..., 1, 3, 3)
+    f = cols.shape[-3]
+    if onto.shape[-3] != 1 or f == 0:
+        return np.matmul(cols, onto)
+    # one (3F x 3) @ (3 x 3) product per template instead of F small ones (the same values:
+    # BLAS sums each entry's 3 terms alike either way; issue 15, per-call cost)
+    lead = cols.shape[:-3]
+    onto = np.broadcast_to(onto, lead + (1, 3, 3)).reshape(-1, 3, 3)
+    return np.matmul(cols.reshape(-1, 3 * f, 3), onto).reshape(cols.shape)
 
 
 # -- the weighted fit --------------------------------------------------------------------------

@@ -11,13 +11,21 @@ import numpy as np
 from ...bodyframe import plane_rotations, rotations_onto
 
 
+#: members' arrays (members x rows x 3 markers) larger than this many float64 are worked on one
+#: member at a time (one temporary of a member's size instead of all members'; the same
+#: arithmetic either way): the largest arrays of a fill on a short trial (issue 15: memory),
+#: while small pieces keep the fewer, stacked calls (speed)
+_MEMBER_LOOP_ELEMENTS = 1 << 16
+
+
 # -- body frames ------------------------------------------------------------------------------
 def _rigid_order(x: np.ndarray, ref: np.ndarray, j: int) -> np.ndarray:
     """Reference markers (indices into ``ref``) by how little their distance to marker ``j``
     varies over the training rows ``x`` (F, n, 3), most rigid first: j's own segment first."""
     idx = np.flatnonzero(ref & (np.arange(ref.size) != j))
     step = max(1, x.shape[0] // 400)
-    dist = np.linalg.norm(x[::step, idx] - x[::step, j: j + 1], axis=2)
+    v = x[::step, idx] - x[::step, j: j + 1]
+    dist = np.sqrt(np.add.reduce(v * v, axis=2))  # np.linalg.norm's own arithmetic, one copy fewer
     return idx[np.argsort(dist.std(axis=0), kind="stable")]
 
 
@@ -144,7 +152,24 @@ def _subsets(available: int, size: int, count: int) -> list[tuple[int, ...]]:
 
 
 
-def _piece_frames(x, test, nt, jp, colsu, p, info):
+class _Members:
+    """A piece's members, each its rows in its own frame: ``rows(k0, k1)`` gives members
+    k0:k1 (training rows (m, N, markers, 3), test rows (m, T, markers, 3)), taken from stacked
+    arrays or computed when asked; ``groups`` the (k0, k1) to ask for: all at once, or one at
+    a time where the members' arrays are large (:data:`_MEMBER_LOOP_ELEMENTS`); ``frames`` the
+    test rows' frames, as :func:`_piece_frames` returns them."""
+
+    def __init__(self, count, rows, frames, one_by_one=False):
+        self.count, self.rows, self.frames = count, rows, frames
+        self.groups = [(k, k + 1) for k in range(count)] if one_by_one else [(0, count)]
+
+    @classmethod
+    def stacked(cls, xl, tl, frames):
+        return cls(xl.shape[0], lambda k0, k1: (xl[k0:k1], tl[k0:k1]), frames)
+
+
+
+def _piece_frames(x, test, nt, jp, colsu, p, info, both=None, lazy=False):
     """The members of a piece's fill, stacked: (training rows (M, N, markers, 3), test rows
     (M, T, markers, 3), frames of the test rows (centroids (M, T, 1, 3), rotations (M, T, 3, 3)
     or None) or None), each member's rows in its own frame.  One member per frame: the global
@@ -154,7 +179,13 @@ def _piece_frames(x, test, nt, jp, colsu, p, info):
     A local frame is fitted to the rows the piece uses only (its training rows ``x`` and test
     rows ``test``, where the predictors are observed by construction), all members in one
     vectorised fit; its template (the first training row's shape) only fixes a constant
-    rotation, which the regression is invariant to."""
+    rotation, which the regression is invariant to.  ``both``: ``x`` and ``test`` already
+    stacked in one array (``x`` and ``test`` its views), which saves a copy.  ``lazy``: a
+    :class:`_Members` instead, whose local-frame members are computed one at a time where they
+    are large (the same values)."""
+    if lazy:
+        got = _piece_frames(x, test, nt, jp, colsu, p, info, both=both, lazy=None)
+        return got if isinstance(got, _Members) else _Members.stacked(*got)
     if p.frame == "global":
         return x[None], test[None], None
     ref = np.arange(colsu.size) != jp
@@ -162,18 +193,33 @@ def _piece_frames(x, test, nt, jp, colsu, p, info):
         order = _rigid_order(x, ref, jp)
         sets = [np.sort(order[list(ranks)]) for ranks in _subsets(order.size, 3, p.ensemble)]
         if sets:
-            both = np.concatenate([x, test])
+            if both is None:
+                both = np.concatenate([x, test])
             idx = np.array(sets)  # (M, 3) reference markers of each member
             pts = np.moveaxis(both[:, idx], 1, 0)  # (M, N + T, 3, 3)
             c = (pts[:, :, 0] + pts[:, :, 1] + pts[:, :, 2])[:, :, None] / 3.0  # (mean: slow on small axes)
             with np.errstate(invalid="ignore", divide="ignore"):
-                rot = plane_rotations(pts, x[0, idx])
-            for k in np.flatnonzero(~np.isfinite(rot).all(axis=(2, 3)).all(axis=1)):
+                rot = plane_rotations(pts, x[0, idx], centroids=c)
+            # a rotation's entries are bounded: one sum per member is finite iff all of them are
+            for k in np.flatnonzero(~np.isfinite(rot.reshape(rot.shape[0], -1).sum(axis=1))):
                 bad = ~np.isfinite(rot[k]).all(axis=(1, 2))  # degenerate triangles: the general fit
                 rot[k, bad] = rotations_onto(pts[k, bad] - c[k, bad], x[0, idx[k]] - x[0, idx[k]].mean(axis=0))
-            local = np.matmul(both[None] - c, rot)
+            del pts
             n_x = x.shape[0]
-            return local[:, :n_x], local[:, n_x:], (c[:, n_x:], rot[:, n_x:])
+            frames = (c[:, n_x:].copy(), rot[:, n_x:].copy())
+            if idx.shape[0] * both.size > _MEMBER_LOOP_ELEMENTS:
+                # member by member: one member's (rows, markers, 3) at a time (issue 15: memory)
+                def rows(k0, k1):
+                    local = np.matmul(both - c[k0], rot[k0])[None]
+                    return local[:, :n_x], local[:, n_x:]
+
+                members = _Members(idx.shape[0], rows, frames, one_by_one=True)
+                if lazy is None:
+                    return members
+                local = np.concatenate([np.matmul(both - c[k], rot[k])[None] for k in range(idx.shape[0])])
+                return local[:, :n_x], local[:, n_x:], frames
+            local = np.matmul(both[None] - c, rot)
+            return local[:, :n_x], local[:, n_x:], frames
     elif p.frame == "local":
         order = _rigid_order(x, ref, jp)
         members = []
