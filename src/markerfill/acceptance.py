@@ -231,8 +231,8 @@ def _prefer_interpolation(ctx, pos, conf, g: Gap, piece: Piece, rate: float, ran
             cache[key] = interpolation_error(pos, j, length)
         err = cache[key]
         if err is not None and err < est.mean():
-            why = (f"its error validated on the marker's own stretches of {length} frames, {err:.0f} mm, is below "
-                   f"the fill's estimate, {est.mean():.0f} mm")
+            why = (f"its error validated on the marker's own observed stretches of {length} "
+                   f"frame{'s' if length > 1 else ''}, {err:.1f} mm, is below the fill's estimate, {est.mean():.1f} mm")
     if why is None:
         return
     vals = interpolate_piece(ctx, j, a, b)
@@ -244,7 +244,7 @@ def _prefer_interpolation(ctx, pos, conf, g: Gap, piece: Piece, rate: float, ran
         ctx[a: b + 1, j] = kept
         return
     piece.model = "pchip"
-    piece.reason = f"between observed samples: pchip preferred to the method's fill ({why})"
+    piece.reason = f"between observed samples: pchip preferred to the method's fill, {why}"
 
 
 def interpolation_error(pos: np.ndarray, j: int, length: int, support: int = 10, count: int = 8) -> float | None:
