@@ -4,7 +4,8 @@ The bench scores each method on the samples *it* fills, so a method that leaves 
 pieces looks better than one that fills everything.  This script fills scenario T's cases
 (PROTOCOL.md v2, the same seeds as ``markerfill bench --real-gaps``) with the default method
 and the others, and prints, per trial with real gaps: the default's mean e3d (mm) on what it
-fills, every other method's mean e3d on those same samples, and PCHIP's mean e3d on the
+fills, every other method's mean e3d on those same samples (where it leaves some of them: the
+share it fills, and the default's own error on that share), and PCHIP's mean e3d on the
 samples the default leaves (what leaving them avoided).
 
 Usage, from the project root::
@@ -44,6 +45,7 @@ def main() -> None:
         key = _key(path)
         truth = load_truth(path)
         sums = {m: [0.0, 0] for m in methods}
+        mine = {m: [0.0, 0] for m in methods}
         left = [0.0, 0]
         total = 0
         for i in range(args.trials):
@@ -58,6 +60,8 @@ def main() -> None:
                 both = ref & np.isfinite(err[m])
                 sums[m][0] += float(err[m][both].sum())
                 sums[m][1] += int(both.sum())
+                mine[m][0] += float(err[methods[0]][both].sum())  # the reference on those same samples
+                mine[m][1] += int(both.sum())
             gone = ~ref & np.isfinite(err["pchip"])
             left[0] += float(err["pchip"][gone].sum())
             left[1] += int(gone.sum())
@@ -67,7 +71,8 @@ def main() -> None:
 
         share = sums[methods[0]][1] / total * 100 if total else 0.0
         others = " | ".join(mean(sums[m]) + ("" if sums[m][1] == sums[methods[0]][1] else
-                                             f" ({sums[m][1] / max(sums[methods[0]][1], 1) * 100:.0f} %)")
+                                             f" ({sums[m][1] / max(sums[methods[0]][1], 1) * 100:.0f} %, "
+                                             f"{methods[0]} {mean(mine[m])} there)")
                             for m in methods[1:])
         print(f"| {path.name} | {mean(sums[methods[0]])} ({share:.0f} %) | {others} | {mean(left)} |", flush=True)
 

@@ -228,7 +228,10 @@ def _prefer_interpolation(ctx, pos, conf, g: Gap, piece: Piece, rate: float, ran
     if why is None and est.size:
         key = ("interp", j, length)
         if key not in cache:
-            cache[key] = interpolation_error(pos, j, length)
+            if ("seen", j) not in cache:
+                seen = np.isfinite(pos[:, j]).all(axis=1)
+                cache[("seen", j)] = (seen, np.concatenate([[0], np.cumsum(seen)]))
+            cache[key] = interpolation_error(pos, j, length, seen=cache[("seen", j)])
         err = cache[key]
         if err is not None and err < est.mean():
             why = (f"its error validated on the marker's own observed stretches of {length} "
@@ -247,16 +250,20 @@ def _prefer_interpolation(ctx, pos, conf, g: Gap, piece: Piece, rate: float, ran
     piece.reason = f"between observed samples: pchip preferred to the method's fill, {why}"
 
 
-def interpolation_error(pos: np.ndarray, j: int, length: int, support: int = 10, count: int = 8) -> float | None:
+def interpolation_error(pos: np.ndarray, j: int, length: int, support: int = 10, count: int = 8,
+                        seen: tuple[np.ndarray, np.ndarray] | None = None) -> float | None:
     """Mean 3-D error (mm) of PCHIP over ``length`` frames of marker ``j``, validated where the
     answer is known: at up to ``count`` evenly spaced stretches where the marker is observed
     over the ``length`` frames and the frame on each side, interpolated from up to ``support``
-    observed frames on each side.  None where the marker has no such stretch."""
+    observed frames on each side.  None where the marker has no such stretch.  ``seen``: the
+    marker's observed mask and its cumulative sum (with a leading 0), when the caller keeps them."""
     from scipy.interpolate import PchipInterpolator  # noqa: PLC0415
 
     n = pos.shape[0]
-    seen = np.isfinite(pos[:, j]).all(axis=1)
-    c = np.concatenate([[0], np.cumsum(seen)])
+    if seen is None:
+        mask = np.isfinite(pos[:, j]).all(axis=1)
+        seen = (mask, np.concatenate([[0], np.cumsum(mask)]))
+    seen, c = seen
     starts = np.arange(1, n - length)
     if not starts.size:
         return None

@@ -352,6 +352,14 @@ REACH_FACTOR = 1.5
 GROUNDED_MARGIN_MM = 50.0
 
 
+#: frames (evenly spread over those where the marker is seen) that :class:`GroundedRanges` takes
+#: a marker's distance ranges and spreads over: all of them in trials up to this long; a long
+#: trial's every k-th frame (at 120 Hz and 20 000 frames, every 5th: the range misses an extreme
+#: by at most two frames' motion, far inside the checks' margins), so that checking every piece
+#: costs a bounded time per marker (issue 15)
+GROUNDED_MAX_ROWS = 4096
+
+
 class GroundedRanges:
     """Per marker, the distance (mm) to every other usable marker over the frames both are
     observed: its spread (std; inf where they share fewer than :data:`GROUNDED_MIN_COMMON`
@@ -375,10 +383,13 @@ class GroundedRanges:
     def _of(self, marker: int) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         """(spread, lo, hi, frames observed together) for ``marker`` against every marker, kept."""
         if marker not in self._cache:
-            both = self.obs[:, marker: marker + 1] & self.obs
+            rows = np.flatnonzero(self.obs[:, marker])  # (only where the marker is seen: fewer passes)
+            rows = rows[:: -(-rows.size // GROUNDED_MAX_ROWS)] if rows.size > GROUNDED_MAX_ROWS else rows
+            both = self.obs[rows]
             both[:, marker] = False
-            diff = np.where(both[:, :, None], self.pos - self.pos[:, marker: marker + 1], 0.0)
-            d = np.sqrt((diff ** 2).sum(axis=2))
+            pos = self.pos[rows]
+            diff = pos - pos[:, marker: marker + 1]  # NaN where the other is missing: masked below
+            d = np.sqrt(np.where(both, (diff ** 2).sum(axis=2), 0.0))
             count = both.sum(axis=0)
             mean = d.sum(axis=0) / np.maximum(count, 1)
             spread = np.sqrt((np.where(both, d - mean, 0.0) ** 2).sum(axis=0) / np.maximum(count, 1))
