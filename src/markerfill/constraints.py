@@ -394,8 +394,8 @@ class GroundedRanges:
             mean = d.sum(axis=0) / np.maximum(count, 1)
             spread = np.sqrt((np.where(both, d - mean, 0.0) ** 2).sum(axis=0) / np.maximum(count, 1))
             spread = np.where(count >= 2, spread, np.inf)
-            lo = np.where(both, d, np.inf).min(axis=0)
-            hi = np.where(both, d, -np.inf).max(axis=0)
+            lo = np.where(both, d, np.inf).min(axis=0, initial=np.inf)  # (a marker never seen: no rows)
+            hi = np.where(both, d, -np.inf).max(axis=0, initial=-np.inf)
             self._cache[marker] = (spread, lo, hi, count)
         return self._cache[marker]
 
