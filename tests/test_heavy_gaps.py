@@ -54,13 +54,18 @@ def test_a_long_run_with_nothing_observed_inside_the_trial_is_left_a_short_one_f
     assert np.array_equal(out.positions[seen], gappy.positions[seen])
 
 
-def test_distance_to_the_markers_observed_there_checked_inside_a_short_trial():
-    # 120 frames, the head missing 40 frames in the middle: fewer than the 100 frames together
-    # the one-sided check asks for, still enough for a range over as many frames as the piece
+def _short_trial_gap():
+    """120 frames, LFHD missing 40 frames in the middle: fewer than the 100 frames together the
+    one-sided check asks for, still enough for a range over as many frames as the piece."""
     truth = make_trial(n_frames=120, seed=5)
     gappy = truth.copy()
     j = truth.labels.index("LFHD")
     gappy.positions[40:80, j] = np.nan
+    return truth, gappy, j
+
+
+def test_distance_to_the_markers_observed_there_checked_inside_a_short_trial():
+    truth, gappy, j = _short_trial_gap()
     grounded = GroundedRanges(gappy.positions, gappy.fillable)
     ctx = np.where(np.isnan(gappy.positions), truth.positions, gappy.positions)
     assert check_grounded(ctx, j, 40, 79, grounded, motion=False) is None
@@ -70,10 +75,7 @@ def test_distance_to_the_markers_observed_there_checked_inside_a_short_trial():
 
 
 def test_a_fill_far_from_its_neighbours_inside_the_trial_is_not_written():
-    truth = make_trial(n_frames=120, seed=5)
-    gappy = truth.copy()
-    j = truth.labels.index("LFHD")
-    gappy.positions[40:80, j] = np.nan
+    truth, gappy, j = _short_trial_gap()
     drifted = _Offset(truth, offset=300.0, bump=True)  # smooth: no step check refuses it
     out, rep = fill(gappy, drifted)
     mid = truth.positions[60, j] + [0, 300.0 * np.sin(np.pi * 21 / 41), 0]
