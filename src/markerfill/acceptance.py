@@ -148,7 +148,7 @@ def accept(trial_mm, values: np.ndarray, gaps: Sequence[Gap], method, training=(
     interp_cache: dict = {}  # interpolation errors validated per (marker, length)
     for g in gaps:
         pieces = []
-        for a, b, left in _pieces(miss, seen_any, g, checks, short_piece(trial_mm.rate)):
+        for a, b, left in _pieces(miss, seen_any, g, checks, trial_mm.rate):
             if left is not None:  # frames where nothing is observed: left, no context
                 pieces.append(Piece(a, b, None, left))
                 ctx[a: b + 1, g.marker] = pos[a: b + 1, g.marker]
@@ -229,8 +229,7 @@ def _prefer_interpolation(ctx, pos, conf, g: Gap, piece: Piece, rate: float, ran
         key = ("interp", j, length)
         if key not in cache:
             if ("seen", j) not in cache:
-                seen = np.isfinite(pos[:, j]).all(axis=1)
-                cache[("seen", j)] = (seen, np.concatenate([[0], np.cumsum(seen)]))
+                cache[("seen", j)] = _observed_counts(pos, j)
             cache[key] = interpolation_error(pos, j, length, seen=cache[("seen", j)])
         err = cache[key]
         if err is not None and err < est.mean():
@@ -250,6 +249,13 @@ def _prefer_interpolation(ctx, pos, conf, g: Gap, piece: Piece, rate: float, ran
     piece.reason = f"between observed samples: pchip preferred to the method's fill, {why}"
 
 
+def _observed_counts(pos: np.ndarray, j: int) -> tuple[np.ndarray, np.ndarray]:
+    """Marker ``j``'s observed mask (frames,) and its cumulative sum with a leading 0 (frames + 1,):
+    ``c[b] - c[a]`` frames observed in rows a..b-1."""
+    seen = np.isfinite(pos[:, j]).all(axis=1)
+    return seen, np.concatenate([[0], np.cumsum(seen)])
+
+
 def interpolation_error(pos: np.ndarray, j: int, length: int, support: int = 10, count: int = 8,
                         seen: tuple[np.ndarray, np.ndarray] | None = None) -> float | None:
     """Mean 3-D error (mm) of PCHIP over ``length`` frames of marker ``j``, validated where the
@@ -260,10 +266,7 @@ def interpolation_error(pos: np.ndarray, j: int, length: int, support: int = 10,
     from scipy.interpolate import PchipInterpolator  # noqa: PLC0415
 
     n = pos.shape[0]
-    if seen is None:
-        mask = np.isfinite(pos[:, j]).all(axis=1)
-        seen = (mask, np.concatenate([[0], np.cumsum(mask)]))
-    seen, c = seen
+    seen, c = _observed_counts(pos, j) if seen is None else seen
     starts = np.arange(1, n - length)
     if not starts.size:
         return None
@@ -298,13 +301,13 @@ def _one_sided(g: Gap, n_frames: int) -> bool:
     return g.first == 0 or g.last == n_frames - 1
 
 
-def _pieces(miss: np.ndarray, seen_any: np.ndarray, g: Gap, checks: bool, short: int
+def _pieces(miss: np.ndarray, seen_any: np.ndarray, g: Gap, checks: bool, rate: float
             ) -> list[tuple[int, int, str | None]]:
     """The gap's pieces (:func:`split_gap`) as (first, last, why it is left or None).
 
     With ``checks``, runs of frames where no usable marker is observed (whole-frame gaps:
     nothing for a fill to follow) are cut off into pieces of their own that are left: at the
-    trial's start or end when more than ``short`` frames (:data:`NOTHING_OBSERVED`), inside the
+    trial's start or end when more than :func:`short_piece` frames (:data:`NOTHING_OBSERVED`), inside the
     trial when longer than :func:`whole_frames_limit` (:data:`NOTHING_OBSERVED_INSIDE`).
     Shorter runs stay in their pieces (the method's whole-frame fill, held to the marker's own
     reach by the checks)."""
@@ -312,7 +315,7 @@ def _pieces(miss: np.ndarray, seen_any: np.ndarray, g: Gap, checks: bool, short:
     if not checks:
         return [(a, b, None) for a, b in pieces]
     n = miss.shape[0]
-    inside = max(WHOLE_FRAMES_CHECKED, short)  # whole_frames_limit(rate)
+    short, inside = short_piece(rate), whole_frames_limit(rate)
     left = [(a, b, NOTHING_OBSERVED if (a == 0 or b == n - 1) else NOTHING_OBSERVED_INSIDE)
             for a, b in unobserved_runs(seen_any, g.first, g.last)
             if b - a + 1 > (short if (a == 0 or b == n - 1) else inside)]
@@ -345,10 +348,8 @@ def _check(ctx, g: Gap, a: int, b: int, ranges, grounded) -> str | None:
     trial's edge)."""
     why = check_piece(ctx, g.marker, a, b, ranges)
     if why is None and grounded is not None:
-        why = check_edge_steps(ctx, grounded.obs, g.marker, a, b, ranges)
-    if why is None and grounded is not None:
-        one_sided = _one_sided(g, ctx.shape[0])
-        why = check_grounded(ctx, g.marker, a, b, grounded, at_end=g.last == ctx.shape[0] - 1, motion=one_sided)
+        why = check_edge_steps(ctx, grounded.obs, g.marker, a, b, ranges) or check_grounded(
+            ctx, g.marker, a, b, grounded, at_end=g.last == ctx.shape[0] - 1, motion=_one_sided(g, ctx.shape[0]))
     return why
 
 
