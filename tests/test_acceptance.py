@@ -190,3 +190,39 @@ def test_strict_steps_hold_the_check_to_the_bench_rule(monkeypatch):
     assert ranges.step_limit(3) == pytest.approx(constraints.STEP_FACTOR * own)
     monkeypatch.setattr(constraints, "STRICT_STEPS", False)
     assert ranges.step_limit(3) >= constraints.STEP_FACTOR * own
+
+
+class _Spiky(FillMethod):
+    """The true values of every gap but for a 6-frame spike 400 mm off (a fill that is right but
+    for one short stretch)."""
+
+    name = "spiky-test"
+
+    def __init__(self, truth, at=(300, 306)):
+        self.truth, self.at = truth, at
+
+    def fill(self, trial, gaps, training=()):
+        out = Filled.empty(trial)
+        for g in gaps:
+            out.positions[g.first: g.stop, g.marker] = self.truth.positions[g.first: g.stop, g.marker]
+        out.positions[self.at[0]: self.at[1], 5] += (400.0, 0.0, 0.0)
+        return out
+
+
+def test_a_fill_wrong_on_one_short_stretch_is_re_solved_there_only():
+    truth, gappy = _gappy(first=150, last=449)
+    filled, report = fill(gappy, _Spiky(truth))
+    (o,) = report.outcomes
+    assert o.status == "filled"
+    repaired = [p for p in o.pieces if p.model != "spiky-test"]
+    assert repaired and all("re-solved on these frames only" in p.reason for p in repaired)
+    kept = [p for p in o.pieces if p.model == "spiky-test"]
+    # the method's values outside the repaired stretch are written bit for bit
+    for p in kept:
+        assert np.array_equal(filled.positions[p.first: p.last + 1, 5], truth.positions[p.first: p.last + 1, 5])
+    # the stretch re-solved covers the spike and is a small part of the piece
+    assert min(p.first for p in repaired) <= 300 and max(p.last for p in repaired) >= 305
+    assert sum(p.last - p.first + 1 for p in repaired) <= 0.25 * 300
+    err = np.linalg.norm(filled.positions[150:450, 5] - truth.positions[150:450, 5], axis=1)
+    assert err.max() < 100 and err.mean() < 5
+    assert plausibility_counts(gappy.positions, filled.positions)["jumps"] == 0

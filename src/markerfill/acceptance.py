@@ -172,10 +172,16 @@ def accept(trial_mm, values: np.ndarray, gaps: Sequence[Gap], method, training=(
             elif checks and conf is not None:
                 _prefer_interpolation(ctx, pos, conf, g, piece, trial_mm.rate, ranges, grounded, interp_cache)
         out.pieces[g] = pieces
-    for g, piece, _ in failed:  # failed fills are no context for the others' fallbacks
-        ctx[piece.first: piece.last + 1, g.marker] = pos[piece.first: piece.last + 1, g.marker]
+    # failed fills are no context for the others' fallbacks; kept for a repair of their failing frames
+    kept = {}
+    for g, piece, _ in failed:
+        rows = slice(piece.first, piece.last + 1)
+        kept[id(piece)] = ctx[rows, g.marker].copy()
+        ctx[rows, g.marker] = pos[rows, g.marker]
     if failed:
-        _fallbacks(trial_mm, ctx, failed, method, training, ranges, checks, grounded, conf)
+        split = _fallbacks(trial_mm, ctx, failed, method, training, ranges, checks, grounded, conf, kept)
+        for g in {g for g, piece, _ in failed if id(piece) in split}:  # repaired pieces: their parts
+            out.pieces[g] = [q for p in out.pieces[g] for q in split.get(id(p), [p])]
         if checks and conf is not None:  # the re-run's fills of short pieces, as the first fill's
             for g, piece, _ in failed:
                 if (piece.model or "").endswith("(fewer predictors)"):
@@ -342,27 +348,41 @@ def whole_frames_limit(rate: float) -> int:
     return max(WHOLE_FRAMES_CHECKED, short_piece(rate))
 
 
-def _check(ctx, g: Gap, a: int, b: int, ranges, grounded) -> str | None:
+def _check(ctx, g: Gap, a: int, b: int, ranges, grounded, span: int | None = None) -> str | None:
     """The checks of one piece: :func:`check_piece`, :func:`check_edge_steps`, then
     :func:`check_grounded` (its distance part for every piece, its motion part for a gap at the
-    trial's edge)."""
+    trial's edge).  ``span``: rows a..b are a window of a piece of this many frames
+    (:func:`_repair_locally`), checked against the whole piece's neighbours."""
     why = check_piece(ctx, g.marker, a, b, ranges)
     if why is None and grounded is not None:
         why = check_edge_steps(ctx, grounded.obs, g.marker, a, b, ranges) or check_grounded(
-            ctx, g.marker, a, b, grounded, at_end=g.last == ctx.shape[0] - 1, motion=_one_sided(g, ctx.shape[0]))
+            ctx, g.marker, a, b, grounded, at_end=g.last == ctx.shape[0] - 1, motion=_one_sided(g, ctx.shape[0]),
+            span=span)
     return why
 
 
-def _fallbacks(trial_mm, ctx, failed, method, training, ranges, checks, grounded=None, conf=None) -> None:
+def _fallbacks(trial_mm, ctx, failed, method, training, ranges, checks, grounded=None, conf=None,
+               kept: dict | None = None) -> dict[int, list[Piece]]:
     """Re-solve the failed pieces in ``ctx`` (written in place where a fallback passes).
 
-    The re-run with fewer predictors is held to the same estimated-error bound as the first fill
-    (:data:`LEAVE_BOUND_MM`), and where it is taken its own estimate replaces the first fill's in
-    ``conf``."""
+    First, where the method's own fill (``kept``: id(piece) -> its values) fails on a few short
+    stretches only, those alone are re-solved (:func:`_repair_locally`); the piece is then
+    replaced by its parts, returned as id(piece) -> pieces.  The re-run with fewer predictors is
+    held to the same estimated-error bound as the first fill (:data:`LEAVE_BOUND_MM`), and where
+    it is taken its own estimate replaces the first fill's in ``conf``."""
     pos = trial_mm.positions
     short = short_piece(trial_mm.rate)
-    fewer, fewer_conf = _fewer_predictors(trial_mm, [(g, p) for g, p, _ in failed], method, training)
     rigid_cache: dict = {}
+    split: dict[int, list[Piece]] = {}
+    if checks and kept:
+        for g, piece, reason in failed:
+            parts = _repair_locally(ctx, pos, g, piece, reason, kept.get(id(piece)), method.name, conf, ranges,
+                                    grounded, trial_mm.rate, trial_mm.fillable, rigid_cache)
+            if parts is not None:
+                split[id(piece)] = parts
+        failed = [f for f in failed if id(f[1]) not in split]
+    fewer, fewer_conf = (_fewer_predictors(trial_mm, [(g, p) for g, p, _ in failed], method, training)
+                         if failed else (None, None))
     for g, piece, reason in failed:
         j, a, b = g.marker, piece.first, piece.last
         tried = [f"{method.name}: {reason}"]
@@ -397,6 +417,67 @@ def _fallbacks(trial_mm, ctx, failed, method, training, ranges, checks, grounded
         if b - a + 1 > short:
             tried.append(f"pchip: longer than {short} frames")
         piece.reason = "; ".join(tried)
+    return split
+
+
+#: :func:`_repair_locally` re-solves at most this share of a failed piece's frames
+REPAIR_MAX_SHARE = 0.25
+
+
+def _repair_locally(ctx, pos, g: Gap, piece: Piece, reason: str, fill: np.ndarray | None, name: str, conf,
+                    ranges, grounded, rate: float, usable, rigid_cache: dict) -> list[Piece] | None:
+    """The method's fill ``fill`` of a failed piece with only its failing stretches re-solved,
+    as the piece's parts, or None (``ctx`` then unchanged).
+
+    The piece is checked in windows of :func:`short_piece` frames (against the whole piece's
+    neighbours, and the estimate bound :data:`LEAVE_BOUND_MM`); the windows that fail, widened
+    by half a window on each side, are re-solved by the rigid fallback ramped onto the fill on
+    either side (else PCHIP between them, up to :func:`short_piece` frames), and the whole piece
+    must then pass the checks.  Only a piece between observed samples, at least four windows
+    long, whose failing stretches are at most :data:`REPAIR_MAX_SHARE` of it: a fill that is
+    right but for a spike (tennis_serve.c3d, scenario R: a wrist fill of 382 frames, 2-9 mm off
+    but for a 343 mm spike over 9 frames, was replaced whole by a rigid fill 17 mm off)."""
+    j, a, b = g.marker, piece.first, piece.last
+    n, w = b - a + 1, short_piece(rate)
+    if fill is None or n < 4 * w or _one_sided(g, ctx.shape[0]) or np.isnan(fill).any():
+        return None
+    ctx[a: b + 1, j] = fill
+    bad = np.zeros(n, bool)
+    for c0 in range(a, b + 1, w):  # (windows of a failed piece only: a few dozen checks)
+        c1 = min(c0 + w - 1, b)
+        est = conf[c0: c1 + 1, j] if conf is not None else np.empty(0)
+        if _check(ctx, g, c0, c1, ranges, grounded, span=n) is not None or np.nanmax(est, initial=0.0) > LEAVE_BOUND_MM:
+            lo, hi = max(c0 - w // 2, a), min(c1 + w // 2, b)
+            bad[lo - a: hi - a + 1] = True
+    if not bad.any() or bad.sum() > REPAIR_MAX_SHARE * n:
+        ctx[a: b + 1, j] = pos[a: b + 1, j]
+        return None
+    edges = np.flatnonzero(np.diff(np.r_[0, bad.astype(np.int8), 0]))
+    runs = [(a + s, a + e - 1) for s, e in zip(edges[::2], edges[1::2])]
+    models = []
+    for r0, r1 in runs:
+        vals = rigid_fill(pos, ctx, j, r0, r1, usable=usable, cache=rigid_cache)
+        model = "rigid"
+        if vals is None and r1 - r0 + 1 <= w:
+            vals, model = interpolate_piece(ctx, j, r0, r1), "pchip"
+        if vals is None or not np.isfinite(vals).all():
+            ctx[a: b + 1, j] = pos[a: b + 1, j]
+            return None
+        ctx[r0: r1 + 1, j] = vals
+        models.append(model)
+    if _check(ctx, g, a, b, ranges, grounded) is not None:
+        ctx[a: b + 1, j] = pos[a: b + 1, j]
+        return None
+    parts, start = [], a
+    why = f"{name}: {reason}; re-solved on these frames only"
+    for (r0, r1), model in zip(runs, models):
+        if r0 > start:
+            parts.append(Piece(start, r0 - 1, name))
+        parts.append(Piece(r0, r1, model, why))
+        start = r1 + 1
+    if start <= b:
+        parts.append(Piece(start, b, name))
+    return parts
 
 
 def _fewer_predictors(trial_mm, pieces, method, training) -> tuple[np.ndarray | None, np.ndarray | None]:

@@ -434,7 +434,7 @@ def _reach_envelope(x: np.ndarray, ok: np.ndarray) -> np.ndarray:
 
 
 def check_grounded(context: np.ndarray, marker: int, first: int, last: int, grounded: GroundedRanges,
-                   at_end: bool = True, motion: bool = True) -> str | None:
+                   at_end: bool = True, motion: bool = True, span: int | None = None) -> str | None:
     """Why the fill of a piece (rows first..last of ``marker``, in ``context``, mm) does not move
     with the markers observed at its frames, or None.
 
@@ -452,12 +452,14 @@ def check_grounded(context: np.ndarray, marker: int, first: int, last: int, grou
     anchor (the marker's nearest known sample before the piece, ``at_end``: the gap runs to the
     trial's end; else after it) at most :data:`REACH_FACTOR` x the farthest the marker is
     observed to move over as many frames, + :data:`GROUNDED_MARGIN_MM`.
+    ``span``: the frames of the fill the rows belong to, when they are a window of a longer piece
+    (its neighbours are those of the whole piece); default ``last - first + 1``.
     The rigid-neighbour check of :func:`check_piece` compares a fill with its neighbours' values,
     fills included: a cluster filled together (a foot's markers at the trial's end) passes it
     whatever it does.  This check ties the fill to observations.  A marker that shares too few
     observed frames with every marker is not checked (nothing to refer to)."""
     vals = context[first: last + 1, marker]
-    need = max(GROUNDED_MIN_COMMON_DISTANCE, last - first + 1)
+    need = max(GROUNDED_MIN_COMMON_DISTANCE, last - first + 1 if span is None else span)
     if motion:  # (one-sided: as before the distance part had its own reference, 100 frames at most)
         need = min(GROUNDED_MIN_COMMON, need)
     spread, lo, hi = grounded.of(marker, need)
