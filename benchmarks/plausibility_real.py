@@ -64,7 +64,7 @@ def main(argv=None) -> int:
                     c = plausibility_counts(trial.in_mm().positions[:, keep], out.in_mm().positions[:, keep])
                     pieces = [p for o in rep.outcomes if keep[o.gap.marker] for p in o.pieces]
                     left = sum(p.model is None and p.reason != "the method could not fill it" for p in pieces)
-                    fb = sum(p.model is not None and p.model != method for p in pieces)
+                    fb = sum(p.model is not None and bool(p.reason) for p in pieces)  # replaced or re-solved: a reason
                     print(f"| {f.name} | {miss:.0%} | {method} | {'on' if checks else 'off'} | {c['filled']} | "
                           f"{c['outside']} | {c['jumps']} | {100 * c['bad_fraction']:.2f} | {left} | {fb} | {dt:.1f} |",
                           flush=True)

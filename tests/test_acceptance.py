@@ -194,7 +194,7 @@ def test_strict_steps_hold_the_check_to_the_bench_rule(monkeypatch):
 
 class _Spiky(FillMethod):
     """The true values of every gap but for a 6-frame spike 400 mm off (a fill that is right but
-    for one short stretch)."""
+    for one short stretch), with a small estimated error."""
 
     name = "spiky-test"
 
@@ -206,6 +206,7 @@ class _Spiky(FillMethod):
         for g in gaps:
             out.positions[g.first: g.stop, g.marker] = self.truth.positions[g.first: g.stop, g.marker]
         out.positions[self.at[0]: self.at[1], 5] += (400.0, 0.0, 0.0)
+        out.confidence = np.where(np.isnan(trial.positions).any(axis=2), 2.0, np.nan)  # sure of itself (mm)
         return out
 
 
@@ -226,3 +227,19 @@ def test_a_fill_wrong_on_one_short_stretch_is_re_solved_there_only():
     err = np.linalg.norm(filled.positions[150:450, 5] - truth.positions[150:450, 5], axis=1)
     assert err.max() < 100 and err.mean() < 5
     assert plausibility_counts(gappy.positions, filled.positions)["jumps"] == 0
+
+
+def test_an_unsure_fill_failing_on_a_stretch_is_not_kept_around_it():
+    """The same spike in a fill whose estimate is large: the failure says the whole fill may be off."""
+    truth, gappy = _gappy(first=150, last=449)
+    spiky = _Spiky(truth)
+    plain = spiky.fill
+
+    def unsure(trial, gaps, training=()):
+        out = plain(trial, gaps, training)
+        out.confidence = np.where(np.isnan(trial.positions).any(axis=2), 60.0, np.nan)
+        return out
+    spiky.fill = unsure
+    filled, report = fill(gappy, spiky)
+    (o,) = report.outcomes
+    assert all(p.model != "spiky-test" for p in o.pieces)

@@ -126,6 +126,17 @@ def test_fill_default_method(tmp_path):
     assert f"method {expected}" in stdout
 
 
+def test_fill_default_method_on_a_short_heavily_gapped_trial_is_auto(tmp_path):
+    trial = make_trial(n_frames=150, seed=1)
+    trial.positions[np.random.default_rng(0).random(trial.positions.shape[:2]) < 0.3] = np.nan
+    markerfill.save(trial, tmp_path / "t.npz")
+    code, stdout, stderr = run("fill", tmp_path / "t.npz", "-o", tmp_path / "f.npz", "--report", tmp_path / "r.json")
+    assert code == 0, stderr
+    report = json.loads((tmp_path / "r.json").read_text())
+    assert report["method"] == "auto"
+    assert any("the default for this trial" in n for n in report["notes"])
+
+
 def test_fill_options_max_gap_edge_markers_quiet(tmp_path):
     trial = make_trial(n_frames=200)
     k, r, w = trial.index("LKNE"), trial.index("RKNE"), trial.index("LWRA")

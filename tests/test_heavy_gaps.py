@@ -54,6 +54,46 @@ def test_a_long_run_with_nothing_observed_inside_the_trial_is_left_a_short_one_f
     assert np.array_equal(out.positions[seen], gappy.positions[seen])
 
 
+def test_a_long_run_with_one_marker_observed_is_left_like_one_with_none():
+    """One point says where the body is, not how it is turned: frames where only one other
+    marker is observed count as frames with nothing observed (MIN_OBSERVED_MARKERS)."""
+    truth = make_trial(n_frames=600, seed=3)
+    gappy = truth.copy()
+    keep = truth.index("LFHD")
+    a, b = 200, 200 + whole_frames_limit(truth.rate) + 10
+    gappy.positions[a:b, [k for k in range(truth.n_markers) if k != keep]] = np.nan
+    out, rep = fill(gappy, _Offset(truth))
+    others = [k for k in range(truth.n_markers) if k != keep]
+    assert np.isnan(out.positions[a:b, others]).all()
+    assert {p.reason for o in rep.outcomes for p in o.pieces if p.model is None} == {NOTHING_OBSERVED_INSIDE}
+    # with two markers observed the fill is checked as usual (true values pass: written)
+    gappy2 = truth.copy()
+    keep2 = [keep, truth.index("RFHD")]
+    gappy2.positions[a:b, [k for k in range(truth.n_markers) if k not in keep2]] = np.nan
+    out2, _ = fill(gappy2, _Offset(truth))
+    assert np.isfinite(out2.positions[a:b]).all()
+
+
+def test_the_default_is_auto_on_a_short_heavily_gapped_trial_and_lwpca_elsewhere():
+    from markerfill.filling import HEAVY_MISSING, SHORT_SAMPLES, default_method
+    from markerfill.synthetic import punch_gaps
+
+    light, _ = punch_gaps(make_trial(n_frames=300, seed=2), 4, 10, 30, rng=0)
+    assert default_method(light) == "lwpca"
+    heavy = make_trial(n_frames=300, seed=2)
+    rng = np.random.default_rng(0)
+    heavy.positions[rng.random(heavy.positions.shape[:2]) < HEAVY_MISSING + 0.05] = np.nan
+    assert heavy.positions.shape[0] * heavy.n_markers <= SHORT_SAMPLES
+    assert default_method(heavy) == "auto"
+    long_ = make_trial(n_frames=SHORT_SAMPLES // 41 + 100, seed=2)
+    long_.positions[rng.random(long_.positions.shape[:2]) < HEAVY_MISSING + 0.05] = np.nan
+    assert default_method(long_) == "lwpca"
+    # a marker never observed does not make a trial heavy (only training data can fill it)
+    gone, _ = punch_gaps(make_trial(n_frames=300, seed=2), 4, 10, 30, rng=0)
+    gone.positions[:, :12] = np.nan
+    assert default_method(gone) == "lwpca"
+
+
 def _short_trial_gap():
     """120 frames, LFHD missing 40 frames in the middle: fewer than the 100 frames together the
     one-sided check asks for, still enough for a range over as many frames as the piece."""

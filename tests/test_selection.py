@@ -9,6 +9,7 @@ import pytest
 
 from markerfill import Trial, fill
 from markerfill.gaps import find_gaps
+from markerfill.synthetic import make_trial
 from markerfill.selection import choose, punch_patterns, trial_prior
 
 RATE = 100.0
@@ -146,3 +147,39 @@ def test_edge_cut_and_truncated_patterns():
     assert 35 <= p4.length < 140
     plain = punch_patterns(trial, gaps, [True] * len(gaps), rounds=1, seed=0)
     assert all(g.marker != 4 for c in plain.source for g in c)  # not placed without truncation
+
+
+def test_a_chosen_fill_that_jumps_gives_way_to_the_next_candidate_that_does_not():
+    from markerfill.methods.auto import Auto, gap_jumps
+    from markerfill.methods.base import FillMethod, Filled
+    from markerfill.selection import Choice
+
+    truth = make_trial(n_frames=300, seed=4)
+    gappy = truth.copy()
+    gappy.positions[100:160, 3] = np.nan
+    (g,) = find_gaps(gappy)
+
+    class _Truth(FillMethod):
+        name = "truth-test"
+        jump = 0.0
+
+        def fill(self, trial, gaps, training=()):
+            out = Filled.empty(trial)
+            for h in gaps:
+                out.positions[h.first: h.stop, h.marker] = truth.positions[h.first: h.stop, h.marker]
+            out.positions[130:, 3, 0] += self.jump  # a step of `jump` mm between frames 129 and 130
+            return out
+
+    jumpy, smooth = _Truth(), _Truth()
+    jumpy.jump = 500.0
+    methods = {"jumpy": jumpy, "smooth": smooth}
+    first = jumpy.fill(gappy, [g])
+    assert gap_jumps(gappy.positions, first.positions, g, 100.0) == 2  # into the step and out of the gap
+    assert gap_jumps(gappy.positions, smooth.fill(gappy, [g]).positions, g, 100.0) == 0
+    chosen = {g: Choice("jumpy", 5.0, {"jumpy": 5.0, "smooth": 8.0}, 3, ["jumpy", "smooth"])}
+    conf = np.full(gappy.positions.shape[:2], np.nan)
+    Auto._avoid_jumps(gappy, [g], chosen, methods, (), first, conf)
+    assert chosen[g].candidate == "smooth" and "jumpy's fill jumped" in chosen[g].note
+    assert np.array_equal(first.positions[100:160, 3], truth.positions[100:160, 3])
+    assert np.allclose(conf[100:160, 3], 8.0)  # the estimate is the new candidate's validated error
+    assert chosen[g].as_dict()["note"] == chosen[g].note

@@ -13,11 +13,14 @@ what is written:
    (:func:`markerfill.constraints.check_edge_steps`); distances to the markers observed at its
    frames inside their observed range, and for a piece of a gap that touches the trial's start
    or end (the fill is extrapolated: one-sided) its motion relative to them too
-   (:func:`markerfill.constraints.check_grounded`); frames where no marker is observed at all
+   (:func:`markerfill.constraints.check_grounded`); frames where fewer than
+   :data:`MIN_OBSERVED_MARKERS` markers are observed
    are left (nothing for a fill to follow) when more than :func:`short_piece` of them touch the
    trial's start or end, or a run of them inside the trial is longer than
    :func:`whole_frames_limit`;
-3. a piece that fails is re-solved by the fallbacks, in order: the same method with fewer,
+3. a piece that fails is re-solved by the fallbacks, in order: where the method's fill fails
+   on a few short stretches inside it only, and is sure of itself elsewhere, those stretches
+   alone (:func:`_repair_locally`; the piece is then reported as its parts); the same method with fewer,
    better-observed predictors (markers observed in at least :data:`WELL_OBSERVED` of the
    frames), a rigid fill on the three most rigid neighbours observed through the piece, PCHIP
    interpolation for a piece of at most :func:`short_piece` frames; the first that passes the
@@ -58,13 +61,18 @@ VALIDATE_INTERPOLATION_S = 0.4
 RIGID_MIN_COMMON = 30
 #: an estimated error (mm, the largest over a gap) above this flags the gap in the report
 ERROR_BOUND_MM = 100.0
-#: why frames at the trial's start or end where no marker is observed (more than
+#: why frames at the trial's start or end where at most one marker is observed (more than
 #: :func:`short_piece` of them) are left
-NOTHING_OBSERVED = "no marker observed in these frames at the trial's edge: nothing for an extrapolation to follow"
-#: why a longer run of frames inside the trial where no marker is observed
+NOTHING_OBSERVED = ("at most one marker observed in these frames at the trial's edge: nothing for an extrapolation "
+                    "to follow")
+#: why a longer run of frames inside the trial where at most one marker is observed
 #: (:func:`whole_frames_limit`) is left
-NOTHING_OBSERVED_INSIDE = ("no marker observed in these frames, longer than the whole-frame gaps a fill is "
-                           "checked on: nothing for a fill to follow")
+NOTHING_OBSERVED_INSIDE = ("at most one marker observed in these frames, longer than the whole-frame gaps a fill "
+                           "is checked on: nothing for a fill to follow")
+#: frames where fewer markers than this are observed count as frames with nothing observed: one
+#: point says where the body is, not how it is turned (TYPE-2.C3D, scenario T: fills over such
+#: frames were 150-200 mm off, whichever method)
+MIN_OBSERVED_MARKERS = 2
 #: the longest whole-frame gap (frames) the benchmark protocol checks a fill on (scenario F12)
 WHOLE_FRAMES_CHECKED = 12
 #: a piece whose estimated error (mm, its largest) is above this is not written as the method
@@ -143,7 +151,8 @@ def accept(trial_mm, values: np.ndarray, gaps: Sequence[Gap], method, training=(
     ctx = values
     np.copyto(ctx, pos, where=~miss[:, :, None])
     grounded = GroundedRanges(pos, usable) if checks else None
-    seen_any = ~miss & usable[None, :]
+    # frames where enough markers are observed for a fill to follow (one column: unobserved_runs)
+    seen_any = ((~miss & usable[None, :]).sum(axis=1) >= MIN_OBSERVED_MARKERS)[:, None]
     failed: list[tuple[Gap, Piece, str]] = []
     interp_cache: dict = {}  # interpolation errors validated per (marker, length)
     for g in gaps:
@@ -311,7 +320,8 @@ def _pieces(miss: np.ndarray, seen_any: np.ndarray, g: Gap, checks: bool, rate: 
             ) -> list[tuple[int, int, str | None]]:
     """The gap's pieces (:func:`split_gap`) as (first, last, why it is left or None).
 
-    With ``checks``, runs of frames where no usable marker is observed (whole-frame gaps:
+    With ``checks``, runs of frames where fewer than :data:`MIN_OBSERVED_MARKERS` usable markers
+    are observed (``seen_any``: frames x 1, whether enough are; whole-frame gaps and the like:
     nothing for a fill to follow) are cut off into pieces of their own that are left: at the
     trial's start or end when more than :func:`short_piece` frames (:data:`NOTHING_OBSERVED`), inside the
     trial when longer than :func:`whole_frames_limit` (:data:`NOTHING_OBSERVED_INSIDE`).
@@ -342,7 +352,7 @@ def _pieces(miss: np.ndarray, seen_any: np.ndarray, g: Gap, checks: bool, rate: 
 
 
 def whole_frames_limit(rate: float) -> int:
-    """Longest run of frames inside a trial where no marker is observed that a model-based fill
+    """Longest run of frames inside a trial where at most one marker is observed that a model-based fill
     may cross: the longest whole-frame gap the protocol checks (:data:`WHOLE_FRAMES_CHECKED`),
     at least :func:`short_piece`."""
     return max(WHOLE_FRAMES_CHECKED, short_piece(rate))
@@ -422,6 +432,10 @@ def _fallbacks(trial_mm, ctx, failed, method, training, ranges, checks, grounded
 
 #: :func:`_repair_locally` re-solves at most this share of a failed piece's frames
 REPAIR_MAX_SHARE = 0.25
+#: ... of a fill whose estimated error over the frames it keeps is at most this (mm, RMS): a
+#: failure in a fill the method is sure of elsewhere is a spike; in an unsure one (M9 windows with
+#: estimates of 40-170 mm) a symptom of the whole fill being off
+REPAIR_MAX_ESTIMATE_MM = 20.0
 
 
 def _repair_locally(ctx, pos, g: Gap, piece: Piece, reason: str, fill: np.ndarray | None, name: str, conf,
@@ -434,12 +448,14 @@ def _repair_locally(ctx, pos, g: Gap, piece: Piece, reason: str, fill: np.ndarra
     by half a window on each side, are re-solved by the rigid fallback ramped onto the fill on
     either side (else PCHIP between them, up to :func:`short_piece` frames), and the whole piece
     must then pass the checks.  Only a piece between observed samples, at least four windows
-    long, whose failing stretches are at most :data:`REPAIR_MAX_SHARE` of it: a fill that is
+    long, whose failing stretches are at most :data:`REPAIR_MAX_SHARE` of it and whose estimated
+    error elsewhere is at most :data:`REPAIR_MAX_ESTIMATE_MM`, failing inside it (not where it
+    meets its sides: a fill that does not meet them is off as a whole): a fill that is
     right but for a spike (tennis_serve.c3d, scenario R: a wrist fill of 382 frames, 2-9 mm off
     but for a 343 mm spike over 9 frames, was replaced whole by a rigid fill 17 mm off)."""
     j, a, b = g.marker, piece.first, piece.last
     n, w = b - a + 1, short_piece(rate)
-    if fill is None or n < 4 * w or _one_sided(g, ctx.shape[0]) or np.isnan(fill).any():
+    if fill is None or conf is None or n < 4 * w or _one_sided(g, ctx.shape[0]) or np.isnan(fill).any():
         return None
     ctx[a: b + 1, j] = fill
     bad = np.zeros(n, bool)
@@ -449,11 +465,17 @@ def _repair_locally(ctx, pos, g: Gap, piece: Piece, reason: str, fill: np.ndarra
         if _check(ctx, g, c0, c1, ranges, grounded, span=n) is not None or np.nanmax(est, initial=0.0) > LEAVE_BOUND_MM:
             lo, hi = max(c0 - w // 2, a), min(c1 + w // 2, b)
             bad[lo - a: hi - a + 1] = True
-    if not bad.any() or bad.sum() > REPAIR_MAX_SHARE * n:
+    est = conf[a: b + 1, j][~bad]
+    est = est[np.isfinite(est)]
+    if (not bad.any() or bad.sum() > REPAIR_MAX_SHARE * n or not est.size
+            or np.sqrt(np.mean(est ** 2)) > REPAIR_MAX_ESTIMATE_MM):
         ctx[a: b + 1, j] = pos[a: b + 1, j]
         return None
     edges = np.flatnonzero(np.diff(np.r_[0, bad.astype(np.int8), 0]))
     runs = [(a + s, a + e - 1) for s, e in zip(edges[::2], edges[1::2])]
+    if runs[0][0] == a or runs[-1][1] == b:  # a fill that fails where it meets its sides is off as a whole
+        ctx[a: b + 1, j] = pos[a: b + 1, j]
+        return None
     models = []
     for r0, r1 in runs:
         vals = rigid_fill(pos, ctx, j, r0, r1, usable=usable, cache=rigid_cache)

@@ -431,6 +431,7 @@ def fill_one(job: Job) -> TrialResult:
             out.parent.mkdir(parents=True, exist_ok=True)
             save(filled, out, unchanged=report.frames_filled == 0)  # nothing filled: a C3D is copied, checked
         result.status = "ok"
+        result.method = report.method  # (a "default" job: the method it stood for on this trial)
         result.gaps, result.filled = report.n_gaps, report.n_filled
         result.left, result.frames_filled = report.n_left, report.frames_filled
         result.fill_seconds = round(report.seconds, 4)

@@ -20,7 +20,45 @@ from .gaps import Gap, find_gaps, gap_mask
 from .methods.base import EDGE_POLICIES, FillMethod, get_method
 from .trial import Trial, strip_prefix
 
-__all__ = ["fill", "FillReport", "align_training", "AlignedTraining"]
+__all__ = ["fill", "FillReport", "align_training", "AlignedTraining", "default_method", "DEFAULT"]
+
+#: the method name that stands for :func:`default_method`'s choice on each trial
+DEFAULT = "default"
+#: :func:`default_method`: a trial with at least this share of its samples missing is heavily gapped
+HEAVY_MISSING = 0.25
+#: ... and short when it has at most this many samples (frames x markers): self-validation there
+#: costs a few seconds (scenario T's trials: 0.3-7 s per trial on 13-86 markers, 89-333 frames)
+SHORT_SAMPLES = 50_000
+
+
+def default_method(trial: Trial) -> str:
+    """The method :data:`DEFAULT` stands for on ``trial``: ``auto`` (each gap by the candidate
+    that validates best on the trial itself) on a short, heavily gapped trial: at least
+    :data:`HEAVY_MISSING` of the samples of the markers it observes at all missing, and at most
+    :data:`SHORT_SAMPLES` frames x markers.  There lwpca has few frames to learn from and its
+    estimate says little (TYPE-2.C3D, scenario T: lwpca 159 mm with estimates of 10-30 mm,
+    ``auto`` 103 mm).  ``lwpca`` elsewhere: on the protocol's trials it is the most accurate
+    method, and self-validation would cost 5-10x its fill (an 800-gap 10 000-frame session:
+    68 s against 8 s).  ``pchip`` where lwpca is not registered."""
+    from .methods import method_names  # (names only: nothing imported)
+
+    names = method_names()
+    if "lwpca" not in names:
+        return "pchip"
+    obs = ~np.isnan(trial.positions).any(axis=2)[:, trial.fillable]
+    seen = obs.any(axis=0)  # markers observed at all (never observed: only training data fills them)
+    share = 1.0 - float(obs[:, seen].mean()) if seen.any() else 0.0
+    if "auto" in names and share >= HEAVY_MISSING and obs.size <= SHORT_SAMPLES:
+        return "auto"
+    return "lwpca"
+
+
+def default_note(name: str) -> str | None:
+    """The report's note where :func:`default_method` chose ``auto`` (lwpca, the usual default, goes unsaid)."""
+    if name != "auto":
+        return None
+    return (f"method: auto, the default for this trial (short, {100 * HEAVY_MISSING:.0f} % or more missing): "
+            "each gap by the candidate that validates best on it")
 
 
 @dataclass
@@ -232,7 +270,7 @@ def fill(trial: Any, method: str | FillMethod = ..., train: Sequence[Any] = ...,
          constraints: Sequence[str] | str = ..., checks: bool = ..., **options: Any) -> tuple[Any, FillReport]: ...
 def fill(
     trial: Any,
-    method: str | FillMethod = "lwpca",
+    method: str | FillMethod = DEFAULT,
     train: Sequence[Any] = (),
     *,
     max_gap: int | None = None,
@@ -254,7 +292,9 @@ def fill(
     trial : Trial, ndarray, TimeSeries, DataArray or DataFrame
         The trial to fill.
     method : str or FillMethod
-        Name of a registered method (``markerfill methods``) or a method instance.
+        Name of a registered method (``markerfill methods``) or a method instance; ``"default"``:
+        lwpca, or ``auto`` on a short, heavily gapped trial (:func:`default_method`); lwpca when
+        ``options`` are given.
     train : sequence of trials
         Other trials used as training data by methods that learn (matched by label).
     max_gap : int, optional
@@ -283,6 +323,10 @@ def fill(
         done, rep = fill(own, method, [interop.to_trial(t, unit=unit) for t in train], max_gap=max_gap,
                          edge=edge, markers=markers, constraints=constraints, checks=checks, **options)
         return interop.like(done, trial), rep
+    chose = None
+    if isinstance(method, str) and method == DEFAULT:  # (with options: lwpca's, as before)
+        method = default_method(trial) if not options else "lwpca"
+        chose = default_note(method)
     if isinstance(method, FillMethod):
         if options:
             raise ValueError("give method options either in the method instance or as keywords, not both")
@@ -300,6 +344,8 @@ def fill(
         constraints = [c.strip() for c in constraints.split(",") if c.strip()]
     constraints = tuple(constraints)
     report = FillReport(meth.name, meth.get_params(), first_frame=trial.first_frame)
+    if chose is not None:
+        report.notes.append(chose)
     gaps = find_gaps(trial)
     chosen = _select_markers(trial, markers)
     n = trial.n_frames

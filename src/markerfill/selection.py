@@ -54,9 +54,13 @@ class Choice:
     trials: int = 0
     #: every eligible candidate, best first: where one leaves samples unfilled the next fills them
     ranking: list[str] = field(default_factory=list)
+    #: why the candidate is not the ranking's first, if it is not ("pma's fill jumped")
+    note: str | None = None
 
     def as_dict(self) -> dict:
         d: dict = {"candidate": self.candidate, "validations": self.trials, "ranking": list(self.ranking)}
+        if self.note:
+            d["note"] = self.note
         if self.error is not None:
             d["validated_error_mm"] = round(self.error, 2)
             d["candidates_mm"] = {k: (round(v, 2) if np.isfinite(v) else None) for k, v in self.errors.items()}

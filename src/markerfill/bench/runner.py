@@ -157,7 +157,8 @@ def _method_specs(methods, method_options) -> list[tuple[str, str | FillMethod, 
     specs = []
     for label, m in items:
         if isinstance(m, str):
-            method_class(m)  # unknown names fail now, before any work
+            if m != "default":  # ("default": lwpca, or auto on a short heavily gapped trial)
+                method_class(m)  # unknown names fail now, before any work
             specs.append((label, m, dict(method_options.get(label, {}))))
         elif isinstance(m, FillMethod):
             m.validate()
@@ -171,6 +172,8 @@ def _method_specs(methods, method_options) -> list[tuple[str, str | FillMethod, 
 
 
 def _uses_training(m: str | FillMethod) -> bool:
+    if isinstance(m, str) and m == "default":
+        return True  # (lwpca and auto both learn)
     return (m if isinstance(m, FillMethod) else method_class(m)).uses_training
 
 

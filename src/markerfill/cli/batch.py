@@ -94,7 +94,11 @@ def run(args: argparse.Namespace, env: Environment) -> int:
     from ..batch import OverwriteError, file_ids, names_an_input, normalise_format, plan_batch
     from .fill import default_method, make_method, parse_options
 
-    method = make_method(args.method or default_method(), parse_options(args.option))
+    options = parse_options(args.option)
+    # no --method (and no --option): each trial gets its default (lwpca, or auto on a short heavily
+    # gapped trial: markerfill.filling.default_method); lwpca stands for it in the summary's settings
+    per_trial = not args.method and not options
+    method = make_method(args.method or default_method(), options)
     if args.max_gap is not None and args.max_gap < 1:
         raise UsageError(f"--max-gap must be a whole number of frames >= 1, got {args.max_gap}")
     markers = None
@@ -119,7 +123,8 @@ def run(args: argparse.Namespace, env: Environment) -> int:
     from ._load import read_options
 
     try:
-        plan = plan_batch(args.inputs, outdir, method=method.name, options=method.get_params(),
+        plan = plan_batch(args.inputs, outdir, method="default" if per_trial else method.name,
+                          options={} if per_trial else method.get_params(),
                           max_gap=args.max_gap, edge=args.edge, markers=markers, fmt=fmt,
                           force=args.force, extensions=extensions,
                           read_options=read_options(args))
@@ -162,7 +167,8 @@ def _run(args, env, plan, executor, method, train, outdir, summaries) -> int:
         "inputs": list(args.inputs),
         "output": str(outdir),
         "root": str(plan.root),
-        "method": method.name,
+        # (no --method: each trial's default, lwpca or auto, named in its row)
+        "method": method.name if args.method or args.option else "default",
         "params": {k: v for k, v in method.get_params().items() if isinstance(v, (bool, int, float, str, type(None)))},
         "max_gap": args.max_gap,
         "edge": args.edge or method.default_edge,

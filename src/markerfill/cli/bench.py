@@ -40,7 +40,7 @@ def add_arguments(parser) -> None:
     parser.add_argument("--settings", type=_csv_list, metavar="within,cross,self",
                         help="training settings (default: all three)")
     parser.add_argument("--methods", type=_csv_list, metavar="NAME,...",
-                        help="fill methods (default: every registered method)")
+                        help="fill methods (default: every registered method; \"default\" is the method fill uses when none is given)")
     parser.add_argument("--trials", type=int, default=None, metavar="N", help="trials per cell (default 50)")
     parser.add_argument("--seed", type=int, default=0, metavar="N", help="base seed (default 0)")
     parser.add_argument("--workers", type=int, default=1, metavar="N", help="worker processes (default 1)")

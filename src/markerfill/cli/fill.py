@@ -20,7 +20,7 @@ HELP = "fill the gaps of a trial and write the filled trial"
 DESCRIPTION = (
     "Fill the missing markers of IN with a method (see 'markerfill methods') and write OUT. "
     "Only missing samples are written; observed samples are kept bit for bit. Frames are the "
-    "unit of --max-gap. The default method is lwpca when available, else pchip."
+    "unit of --max-gap. The default method is lwpca (auto on a short trial with 25 % or more missing), else pchip."
 )
 
 EPILOG = """examples:
@@ -34,7 +34,8 @@ EPILOG = """examples:
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("input", metavar="IN", help="trial to fill (.c3d, .trc, .csv, .npz, QTM .tsv)")
     parser.add_argument("-o", "--output", metavar="OUT", help="where to write the filled trial")
-    parser.add_argument("--method", metavar="NAME", help="fill method (default: lwpca if available, else pchip)")
+    parser.add_argument("--method", metavar="NAME", help="fill method (default: lwpca, or auto on a short trial with 25 %% or more "
+                        "missing; pchip if lwpca is not available)")
     parser.add_argument("--max-gap", metavar="FRAMES", type=int,
                         help="longest gap to fill, in frames; longer gaps stay missing (default: no limit)")
     parser.add_argument("--train", metavar="FILE", nargs="+", action="extend", default=[],
@@ -187,9 +188,12 @@ def run(args: argparse.Namespace, env: Environment) -> int:
         raise UsageError(f"--max-gap must be a whole number of frames >= 1, got {args.max_gap}")
     # the method is made (its module imported) before any work when options or training trials
     # need checking, else only once the trial has gaps: a bad name is refused before any work either way
-    method_name, method_options = args.method or default_method(), parse_options(args.option)
-    method = make_method(method_name, method_options) if method_options or args.train else None
-    if method is None:
+    # no --method: lwpca, or auto on a short heavily gapped trial (markerfill.filling.default_method),
+    # chosen once the trial is read; with --option the options are lwpca's
+    method_options = parse_options(args.option)
+    method_name = args.method or (default_method() if method_options else None)
+    method = make_method(method_name, method_options) if method_name and (method_options or args.train) else None
+    if method is None and method_name:
         check_method_name(method_name)
     markers = None
     if args.markers is not None:
@@ -240,7 +244,13 @@ def run(args: argparse.Namespace, env: Environment) -> int:
     # input's bytes, checked byte for byte (markerfill.save's unchanged=True)
     nothing = (len(gaps) == 0 and method is None and markers is None and not to_stdout
                and all(p is None for p in (report_path, conf_path, plot_path, html_path)))
+    chose = None
     if method is None and not nothing:
+        if method_name is None:
+            from ..filling import default_method as default_for, default_note
+
+            method_name = default_for(trial)
+            chose = default_note(method_name)
         method = make_method(method_name, method_options)
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
@@ -252,6 +262,8 @@ def run(args: argparse.Namespace, env: Environment) -> int:
 
             filled, report = fill(trial, method, training, max_gap=args.max_gap, edge=args.edge,
                                   markers=markers, constraints=constraints)
+            if chose:
+                report.notes.insert(0, chose)
             save(filled, out, unchanged=report.frames_filled == 0)  # what the writer warns about becomes a note too
     for w in caught:
         if str(w.message) not in report.notes:

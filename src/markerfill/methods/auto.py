@@ -13,6 +13,7 @@ from typing import Sequence
 
 import numpy as np
 
+from ..constraints import STEP_FACTOR, max_observed_steps
 from ..gaps import Gap
 from ..selection import PRIOR_WEIGHT, Choice, choose, trial_prior, validate_candidates
 from ..trial import Trial
@@ -128,6 +129,8 @@ class Auto(FillMethod):
             todo = [g for g in todo if np.isnan(out.positions[g.first: g.stop, g.marker]).any()]
             if not todo:
                 break
+        if remember:  # (the fewer-predictors re-run keeps the candidates its gaps won)
+            self._avoid_jumps(trial, gaps, chosen, methods, training, out, conf)
         out.confidence = conf
         out.info = {"selection": _summary(chosen)}
         out.choices = chosen
@@ -136,6 +139,56 @@ class Auto(FillMethod):
             for g, c in chosen.items():
                 self._last.setdefault(g.marker, []).append((g.first, g.last, c))
         return out
+
+    @staticmethod
+    def _avoid_jumps(trial, gaps, chosen, methods, training, out: Filled, conf: np.ndarray) -> None:
+        """A gap whose chosen fill jumps (a step touching it above :data:`STEP_FACTOR` x its
+        marker's largest observed step: the protocol's rule, :func:`gap_jumps`) goes to the next
+        candidate of its ranking whose fill of it is complete and does not jump, where one does.
+        PMA's frame-by-frame model average steps 100-230 mm inside fills where the marker moves
+        20-30 mm per frame (TYPE-2.C3D, pc_real.c3d, scenario T); its validated error, a mean,
+        hardly sees a few such frames."""
+        limit = STEP_FACTOR * _own_steps(trial.positions)
+        todo = {g: list(chosen[g].ranking[1:]) for g in gaps
+                if len(chosen[g].ranking) > 1 and gap_jumps(trial.positions, out.positions, g, limit[g.marker])}
+        while todo:
+            name = next(iter(todo.values()))[0]
+            mine = [g for g, rest in todo.items() if rest[0] == name]
+            got = methods[name].fill(trial, mine, training if methods[name].uses_training else ())
+            for g in mine:
+                rows = slice(g.first, g.stop)
+                vals = got.positions[rows, g.marker]
+                if not np.isnan(vals).any() and not gap_jumps(trial.positions, got.positions, g, limit[g.marker]):
+                    out.positions[rows, g.marker] = vals
+                    c = chosen[g]
+                    err = c.errors.get(name)
+                    chosen[g] = Choice(name, err if err is not None and np.isfinite(err) else None, c.errors, c.trials,
+                                       c.ranking, note=f"{c.candidate}'s fill jumped")
+                    Auto._confidence(conf, g, chosen[g].error, got.confidence)
+                    del todo[g]
+                else:
+                    todo[g].pop(0)
+                    if not todo[g]:
+                        del todo[g]
+
+
+def _own_steps(positions: np.ndarray) -> np.ndarray:
+    """(markers,) each marker's largest observed step (mm), the trial's largest where it is never
+    seen twice in a row (as :func:`markerfill.constraints.plausibility_counts`)."""
+    steps = max_observed_steps(positions)
+    top = np.nanmax(steps) if np.isfinite(steps).any() else np.inf
+    return np.where(np.isfinite(steps), steps, top)
+
+
+def gap_jumps(observed: np.ndarray, values: np.ndarray, g: Gap, limit: float) -> int:
+    """Steps (frame to frame, into, inside and out of gap ``g``) of its fill in ``values``
+    (observed samples from ``observed`` at its edges, both mm) longer than ``limit`` mm."""
+    lo, hi = max(g.first - 1, 0), min(g.stop + 1, observed.shape[0])
+    track = np.array(values[lo:hi, g.marker], dtype=float)
+    track[: g.first - lo] = observed[lo: g.first, g.marker]
+    track[g.stop - lo:] = observed[g.stop: hi, g.marker]
+    with np.errstate(invalid="ignore"):
+        return int((np.linalg.norm(np.diff(track, axis=0), axis=1) > limit).sum())
 
 
 def _summary(chosen: dict) -> str:
