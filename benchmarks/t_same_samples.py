@@ -10,7 +10,7 @@ samples the default leaves (what leaving them avoided).
 
 Usage, from the project root::
 
-    python benchmarks/t_same_samples.py [--trials 10] [--methods lwpca,pchip,pca-r2]
+    python benchmarks/t_same_samples.py [--trials 10] [--methods default,lwpca,pchip,pca-r2]
 """
 
 from __future__ import annotations
@@ -33,7 +33,8 @@ def _key(path) -> str:
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--trials", type=int, default=10)
-    ap.add_argument("--methods", default="lwpca,pchip,pca-r2", help="the first is the reference (default method)")
+    ap.add_argument("--methods", default="default,lwpca,pchip,pca-r2",
+                    help="the first is the reference (\"default\": what fill does with no method named)")
     args = ap.parse_args()
     methods = args.methods.split(",")
     warnings.simplefilter("ignore")
