@@ -273,13 +273,19 @@ def _bridge(data: np.ndarray, rows: np.ndarray) -> np.ndarray:
     """PCHIP through each column's observed samples at ``rows``, holding the first/last observed
     sample beyond them (PCHIP's cubic extrapolation runs off); NaN for a column with none."""
     out = np.full((rows.size, data.shape[1]), np.nan)
-    for c in range(data.shape[1]):  # columns, not frames: one interpolator per coordinate
-        ok = np.flatnonzero(np.isfinite(data[:, c]))
+    seen = np.isfinite(data)
+    # one interpolator per set of columns observed at the same rows (a marker's x, y, z; markers
+    # missing together), not per column: PCHIP works column by column on a 2-D y, same values
+    _, group = np.unique(seen.T, axis=0, return_inverse=True)
+    for k in range(int(group.max(initial=-1)) + 1):
+        cols = np.flatnonzero(group.ravel() == k)
+        ok = np.flatnonzero(seen[:, cols[0]])
         if ok.size == 1:
-            out[:, c] = data[ok[0], c]
+            out[:, cols] = data[ok[0], cols]
         elif ok.size >= 2:
-            inside = PchipInterpolator(ok.astype(float), data[ok, c], extrapolate=False)(rows)
-            out[:, c] = np.where(rows < ok[0], data[ok[0], c], np.where(rows > ok[-1], data[ok[-1], c], inside))
+            inside = PchipInterpolator(ok.astype(float), data[np.ix_(ok, cols)], axis=0, extrapolate=False)(rows)
+            before, after = (rows < ok[0])[:, None], (rows > ok[-1])[:, None]
+            out[:, cols] = np.where(before, data[ok[0], cols], np.where(after, data[ok[-1], cols], inside))
     return out
 
 
