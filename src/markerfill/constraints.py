@@ -163,13 +163,32 @@ class ObservedRanges:
 _BLOCK_SAMPLES = 1 << 16
 
 
-def _frame_blocks(n_frames: int, n_markers: int, overlap: int = 0):
-    """(start, stop) of consecutive blocks of frames (:data:`_BLOCK_SAMPLES` samples, at least
-    16 frames) covering the trial, each reaching ``overlap`` frames into the next (for steps
-    between consecutive frames)."""
-    size = max(16, _BLOCK_SAMPLES // max(n_markers, 1))
+def _frame_blocks(n_frames: int, n_markers: int, overlap: int = 0, width: int | None = None):
+    """(start, stop) of consecutive blocks of frames covering the trial, each reaching
+    ``overlap`` frames into the next (for steps between consecutive frames): blocks of
+    :data:`_BLOCK_SAMPLES` samples and at most an eighth of the trial's (so that a short trial's
+    temporaries stay a fraction of its positions too), at least 16 frames.  ``width``: the
+    values per frame of the block's temporaries (default ``n_markers``)."""
+    width = max(n_markers if width is None else width, 1)
+    size = max(16, min(_BLOCK_SAMPLES, n_frames * max(n_markers, 1) // 8) // width)
     for start in range(0, max(n_frames - overlap, 1), size):
         yield start, min(start + size + overlap, n_frames)
+
+
+def _distances(diff, shape) -> tuple[np.ndarray, np.ndarray]:
+    """Euclidean distances (mm) of shape ``shape`` from their coordinate differences, and a
+    scratch array of that shape: ``diff(a, buf)`` writes the differences along axis ``a`` into
+    ``buf``.  One coordinate at a time, so no (..., 3) temporary (issue 15: memory); the squares
+    are added (x² + y²) + z², the order of a sum over a last axis of three, so the bits are those
+    of ``np.sqrt(((x - y) ** 2).sum(axis=-1))`` and of ``np.linalg.norm(x - y, axis=-1)``."""
+    out, tmp = np.empty(shape), np.empty(shape)
+    diff(0, out)
+    np.multiply(out, out, out=out)
+    for a in (1, 2):
+        diff(a, tmp)
+        np.multiply(tmp, tmp, out=tmp)
+        out += tmp
+    return np.sqrt(out, out=out), tmp
 
 
 def observed_ranges(positions: np.ndarray, usable: np.ndarray | None = None,
@@ -191,30 +210,40 @@ def observed_ranges(positions: np.ndarray, usable: np.ndarray | None = None,
         blk = np.where(obs[b0:b1, :, None], pos[b0:b1], np.nan)
         ok = obs[b0:b1]
         if ok.any():
-            lo = np.minimum(lo, np.where(ok[:, :, None], blk, np.inf).min(axis=(0, 1)))
-            hi = np.maximum(hi, np.where(ok[:, :, None], blk, -np.inf).max(axis=(0, 1)))
+            lo = np.minimum(lo, np.fmin.reduce(blk, axis=(0, 1)))  # (fmin/fmax: the NaN of what is not seen left out)
+            hi = np.maximum(hi, np.fmax.reduce(blk, axis=(0, 1)))
         if b1 - b0 > 1:
             max_step = np.maximum(max_step, _top_steps(blk))
+        del blk
     if not obs.any():
         lo, hi = np.full(3, -np.inf), np.full(3, np.inf)
     max_step = np.where(max_step >= 0, max_step, np.nan)
     # rank neighbours on a thinned copy (the spread of a distance needs no every frame)
     step = max(1, n_frames // 100)
-    thin = np.where(obs[::step, :, None], pos[::step], np.nan)
     rows = np.zeros(n, bool)
     rows[np.arange(n) if markers is None else np.asarray(list(markers), dtype=int)] = True
     std = np.full((n, n), np.inf)
     sel = np.flatnonzero(rows)
-    # a few rows of markers at a time: (frames, rows, n) distances stay ~2**20 values however many markers
-    per = max(1, (1 << 20) // max(1, thin.shape[0] * n))
+    # the thinned frames as a view where the markers ranked are usable (an unusable column's
+    # spread is set to inf below whatever its values): no copy of a short trial
+    thin = pos[::step] if usable[sel].all() else np.where(obs[::step, :, None], pos[::step], np.nan)
+    # a few rows of markers at a time: (frames, rows, n) distances stay ~2**20 values however many
+    # markers, and an eighth of the trial's samples in a short trial (issue 15: memory)
+    per = max(1, min(1 << 20, pos.size // 8) // max(1, thin.shape[0] * n))
     for r0 in range(0, sel.size if thin.shape[0] else 0, per):
         part = sel[r0: r0 + per]
-        d = np.sqrt(((thin[:, part, None, :] - thin[:, None, :, :]) ** 2).sum(axis=3))  # (frames, part, n)
+        d, tmp = _distances(lambda a, buf: np.subtract(thin[:, :, a][:, part, None], thin[:, None, :, a], out=buf),
+                            (thin.shape[0], part.size, n))  # (frames, part, n)
         ok = np.isfinite(d)
         count = ok.sum(axis=0)
-        d0 = np.where(ok, d, 0.0)
-        mean = d0.sum(axis=0) / np.maximum(count, 1)
-        var = (np.where(ok, d - mean, 0.0) ** 2).sum(axis=0) / np.maximum(count, 1)
+        np.copyto(tmp, d)
+        np.copyto(tmp, 0.0, where=~ok)
+        mean = tmp.sum(axis=0) / np.maximum(count, 1)
+        np.subtract(d, mean, out=tmp)
+        np.copyto(tmp, 0.0, where=~ok)
+        np.multiply(tmp, tmp, out=tmp)
+        var = tmp.sum(axis=0) / np.maximum(count, 1)
+        del d, tmp, ok
         enough = count >= max(3, MIN_COMMON * thin.shape[0] // max(n_frames, 1))
         std[part] = np.where(enough, np.sqrt(var), np.inf)
     std[np.arange(n), np.arange(n)] = np.inf
@@ -229,12 +258,17 @@ def observed_ranges(positions: np.ndarray, usable: np.ndarray | None = None,
         d_lo = np.full(order.shape, np.inf)
         d_hi = np.full(order.shape, -np.inf)
         n_both = np.zeros(order.shape, dtype=np.int64)
-        for b0, b1 in _frame_blocks(n_frames, n):
+        for b0, b1 in _frame_blocks(n_frames, n, width=order.size):
             both = obs[b0:b1, sel, None] & obs[b0:b1][:, order] & ok[None]
-            d = np.sqrt(((pos[b0:b1, sel, None, :] - pos[b0:b1][:, order, :]) ** 2).sum(axis=3))
-            d_lo = np.minimum(d_lo, np.where(both, d, np.inf).min(axis=0))
-            d_hi = np.maximum(d_hi, np.where(both, d, -np.inf).max(axis=0))
+            d, tmp = _distances(lambda a, buf: np.subtract(pos[b0:b1, :, a][:, sel, None], pos[b0:b1, :, a][:, order],
+                                                           out=buf), (b1 - b0, *order.shape))
+            np.copyto(tmp, d)
+            np.copyto(tmp, np.inf, where=~both)
+            d_lo = np.minimum(d_lo, tmp.min(axis=0))
+            np.copyto(tmp, -np.inf, where=~both)
+            d_hi = np.maximum(d_hi, tmp.max(axis=0))
             n_both += both.sum(axis=0)
+            del d, tmp, both
         good = ((n_both >= max(MIN_COMMON, MIN_COMMON_FRACTION * n_frames))
                 & (d_hi - d_lo <= RIGID_WIDTH * d_hi))
         neighbours[sel] = np.where(good, order, -1)
@@ -250,8 +284,10 @@ def observed_ranges(positions: np.ndarray, usable: np.ndarray | None = None,
 def _top_steps(positions: np.ndarray) -> np.ndarray:
     """(markers,) each marker's largest step (mm) between consecutive frames of ``positions``
     (frames, markers, 3) where both are observed, -1 where there is no such pair."""
-    step = np.linalg.norm(np.diff(positions, axis=0), axis=2)
-    return np.max(np.where(np.isfinite(step), step, -1.0), axis=0, initial=-1.0)
+    step, _ = _distances(lambda a, buf: np.subtract(positions[1:, :, a], positions[:-1, :, a], out=buf),
+                         (positions.shape[0] - 1, positions.shape[1]))
+    np.copyto(step, -1.0, where=~np.isfinite(step))
+    return np.max(step, axis=0, initial=-1.0)
 
 
 def max_observed_steps(positions: np.ndarray) -> np.ndarray:
@@ -387,15 +423,25 @@ class GroundedRanges:
             rows = rows[:: -(-rows.size // GROUNDED_MAX_ROWS)] if rows.size > GROUNDED_MAX_ROWS else rows
             both = self.obs[rows]
             both[:, marker] = False
-            pos = self.pos[rows]
-            diff = pos - pos[:, marker: marker + 1]  # NaN where the other is missing: masked below
-            d = np.sqrt(np.where(both, (diff ** 2).sum(axis=2), 0.0))
+
+            def diff(a, buf):  # (gathered into buf: no (rows, markers) temporary either)
+                np.take(self.pos[:, :, a], rows, axis=0, out=buf)
+                buf -= self.pos[rows, marker, a][:, None]  # NaN where the other is missing: masked below
+
+            d, tmp = _distances(diff, (rows.size, self.pos.shape[1]))
+            np.copyto(d, 0.0, where=~both)
             count = both.sum(axis=0)
             mean = d.sum(axis=0) / np.maximum(count, 1)
-            spread = np.sqrt((np.where(both, d - mean, 0.0) ** 2).sum(axis=0) / np.maximum(count, 1))
+            np.subtract(d, mean, out=tmp)
+            np.copyto(tmp, 0.0, where=~both)
+            np.multiply(tmp, tmp, out=tmp)
+            spread = np.sqrt(tmp.sum(axis=0) / np.maximum(count, 1))
             spread = np.where(count >= 2, spread, np.inf)
-            lo = np.where(both, d, np.inf).min(axis=0, initial=np.inf)  # (a marker never seen: no rows)
-            hi = np.where(both, d, -np.inf).max(axis=0, initial=-np.inf)
+            np.copyto(tmp, d)
+            np.copyto(tmp, np.inf, where=~both)
+            lo = tmp.min(axis=0, initial=np.inf)  # (a marker never seen: no rows)
+            np.copyto(tmp, -np.inf, where=~both)
+            hi = tmp.max(axis=0, initial=-np.inf)
             self._cache[marker] = (spread, lo, hi, count)
         return self._cache[marker]
 
