@@ -18,7 +18,7 @@ import numpy as np
 
 from .gaps import Gap
 
-__all__ = ["edge_jumps", "linear_ramp", "ramp_weights", "ObservedRanges", "observed_ranges", "hard_guard",
+__all__ = ["distances_to", "edge_jumps", "linear_ramp", "ramp_weights", "ObservedRanges", "observed_ranges", "hard_guard",
            "check_piece", "check_edge_steps", "GroundedRanges", "check_grounded", "unobserved_edge", "unobserved_runs", "plausibility_counts", "split_gap", "apply_constraints", "CONSTRAINTS"]
 
 
@@ -189,6 +189,16 @@ def _distances(diff, shape) -> tuple[np.ndarray, np.ndarray]:
         np.multiply(tmp, tmp, out=tmp)
         out += tmp
     return np.sqrt(out, out=out), tmp
+
+
+def distances_to(positions: np.ndarray, marker: int) -> np.ndarray:
+    """(frames, markers) mm: every marker's distance to ``marker`` at each frame of ``positions``
+    (frames, markers, 3), NaN where either is missing; the bits of
+    ``np.linalg.norm(positions - positions[:, marker: marker + 1], axis=2)`` without its three
+    (frames, markers, 3) temporaries (:func:`_distances`)."""
+    d, _ = _distances(lambda a, buf: np.subtract(positions[:, :, a], positions[:, marker, a][:, None], out=buf),
+                      positions.shape[:2])
+    return d
 
 
 def observed_ranges(positions: np.ndarray, usable: np.ndarray | None = None,

@@ -178,7 +178,8 @@ def match_preset(labels) -> str | None:
 # -- statistics of inter-marker distances ----------------------------------------------------
 
 
-def distance_stats(positions: np.ndarray, *, chunk: int | None = None, pairs: np.ndarray | None = None):
+def distance_stats(positions: np.ndarray, *, chunk: int | None = None, pairs: np.ndarray | None = None,
+                   budget: int | None = None):
     """Mean, standard deviation and count of every inter-marker distance over frames.
 
     Parameters
@@ -189,6 +190,11 @@ def distance_stats(positions: np.ndarray, *, chunk: int | None = None, pairs: np
         Frames per block (memory bound); chosen automatically.
     pairs : ndarray of bool, shape (markers, markers), optional
         Only these pairs (either triangle); the others get count 0 and NaN.  Default: all.
+    budget : int, optional
+        Values (float64) per block of frames and pairs when ``chunk`` is not given: at most
+        2**16 (the default); a caller measuring a short trial passes a fraction of its size, so
+        that the blocks stay a fraction of its positions (issue 15: memory).  The sums do not
+        depend on it.
 
     Returns
     -------
@@ -211,7 +217,7 @@ def distance_stats(positions: np.ndarray, *, chunk: int | None = None, pairs: np
     # pairs computed, so blocks are sized by the pairs computed (~0.5 MB each).
     width = max(a.size, 2)
     if chunk is None:
-        chunk = max(1, 2**16 // width)
+        chunk = max(1, min(2**16, 2**16 if budget is None else budget) // width)
     sums = np.zeros((3, width))  # frames with both observed, sum of d, sum of d^2
     # Blocks of frames, each vectorised over (frames, pairs); sums of d and d^2 are exact enough
     # in float64 for mm-scale distances (d ~ 1e3, spread ~ 1: 1e-10 relative).  Missing samples
@@ -283,7 +289,7 @@ def candidate_pairs(positions: np.ndarray, k: int = CANDIDATES, frames: int = CA
     if n <= k + 1:
         return None
     rows = np.unique(np.linspace(0, max(n_frames - 1, 0), min(frames, n_frames)).round().astype(np.intp))
-    mean, std, count = distance_stats(positions[rows])
+    mean, std, count = distance_stats(positions[rows], budget=positions.size // 8)
     known = count >= 8
     rough = np.where(known, std, np.inf)
     np.fill_diagonal(rough, np.inf)
@@ -508,7 +514,7 @@ def _trial_stats(trial: Trial, training=(), pairs=None):
     sample = _sampled(pos)
     if callable(pairs):  # pairs chosen from the sample (inference's candidates)
         pairs = pairs(sample)
-    mean, std, count = distance_stats(sample, pairs=pairs)
+    mean, std, count = distance_stats(sample, pairs=pairs, budget=pos.size // 8)
     lacking = count < MIN_COMMON_FRAMES
     if pairs is not None:
         lacking &= pairs | pairs.T | np.eye(len(labels), dtype=bool)

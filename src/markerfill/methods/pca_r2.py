@@ -146,8 +146,10 @@ class PCAR2(FillMethod):
         mean_n = total / train.size
         sq = np.zeros(w.size)
         for rows in blocks:
-            dev = _block(pos, origin, rows, cols) - mean_n
+            dev = _block(pos, origin, rows, cols)
+            dev -= mean_n  # (in place: one block-sized array at a time, issue 15: memory)
             sq += np.einsum("ij,ij->j", dev, dev)
+            del dev
         std = np.sqrt(sq / train.size)
         std[std == 0] = 1.0
         scale = w / std
@@ -158,9 +160,14 @@ class PCAR2(FillMethod):
         # covariance's eigendecomposition: stable for rank-deficient data.
         r = None
         for rows in blocks:
-            ns = (_block(pos, origin, rows, cols) - mean_n) * scale
+            ns = _block(pos, origin, rows, cols)
+            ns -= mean_n
+            ns *= scale
             r = np.linalg.qr(ns if r is None else np.concatenate([r, ns]), mode="r")
-        m0s = (target - mean_n) * scale
+            del ns
+        m0s = target  # (the caller's copy, worked on in place)
+        m0s -= mean_n
+        m0s *= scale
         m0s[:, :3] = 0.0
         r0 = r.copy()
         r0[:, :3] = 0.0

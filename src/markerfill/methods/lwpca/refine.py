@@ -179,10 +179,12 @@ def _fill_piece(m, miss, x_all, r_all, obs, n_frames_row, dist, p, j, a, b, a0, 
     # 15, memory), each (m, rows, 3 x markers) de-meaned in its own frame, in place; the pose
     # weights are measured in the first member's frame and shared by the others
     mus, tcs, t_edges, grams = [], [], [], []
-    xt = xu0 = t2 = use = None  # xt: the first member's masked, weighted training coordinates
+    xu0 = t2 = use = None
     n_use = 0
     for g0, g1 in members.groups:
         xl, tl = members.rows(g0, g1)
+        if g1 == members.count:
+            members.rows = None  # the gathered rows and their frames, no longer needed (memory)
         xc = xl.reshape(g1 - g0, -1, d)
         mu = xc.mean(axis=1)  # (m, d)
         xc -= mu[:, None]
@@ -192,8 +194,11 @@ def _fill_piece(m, miss, x_all, r_all, obs, n_frames_row, dist, p, j, a, b, a0, 
         del xl, tl
         if g0 == 0:
             if p.sigma_pose is not None:
-                xt = xc[0][:, keep] * swk
-                trow = trow * _pose_weights(xt, (tc[0, :nt: max(1, nt // _POSE_FRAMES)] * sw)[:, keep], p.sigma_pose)
+                # (the first member's masked, weighted training coordinates: not kept for the
+                # residual, which computes the same values again, so that they and the Gram's
+                # operands never coexist: issue 15, memory)
+                trow = trow * _pose_weights(xc[0][:, keep] * swk, (tc[0, :nt: max(1, nt // _POSE_FRAMES)] * sw)[:, keep],
+                                            p.sigma_pose)
             use = trow > _TINY_WEIGHT
             n_use = int(np.count_nonzero(use))
             if n_use < 8:
@@ -202,7 +207,6 @@ def _fill_piece(m, miss, x_all, r_all, obs, n_frames_row, dist, p, j, a, b, a0, 
                 t2 = trow ** 2
             else:
                 t2 = trow[use] ** 2
-                xt = None  # (xt[use] would hold the same values in another layout)
         if n_use == use.size:
             xu = xc  # no copy when all rows count
         elif g1 - g0 == 1:
@@ -233,7 +237,10 @@ def _fill_piece(m, miss, x_all, r_all, obs, n_frames_row, dist, p, j, a, b, a0, 
         rj = ut @ (tmat @ u[c3].T)  # the three columns of R = Ũ T Uᵀ that give marker j
         preds.append(tcw[k] @ rj + mu[k, c3])
         if k == 0:  # the model's weighted error on its own training rows (for the confidence)
-            res = xu0[:, c3] - (xu0[:, keep] * swk if xt is None else xt) @ rj[keep]
+            xk = xu0[:, keep]
+            xk *= swk  # (in place: one temporary, the same values)
+            res = xu0[:, c3] - xk @ rj[keep]
+            del xk
             resid = float(np.sqrt((t2 @ np.einsum("ij,ij->i", res, res)) / t2.sum()))
     pred = np.stack(preds)  # (M, nt + edge rows, 3) in each member's frame
     stack = pred[:, :nt]
