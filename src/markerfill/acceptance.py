@@ -37,7 +37,7 @@ from typing import Sequence
 import numpy as np
 
 from .constraints import (STEP_FACTOR, GroundedRanges, apply_constraints, check_edge_steps, check_grounded, check_piece,
-                          hard_guard, linear_ramp,
+                          distances_to, hard_guard, linear_ramp,
                           observed_ranges, split_gap, unobserved_runs)
 from .gaps import Gap
 
@@ -527,7 +527,7 @@ def rigid_fill(pos: np.ndarray, ctx: np.ndarray, j: int, a: int, b: int, count: 
         return None
     if j not in cache:  # the spread of j's distance to every marker, over the frames both are seen
         both = obs[:, j][:, None] & obs
-        d = np.linalg.norm(pos - pos[:, j: j + 1], axis=2)
+        d = distances_to(pos, j)  # (np.linalg.norm's bits without its (frames, markers, 3) temporaries)
         d = np.where(both, d, np.nan)
         n_common = both.sum(axis=0)
         with np.errstate(all="ignore"):
