@@ -179,7 +179,7 @@ def match_preset(labels) -> str | None:
 
 
 def distance_stats(positions: np.ndarray, *, chunk: int | None = None, pairs: np.ndarray | None = None,
-                   budget: int | None = None):
+                   budget: int | None = None, rows: np.ndarray | None = None):
     """Mean, standard deviation and count of every inter-marker distance over frames.
 
     Parameters
@@ -195,6 +195,9 @@ def distance_stats(positions: np.ndarray, *, chunk: int | None = None, pairs: np
         2**16 (the default); a caller measuring a short trial passes a fraction of its size, so
         that the blocks stay a fraction of its positions (issue 15: memory).  The sums do not
         depend on it.
+    rows : ndarray of int, optional
+        Only these frames (sorted), read block by block: the statistics of ``positions[rows]``
+        without that copy (issue 15: memory).
 
     Returns
     -------
@@ -205,8 +208,9 @@ def distance_stats(positions: np.ndarray, *, chunk: int | None = None, pairs: np
         Frames where both markers are observed.
     """
     pos = np.asarray(positions, dtype=np.float64)
-    n_frames, n_markers = pos.shape[:2]
-    observed = ~np.isnan(pos).any(axis=2)
+    sample, rows = rows, None  # (``rows`` is the blocks' row count below)
+    n_frames, n_markers = (pos.shape[0] if sample is None else sample.size), pos.shape[1]
+    seen_count = np.zeros(n_markers, dtype=np.int64)
     if pairs is None:
         a, b = np.triu_indices(n_markers, 1)  # each pair once
     else:
@@ -217,14 +221,18 @@ def distance_stats(positions: np.ndarray, *, chunk: int | None = None, pairs: np
     # pairs computed, so blocks are sized by the pairs computed (~0.5 MB each).
     width = max(a.size, 2)
     if chunk is None:
-        chunk = max(1, min(2**16, 2**16 if budget is None else budget) // width)
+        # (bounded by the block's positions too: few pairs must not mean one block of every frame)
+        chunk = max(1, min(2**16, 2**16 if budget is None else budget) // max(width, 3 * n_markers))
     sums = np.zeros((3, width))  # frames with both observed, sum of d, sum of d^2
     # Blocks of frames, each vectorised over (frames, pairs); sums of d and d^2 are exact enough
     # in float64 for mm-scale distances (d ~ 1e3, spread ~ 1: 1e-10 relative).  Missing samples
     # are zeroed block by block (no trial-sized copy: issue 15, peak memory).
     for start in range(0, n_frames, chunk):
-        seen = observed[start:start + chunk]
-        p = np.where(seen[..., None], pos[start:start + chunk], 0.0)
+        part = pos[start:start + chunk] if sample is None else pos[sample[start:start + chunk]]
+        seen = ~np.isnan(part).any(axis=2)
+        seen_count += seen.sum(axis=0)
+        p = np.where(seen[..., None], part, 0.0)
+        del part
         o = seen.astype(np.float64)
         rows = p.shape[0]
         blk = np.zeros((3, rows + 1, width))
@@ -243,7 +251,7 @@ def distance_stats(positions: np.ndarray, *, chunk: int | None = None, pairs: np
     total = _symmetric(total, a, b, n_markers)
     total_sq = _symmetric(total_sq, a, b, n_markers)
     count = np.rint(_symmetric(pairs, a, b, n_markers)).astype(np.int64)
-    np.fill_diagonal(count, observed.sum(axis=0))
+    np.fill_diagonal(count, seen_count)
     enough = count >= MIN_COMMON_FRAMES
     n = np.where(enough, count, 1)
     mean0 = total / n
@@ -495,10 +503,30 @@ def _aligned(trial: Trial, other: Trial) -> np.ndarray:
     return out
 
 
-def _sampled(pos: np.ndarray) -> np.ndarray:
+class _Rows:
+    """``pos[rows]`` read when asked (``[index]``, ``shape``, ``size``): a frame sample of a long
+    trial without its copy (issue 15: memory)."""
+
+    def __init__(self, pos: np.ndarray, rows: np.ndarray):
+        self.pos, self.rows = pos, rows
+        self.shape = (rows.size, *pos.shape[1:])
+        self.size = int(np.prod(self.shape))
+
+    def __getitem__(self, index):
+        return self.pos[self.rows[index]]
+
+
+def _sampled(pos: np.ndarray) -> "np.ndarray | _Rows":
     """``pos`` itself, or its rows of :func:`sample_frames` on trials longer than STATS_FRAMES."""
     rows = sample_frames(~np.isnan(pos).any(axis=2)) if pos.shape[0] > STATS_FRAMES else None
-    return pos if rows is None else pos[rows]
+    return pos if rows is None else _Rows(pos, rows)
+
+
+def _stats_of(sample: "np.ndarray | _Rows", **options):
+    """:func:`distance_stats` of a frame sample (:func:`_sampled`)."""
+    if isinstance(sample, _Rows):
+        return distance_stats(sample.pos, rows=sample.rows, **options)
+    return distance_stats(sample, **options)
 
 
 def _trial_stats(trial: Trial, training=(), pairs=None):
@@ -514,13 +542,13 @@ def _trial_stats(trial: Trial, training=(), pairs=None):
     sample = _sampled(pos)
     if callable(pairs):  # pairs chosen from the sample (inference's candidates)
         pairs = pairs(sample)
-    mean, std, count = distance_stats(sample, pairs=pairs, budget=pos.size // 8)
+    mean, std, count = _stats_of(sample, pairs=pairs, budget=pos.size // 8)
     lacking = count < MIN_COMMON_FRAMES
     if pairs is not None:
         lacking &= pairs | pairs.T | np.eye(len(labels), dtype=bool)
     if training and lacking.any():
         stacked = np.concatenate([_aligned(trial, t) for t in training], axis=0)
-        t_mean, t_std, t_count = distance_stats(_sampled(stacked), pairs=pairs)
+        t_mean, t_std, t_count = _stats_of(_sampled(stacked), pairs=pairs)
         fill = lacking & (t_count >= MIN_COMMON_FRAMES)
         mean = np.where(fill, t_mean, mean)
         std = np.where(fill, t_std, std)

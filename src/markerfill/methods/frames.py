@@ -142,9 +142,13 @@ def _source_gram(src: np.ndarray, length: int, first: int, last: int) -> tuple[n
         gram[rows, rows + lags] = band[rows, lags]
         gram[rows + lags, rows] = band[rows, lags]
     if not regular.all():
-        win = sliding_window_view(seg[:, ~regular], length, axis=0)  # (starts, columns, length)
-        cols = win.reshape(-1, length)
-        cols = cols[np.isfinite(cols).all(axis=1)]
+        # the complete windows (start, column) in the order of the (starts, columns, length) windows,
+        # gathered straight into the (windows, length) matrix: no copy of every window first, nor
+        # its finite mask (issue 15: memory; the same matrix, so the same Gram)
+        sub = seg[:, ~regular]
+        holes = np.concatenate([np.zeros((1, sub.shape[1]), dtype=np.intp), np.cumsum(~np.isfinite(sub), axis=0)])
+        starts, which = np.nonzero(holes[length:] - holes[: holes.shape[0] - length] == 0)
+        cols = sliding_window_view(sub, length, axis=0)[starts, which]  # (windows, length), C-ordered
         gram += cols.T @ cols
         n_cols += cols.shape[0]
     return gram, n_cols

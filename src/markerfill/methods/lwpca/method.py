@@ -180,6 +180,20 @@ class LWPCA(FillMethod):
         return int(math.ceil(3 * self.sigma_t)) if math.isfinite(self.sigma_t) else 60
 
     def fill(self, trial: Trial, gaps: Sequence[Gap], training: Sequence[Trial] = ()) -> Filled:
+        return self._fill(trial, gaps, training)
+
+    def fill_pieces(self, trial: Trial, gaps: Sequence[Gap],
+                    training: Sequence[Trial] = ()) -> tuple[list[np.ndarray], list[np.ndarray]]:
+        """The fill of the gaps alone, as :meth:`fill` gives it there: per gap its values
+        (length, 3) mm and estimated error (length,) mm, NaN where not filled.  No trial-sized
+        result: each window's fill goes through buffers of its own rows (the acceptance step's
+        re-run of a few failed pieces, issue 15: memory)."""
+        store = _PieceStore(gaps)
+        self._fill(trial, gaps, training, store)
+        return store.values, store.errors
+
+    def _fill(self, trial: Trial, gaps: Sequence[Gap], training: Sequence[Trial] = (),
+              store: "_PieceStore | None" = None) -> Filled:
         self.validate()
         p = self._params()
         info: dict = {}
@@ -189,8 +203,11 @@ class LWPCA(FillMethod):
             return Filled.empty(trial)
         # the skeleton's statistics first, before this fill's arrays exist (its peak memory)
         dist = marker_distances(trial, training)
-        out = Filled.empty(trial)
-        confidence = np.full((n_frames, n_markers), np.nan)
+        if store is None:
+            out = Filled.empty(trial)
+            confidence = np.full((n_frames, n_markers), np.nan)
+        else:  # (the fill goes to the store, window by window)
+            out, confidence = Filled(np.empty((0, n_markers, 3))), None
         target = np.zeros((n_frames, n_markers), dtype=bool)
         for g in gaps:
             target[g.first: g.stop, g.marker] = True
@@ -211,7 +228,10 @@ class LWPCA(FillMethod):
             vals = _fill_whole_frames(trial, frame_runs, training, info)
             if vals is not None:
                 wt = target & whole[:, None]
-                out.positions[wt] = vals[wt]
+                if store is None:
+                    out.positions[wt] = vals[wt]
+                else:
+                    store.put(0, np.where(wt[:, :, None], vals, np.nan))
                 ok = whole[:, None] & ~np.isnan(vals).any(axis=2) & fillable[None, :]
                 pos[ok] = vals[ok]  # filled whole frames become predictors for the rest
             target &= ~whole[:, None]
@@ -225,17 +245,48 @@ class LWPCA(FillMethod):
             refined = p.alpha == "own" and p.pattern == "span"
             chunks = _chunks_for(w1 - w0, w0, w1, sources, self_pos, needed, self.n_chunks, refined,
                                  p.train_step if refined else 1, _reach(p0, p1, p.sigma_t) if refined else None)
-            if refined:  # written into the fill's own arrays (no window-sized copies: peak memory)
-                _solve_own(pos[w0:w1], tw, chunks, dist, p, info, confidence[w0:w1], trial_rows=(pos, w0),
-                           out=out.positions[w0:w1])
+            # the fill of target rows p0:p1 (the only ones a window writes): into the fill's own
+            # arrays (no window-sized copies: peak memory), or buffers of those rows for the store
+            if store is None:
+                o_pos, o_conf = out.positions[p0:p1], confidence[p0:p1]
             else:
-                vals = _solve_window(pos[w0:w1], tw, chunks, dist, p, info)
-                sel = tw & ~np.isnan(vals).any(axis=2)
-                out.positions[w0:w1][sel] = vals[sel]
+                o_pos, o_conf = np.full((p1 - p0, n_markers, 3), np.nan), np.full((p1 - p0, n_markers), np.nan)
+            if refined:
+                _solve_own(pos[w0:w1], tw, chunks, dist, p, info, o_conf, trial_rows=(pos, w0), out=o_pos,
+                           out_row=p0 - w0)
+            else:
+                vals = _solve_window(pos[w0:w1], tw, chunks, dist, p, info)[p0 - w0: p1 - w0]
+                sel = tw[p0 - w0: p1 - w0] & ~np.isnan(vals).any(axis=2)
+                o_pos[sel] = vals[sel]
                 del vals, sel
-            del chunks  # before the next window's arrays (peak memory)
+            if store is not None:
+                store.put(p0, o_pos, o_conf)
+            del chunks, o_pos, o_conf  # before the next window's arrays (peak memory)
         info = {k: (v if isinstance(v, str) else "; ".join(sorted(set(v)))) for k, v in info.items() if not k.startswith("_")}
         out.info = info or None
-        if np.isfinite(confidence).any():
+        if confidence is not None and np.isfinite(confidence).any():
             out.confidence = confidence
         return out
+
+
+class _PieceStore:
+    """The fill of each of ``gaps`` alone (:meth:`LWPCA.fill_pieces`): ``values`` (length, 3)
+    and ``errors`` (length,) per gap, NaN until written."""
+
+    def __init__(self, gaps: Sequence[Gap]):
+        self.gaps = list(gaps)
+        self.values = [np.full((g.length, 3), np.nan) for g in self.gaps]
+        self.errors = [np.full(g.length, np.nan) for g in self.gaps]
+
+    def put(self, row: int, values: np.ndarray, errors: np.ndarray | None = None) -> None:
+        """Trial rows ``row``.. of a fill (rows, markers, 3) and its errors (rows, markers), NaN =
+        not written there: their written entries, into the gaps they overlap."""
+        stop = row + values.shape[0]
+        for g, v, e in zip(self.gaps, self.values, self.errors):
+            a, b = max(g.first, row), min(g.stop, stop)
+            if a < b:
+                src = values[a - row: b - row, g.marker]
+                np.copyto(v[a - g.first: b - g.first], src, where=~np.isnan(src))
+                if errors is not None:
+                    src = errors[a - row: b - row, g.marker]
+                    np.copyto(e[a - g.first: b - g.first], src, where=~np.isnan(src))

@@ -28,7 +28,8 @@ _POSE_FRAMES = 50  # frames of a gap piece (evenly spaced) that pose distances a
 
 def _solve_own(m: np.ndarray, target: np.ndarray, chunks: list[tuple[np.ndarray, np.ndarray]],
                dist: np.ndarray, p: _Params, info: dict, confidence: np.ndarray | None = None,
-               trial_rows: tuple[np.ndarray, int] | None = None, out: np.ndarray | None = None) -> np.ndarray:
+               trial_rows: tuple[np.ndarray, int] | None = None, out: np.ndarray | None = None,
+               out_row: int = 0) -> np.ndarray:
     """The refined solve of one window: every gap (or piece of a gap) filled by its own map.
 
     For a piece of a gap (marker j, rows a..b), the predictors are the markers observed through
@@ -42,7 +43,9 @@ def _solve_own(m: np.ndarray, target: np.ndarray, chunks: list[tuple[np.ndarray,
     trial's own chunks come from, so their rows are gathered from there, not copied
     (:class:`.plan._StackedRows`).  ``out`` (L, n, 3): the fill is written there instead of
     into a new array (the rows whose three coordinates are all filled, with their confidence:
-    what a caller would copy; issue 15, memory) and returned.
+    what a caller would copy; issue 15, memory) and returned.  ``out_row``: ``out`` and
+    ``confidence`` hold the window's rows from this one on (as many as they have; every target
+    row among them): the fill of the rows they do not hold is not written.
     """
     L, n = m.shape[:2]
     direct = out is not None
@@ -71,12 +74,16 @@ def _solve_own(m: np.ndarray, target: np.ndarray, chunks: list[tuple[np.ndarray,
             got = _fill_piece(m, miss, x_all, r_all, obs, n_frames_row, dist, p, j, a, b, a0, b0, rows_frames, info)
             if got is not None:
                 vals, sd = got
-                sel = target[a0: b0 + 1, j]
+                r0, r1 = max(a0, out_row), min(b0 + 1, out_row + out.shape[0])  # the rows out holds
+                if r0 >= r1:
+                    continue
+                vals, sd = vals[r0 - a0: r1 - a0], sd[r0 - a0: r1 - a0]
+                sel = target[r0: r1, j]
                 if direct:
                     sel = sel & ~np.isnan(vals).any(axis=1)
-                out[a0: b0 + 1, j][sel] = vals[sel]
+                out[r0 - out_row: r1 - out_row, j][sel] = vals[sel]
                 if confidence is not None:
-                    confidence[a0: b0 + 1, j][sel] = sd[sel]
+                    confidence[r0 - out_row: r1 - out_row, j][sel] = sd[sel]
     return out
 
 
