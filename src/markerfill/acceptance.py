@@ -381,7 +381,7 @@ def _fallbacks(trial_mm, ctx, failed, method, training, ranges, checks, grounded
             if parts is not None:
                 split[id(piece)] = parts
         failed = [f for f in failed if id(f[1]) not in split]
-    fewer, fewer_conf = (_fewer_predictors(trial_mm, [(g, p) for g, p, _ in failed], method, training)
+    fewer, fewer_conf = (_fewer_predictors(trial_mm, [(g, p) for g, p, _ in failed], method, training, ctx=ctx)
                          if failed else (None, None))
     for g, piece, reason in failed:
         j, a, b = g.marker, piece.first, piece.last
@@ -480,27 +480,73 @@ def _repair_locally(ctx, pos, g: Gap, piece: Piece, reason: str, fill: np.ndarra
     return parts
 
 
-def _fewer_predictors(trial_mm, pieces, method, training) -> tuple[np.ndarray | None, np.ndarray | None]:
+def _fewer_predictors(trial_mm, pieces, method, training, ctx: np.ndarray | None = None
+                      ) -> tuple["_PieceValues | None", "_PieceValues | None"]:
     """The method re-run on the failed pieces with only well-observed markers as predictors
-    (observed in :data:`WELL_OBSERVED` of the frames; the pieces' own markers kept): (values
-    (frames, markers, 3) mm, its estimated error (frames, markers) mm or None), or (None, None)
-    when that leaves the predictors unchanged or it fails."""
+    (observed in :data:`WELL_OBSERVED` of the frames; the pieces' own markers kept): (its values
+    (length, 3) mm, its estimated errors (length,) mm or None), read per piece as
+    ``values[a: b + 1, j]`` (:class:`_PieceValues`), or (None, None) when that leaves the
+    predictors unchanged or it fails.
+
+    No trial-sized array is kept, and, given ``ctx`` (the checks' context: the observed samples
+    as the trial has them, fills elsewhere), none is copied (issue 15: memory): the method reads
+    ``ctx`` itself, turned for the re-run into the trial with the other markers missing (the
+    samples at the trial's missing entries kept aside meanwhile, put back after); the same
+    values and layout as the copy it replaces, so the same fill.  A method with ``fill_pieces``
+    (lwpca) returns the pieces' fill alone, without trial-sized results."""
     pos = trial_mm.positions
-    seen = (~np.isnan(pos).any(axis=2)).mean(axis=0)
+    miss = trial_mm.missing
+    seen = (~miss).mean(axis=0)
     drop = (seen < WELL_OBSERVED) & trial_mm.fillable
     for g, _ in pieces:
         drop[g.marker] = False
     if not drop.any():
         return None, None
-    positions = trial_mm.positions.copy()
-    positions[:, drop] = np.nan
-    reduced = trial_mm._copy_with(positions=positions, residuals=None)  # no method reads residuals
     gaps = [Gap(g.marker, p.first, p.last, g.label) for g, p in pieces]
+    in_place = (ctx is not None and ctx.dtype == np.float64 == pos.dtype and ctx.shape == pos.shape
+                and ctx.flags.c_contiguous and ctx.flags.writeable)
+    if in_place:
+        flat, at = ctx.reshape(-1, 3), miss.reshape(-1)
+        aside = flat[at]  # the fills (and what else ctx holds at missing samples)
+        np.copyto(ctx, pos, where=miss[:, :, None])
+        positions = ctx.view()
+        positions.flags.writeable = False
+    else:
+        positions = pos.copy()
+    for c in np.flatnonzero(drop):
+        (ctx if in_place else positions)[:, c] = np.nan
+    reduced = trial_mm._copy_with(positions=positions, residuals=None)  # no method reads residuals
     try:  # a method may re-solve its own way (``auto``: the candidates its gaps chose)
-        got = getattr(method, "refill", method.fill)(reduced, gaps, training)
+        if hasattr(method, "fill_pieces") and not hasattr(method, "refill"):
+            values, errors = method.fill_pieces(reduced, gaps, training)
+        else:
+            got = getattr(method, "refill", method.fill)(reduced, gaps, training)
+            full = np.asarray(got.positions, dtype=float)
+            values = [full[g.first: g.stop, g.marker].copy() for g in gaps]
+            errors = (None if got.confidence is None else
+                      [np.asarray(got.confidence, dtype=float)[g.first: g.stop, g.marker].copy() for g in gaps])
+            del got, full
     except Exception:  # noqa: BLE001 - a fallback that fails is just not taken
         return None, None
-    return np.asarray(got.positions, dtype=float), got.confidence
+    finally:
+        del reduced, positions
+        if in_place:  # ctx as it was
+            for c in np.flatnonzero(drop):
+                ctx[:, c] = pos[:, c]
+            flat[at] = aside
+    return _PieceValues(gaps, values), (None if errors is None else _PieceValues(gaps, errors))
+
+
+class _PieceValues:
+    """A re-run's values (or errors) of the failed pieces only, read as ``v[a: b + 1, j]`` like
+    the (frames, markers, ...) array they stand for (:func:`_fewer_predictors`)."""
+
+    def __init__(self, gaps: Sequence[Gap], arrays: Sequence[np.ndarray]):
+        self._by = {(g.marker, g.first, g.last): a for g, a in zip(gaps, arrays)}
+
+    def __getitem__(self, key) -> np.ndarray:
+        rows, j = key
+        return self._by[(int(j), rows.start, rows.stop - 1)]
 
 
 def rigid_fill(pos: np.ndarray, ctx: np.ndarray, j: int, a: int, b: int, count: int = 3,
