@@ -365,7 +365,7 @@ def fill(
     out = trial.copy()
     target = gap_mask(to_method + to_hold, trial.positions.shape[:2])
     target &= np.isfinite(values).all(axis=2)
-    out.positions[target] = values[target]
+    np.copyto(out.positions, values, where=target[:, :, None])  # (no copy of the written values: memory)
     if out.residuals is not None:
         out.residuals[target] = 0.0  # the C3D convention for interpolated samples
     if confidence is not None:  # accept's own array (copy=False): masked in place
