@@ -10,7 +10,9 @@ memory (tracemalloc, whole ``markerfill.fill`` call) is taken once per tree.
         --points gaps:8,512 frames:1000,100000 --methods lwpca,pchip,pca-r2 --json out.json
 
 A tree is any folder holding the ``markerfill`` package whose ``bench/speed.py`` has
-``make_case`` (copy this tree's file into an older checkout to measure it).  ``--startup``
+``make_case`` (copy this tree's file into an older checkout to measure it).  The sweep
+``file:PATH1,PATH2`` measures trials read from files, with their own gaps (the peak after one
+warm fill of the same trial, so lazy imports are not counted).  ``--startup``
 adds the wall time of ``python -m markerfill fill`` on a trial with no gap, and ``--floor``
 the lwpca linear-algebra floor of the gaps sweep (:func:`markerfill.bench.speed.floor`).
 """
@@ -29,7 +31,8 @@ POINT = r"""
 import json, sys, warnings, tracemalloc
 from threadpoolctl import threadpool_limits
 from markerfill.bench import speed
-sweep, size, method, inner, mem = sys.argv[1], int(sys.argv[2]), sys.argv[3], int(sys.argv[4]), sys.argv[5] == "1"
+sweep, size, method, inner, mem = sys.argv[1], sys.argv[2], sys.argv[3], int(sys.argv[4]), sys.argv[5] == "1"
+size = size if sweep == "file" else int(size)
 with threadpool_limits(1):
     speed._one(method, speed.make_case("frames", 1000)[0], 1)  # warm-up: lazy imports outside the timing
     gappy, mask = speed.make_case(sweep, size)
@@ -84,7 +87,7 @@ def markdown(paths: list[str]) -> str:
             out.append(f"| {p['size']} | {p['method']} | " + " | ".join(f"{p[n]:.3f}" if n in p else "–" for n in names)
                        + f" | {ratio:.2f} | " + " | ".join(f"{p[n + '_peak_ratio']:.1f}" if n + "_peak_ratio" in p else "–"
                                                           for n in names) + " |")
-        if len({p["size"] for p in rows}) > 1:
+        if sweep != "file" and len({p["size"] for p in rows}) > 1:
             for m in dict.fromkeys(p["method"] for p in rows):
                 mine = sorted((p for p in rows if p["method"] == m), key=lambda p: p["size"])
                 exps = [f"{n} {exponent([p['size'] for p in mine if n in p], [p[n] for p in mine if n in p]):.2f}"
@@ -116,7 +119,7 @@ def main(argv=None) -> int:
     results: list[dict] = []
     for spec in args.points:
         sweep, sizes = spec.split(":")
-        for size in map(int, sizes.split(",")):
+        for size in (sizes.split(",") if sweep == "file" else map(int, sizes.split(","))):
             for m in methods:
                 row = {"sweep": sweep, "size": size, "method": m}
                 for r in range(args.rounds):

@@ -434,9 +434,10 @@ class GroundedRanges:
             both = self.obs[rows]
             both[:, marker] = False
 
-            def diff(a, buf):  # (gathered into buf: no (rows, markers) temporary either)
-                np.take(self.pos[:, :, a], rows, axis=0, out=buf)
-                buf -= self.pos[rows, marker, a][:, None]  # NaN where the other is missing: masked below
+            cols = np.arange(self.pos.shape[1])
+
+            def diff(a, buf):  # (one gather of the rows' coordinate a: no copy of the whole column)
+                np.subtract(self.pos[rows[:, None], cols, a], self.pos[rows, marker, a][:, None], out=buf)
 
             d, tmp = _distances(diff, (rows.size, self.pos.shape[1]))
             np.copyto(d, 0.0, where=~both)

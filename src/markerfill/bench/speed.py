@@ -68,8 +68,18 @@ def _bodies(n_markers: int, n_frames: int, seed: int) -> Trial:
     return Trial(pos[:, :n_markers], labels[:n_markers], parts[0].rate)
 
 
-def make_case(sweep: str, size: int, seed: int = 1) -> tuple[Trial, np.ndarray]:
-    """The gappy trial and its punched mask for one point of a sweep."""
+def make_case(sweep: str, size, seed: int = 1) -> tuple[Trial, np.ndarray]:
+    """The gappy trial and its punched mask for one point of a sweep; sweep ``file``: the trial
+    read from the file ``size`` with its own gaps (its missing mask)."""
+    if sweep == "file":
+        import warnings
+
+        from .. import load
+
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            trial = load(size)
+        return trial, trial.missing
     rng = np.random.default_rng(seed)
     if sweep == "gaps":
         return punch_gaps(make_trial(n_frames=20000, seed=seed), size, 20, 120, rng=rng)

@@ -204,8 +204,10 @@ def _fill_piece(m, miss, x_all, r_all, obs, n_frames_row, dist, p, j, a, b, a0, 
                 # (the first member's masked, weighted training coordinates: not kept for the
                 # residual, which computes the same values again, so that they and the Gram's
                 # operands never coexist: issue 15, memory)
-                trow = trow * _pose_weights(xc[0][:, keep] * swk, (tc[0, :nt: max(1, nt // _POSE_FRAMES)] * sw)[:, keep],
-                                            p.sigma_pose)
+                xt = xc[0][:, keep]
+                xt *= swk  # (in place: one temporary, the same values)
+                trow = trow * _pose_weights(xt, (tc[0, :nt: max(1, nt // _POSE_FRAMES)] * sw)[:, keep], p.sigma_pose)
+                del xt
             use = trow > _TINY_WEIGHT
             n_use = int(np.count_nonzero(use))
             if n_use < 8:

@@ -1,0 +1,114 @@
+"""Peak memory of the trial-wide passes and of whole fills (issue 15: <= 3x the positions array).
+
+tracemalloc counts numpy's buffers, so a peak is a deterministic property of the code path on a
+fixed (seeded) trial; each function runs once before it is measured, so lazy imports and
+first-use caches are not counted.  The bounds are ratios to ``positions.nbytes``.
+"""
+
+import tracemalloc
+import warnings
+
+import numpy as np
+import pytest
+
+import markerfill
+from markerfill import acceptance, constraints
+from markerfill.acceptance import Piece
+from markerfill.bench import speed
+from markerfill.gaps import find_gaps
+from markerfill.methods import get_method
+from markerfill.synthetic import punch_gaps
+
+
+def _peak(fn, *args, **kwargs):
+    """(result, peak bytes) of one call, after a warm-up call."""
+    fn(*args, **kwargs)
+    tracemalloc.start()
+    try:
+        out = fn(*args, **kwargs)
+        _, peak = tracemalloc.get_traced_memory()
+    finally:
+        tracemalloc.stop()
+    return out, peak
+
+
+@pytest.fixture(scope="module")
+def short():
+    """2 000 frames x 41 markers, 8 gaps of 100 frames (bench.speed's ``markers`` 41)."""
+    return speed.make_case("markers", 41)[0]
+
+
+def test_observed_ranges_stays_a_fraction_of_the_positions(short):
+    pos = short.positions
+    _, peak = _peak(constraints.observed_ranges, pos, short.fillable, markers=[0, 5, 9])
+    assert peak < 1.0 * pos.nbytes  # blocks of at most an eighth of the trial; was 7.4x
+
+
+def test_grounded_ranges_and_distances_without_3d_temporaries(short):
+    pos = short.positions
+    _, peak = _peak(lambda: constraints.GroundedRanges(pos, short.fillable)._of(3))
+    assert peak < 1.5 * pos.nbytes  # was 3.4x
+    d, peak = _peak(constraints.distances_to, pos, 7)
+    assert d.tobytes() == np.linalg.norm(pos - pos[:, 7:8], axis=2).tobytes()  # the same bits
+    assert peak < 0.8 * pos.nbytes  # the result and one scratch array of (frames, markers)
+
+
+@pytest.mark.parametrize("method, bound", [("pchip", 3.0), ("pca-r2", 3.0), ("lwpca", 3.6)])
+def test_fill_peak(short, method, bound):
+    """The whole fill, output copy included (lwpca on a trial this short: its pieces train on
+    every row of the trial, ~3.4x; 4.8x before issue 15's memory work)."""
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        _, peak = _peak(markerfill.fill, short, method)
+    assert peak < bound * short.positions.nbytes
+
+
+@pytest.fixture(scope="module")
+def heavy():
+    """26 markers, 1 500 frames, 60 gaps of 10-240 frames: markers observed in < 75 % of the
+    frames, so the acceptance step's fewer-predictors re-run has predictors to drop."""
+    trial = punch_gaps(speed._bodies(26, 1500, 5), 60, 10, 240, rng=5)[0]
+    seen = (~trial.missing).mean(axis=0)
+    assert (seen < acceptance.WELL_OBSERVED).any() and (seen >= acceptance.WELL_OBSERVED).any()
+    return trial
+
+
+@pytest.mark.parametrize("method", ["lwpca", "pca-r2"])
+def test_fewer_predictors_reads_the_context_in_place(heavy, method):
+    """The re-run on the checks' context gives the values of the re-run on a copy, leaves the
+    context as it was, and costs most of a positions array less."""
+    meth = get_method(method)
+    trial = heavy.mm_view()
+    seen = (~trial.missing).mean(axis=0)
+    gaps = [g for g in find_gaps(trial) if seen[g.marker] >= acceptance.WELL_OBSERVED][:3]
+    assert gaps
+    pieces = [(g, Piece(g.first, g.last, method)) for g in gaps]
+    rng = np.random.default_rng(0)
+    ctx = np.where(trial.missing[:, :, None], rng.normal(size=trial.positions.shape), trial.positions)
+    before = ctx.copy()
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        (copied, copied_err), peak_copy = _peak(acceptance._fewer_predictors, trial, pieces, meth, ())
+        (inplace, inplace_err), peak_ctx = _peak(acceptance._fewer_predictors, trial, pieces, meth, (), ctx=ctx)
+    assert ctx.tobytes() == before.tobytes()
+    for g, p in pieces:
+        rows = slice(p.first, p.last + 1)
+        assert inplace[rows, g.marker].tobytes() == copied[rows, g.marker].tobytes()
+        assert np.isfinite(inplace[rows, g.marker]).any()
+        if copied_err is not None:
+            assert inplace_err[rows, g.marker].tobytes() == copied_err[rows, g.marker].tobytes()
+    # the copy (1x) saved, less the samples kept aside (the missing ones: 19 % here)
+    assert peak_ctx < peak_copy - 0.6 * trial.positions.nbytes
+
+
+def test_lwpca_fill_pieces_is_its_fill(heavy):
+    meth = get_method("lwpca")
+    trial = heavy.mm_view()
+    gaps = list(find_gaps(trial))[::7]
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        full = meth.fill(trial, gaps)
+        values, errors = meth.fill_pieces(trial, gaps)
+    for g, v, e in zip(gaps, values, errors):
+        assert v.tobytes() == full.positions[g.first: g.stop, g.marker].tobytes()
+        assert e.tobytes() == full.confidence[g.first: g.stop, g.marker].tobytes()
