@@ -101,14 +101,18 @@ def test_fewer_predictors_reads_the_context_in_place(heavy, method):
     assert peak_ctx < peak_copy - 0.6 * trial.positions.nbytes
 
 
-def test_lwpca_fill_pieces_is_its_fill(heavy):
-    meth = get_method("lwpca")
+@pytest.mark.parametrize("method", ["lwpca", "pca-r2"])
+def test_fill_pieces_is_the_fill(heavy, method):
+    meth = get_method(method)
     trial = heavy.mm_view()
     gaps = list(find_gaps(trial))[::7]
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         full = meth.fill(trial, gaps)
         values, errors = meth.fill_pieces(trial, gaps)
-    for g, v, e in zip(gaps, values, errors):
+    assert (errors is None) == (full.confidence is None)
+    for i, (g, v) in enumerate(zip(gaps, values)):
         assert v.tobytes() == full.positions[g.first: g.stop, g.marker].tobytes()
-        assert e.tobytes() == full.confidence[g.first: g.stop, g.marker].tobytes()
+        if errors is not None:
+            assert errors[i].tobytes() == full.confidence[g.first: g.stop, g.marker].tobytes()
+    assert np.isfinite(np.concatenate(values)).any()

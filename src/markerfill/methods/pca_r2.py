@@ -81,8 +81,33 @@ class PCAR2(FillMethod):
         self.origin = origin
 
     def fill(self, trial: Trial, gaps: Sequence[Gap], training: Sequence[Trial] = ()) -> Filled:
-        self.validate()
         out = Filled.empty(trial)
+
+        def write(j, rows, values):
+            out.positions[rows, j] = values
+
+        out.info = self._fill(trial, gaps, write)
+        return out
+
+    def fill_pieces(self, trial: Trial, gaps: Sequence[Gap],
+                    training: Sequence[Trial] = ()) -> tuple[list[np.ndarray], None]:
+        """The fill of the gaps alone, as :meth:`fill` gives it there: per gap its values
+        (length, 3) mm, NaN where not filled (no estimated error: None).  No trial-sized result
+        (the acceptance step's re-run of a few failed pieces, issue 15: memory)."""
+        values = [np.full((g.length, 3), np.nan) for g in gaps]
+
+        def write(j, rows, vals):
+            for g, v in zip(gaps, values):
+                if g.marker == j:
+                    inside = (rows >= g.first) & (rows < g.stop)
+                    v[rows[inside] - g.first] = vals[inside]
+
+        self._fill(trial, gaps, write)
+        return values, None
+
+    def _fill(self, trial: Trial, gaps: Sequence[Gap], write) -> dict | None:
+        """Fill ``gaps``: ``write(marker, rows, values (rows, 3) mm)`` per marker; the info notes."""
+        self.validate()
         pos = trial.positions  # mm; read only
         missing = trial.missing
         usable = trial.fillable & ~missing.all(axis=0)
@@ -125,10 +150,10 @@ class PCAR2(FillMethod):
             w[0] = self.own_weight
             fill_rows = np.flatnonzero(rows)
             est = self._reconstruct(pos, origin, train, cols, _block(pos, origin, fill_rows, cols), np.repeat(w, 3))
-            out.positions[fill_rows, j] = est if origin is None else est + origin[fill_rows]
+            write(j, fill_rows, est if origin is None else est + origin[fill_rows])
         if left:
-            out.info = {"pca-r2": f"{left} samples left missing: no predictor marker present (or < 2 training frames)"}
-        return out
+            return {"pca-r2": f"{left} samples left missing: no predictor marker present (or < 2 training frames)"}
+        return None
 
     def _reconstruct(self, pos, origin, train: np.ndarray, cols: np.ndarray, target: np.ndarray,
                      w: np.ndarray) -> np.ndarray:
@@ -205,13 +230,16 @@ def _mean_distances(pos: np.ndarray, missing: np.ndarray, j: int) -> np.ndarray:
     for start in range(0, pos.shape[0], 4 * _BLOCK):
         p = pos[start : start + 4 * _BLOCK]
         d2 = np.zeros(p.shape[:2])
-        for k in range(3):
-            diff = p[:, :, k] - p[:, j : j + 1, k]
-            d2 += diff * diff
+        diff = np.empty(p.shape[:2])
+        for k in range(3):  # (in place: two (frames, markers) arrays, the same values)
+            np.subtract(p[:, :, k], p[:, j : j + 1, k], out=diff)
+            np.multiply(diff, diff, out=diff)
+            d2 += diff
+        del diff
         valid = ~missing[start : start + 4 * _BLOCK]
         valid &= valid[:, j : j + 1].copy()
-        d2[~valid] = 0.0
-        total += np.sqrt(d2).sum(axis=0)
+        np.copyto(d2, 0.0, where=~valid)
+        total += np.sqrt(d2, out=d2).sum(axis=0)
         count += valid.sum(axis=0)
     out = np.full(pos.shape[1], np.inf)
     np.divide(total, count, out=out, where=count > 0)
