@@ -210,13 +210,7 @@ def _piece_frames(x, test, nt, jp, colsu, p, info, both=None, lazy=False):
             if idx.shape[0] * both.size > _MEMBER_LOOP_ELEMENTS:
                 # member by member: one member's (rows, markers, 3) at a time (issue 15: memory)
                 def rows(k0, k1):
-                    # by blocks of rows into the result (no temporary of the rows' size; each
-                    # row's 3 x 3 product is the same call whatever the block)
-                    local = np.empty((1, *both.shape))
-                    step = max(1, _MEMBER_LOOP_ELEMENTS // max(1, both[0].size))
-                    for r0 in range(0, both.shape[0], step):
-                        r1 = r0 + step
-                        np.matmul(both[r0:r1] - c[k0, r0:r1], rot[k0, r0:r1], out=local[0, r0:r1])
+                    local = np.matmul(both - c[k0], rot[k0])[None]
                     return local[:, :n_x], local[:, n_x:]
 
                 members = _Members(idx.shape[0], rows, frames, one_by_one=True)
