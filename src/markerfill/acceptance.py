@@ -493,7 +493,7 @@ def _fewer_predictors(trial_mm, pieces, method, training, ctx: np.ndarray | None
     ``ctx`` itself, turned for the re-run into the trial with the other markers missing (the
     samples at the trial's missing entries kept aside meanwhile, put back after); the same
     values and layout as the copy it replaces, so the same fill.  A method with ``fill_pieces``
-    (lwpca) returns the pieces' fill alone, without trial-sized results."""
+    (lwpca, pca-r2) returns the pieces' fill alone, without trial-sized results."""
     pos = trial_mm.positions
     miss = trial_mm.missing
     seen = (~miss).mean(axis=0)
