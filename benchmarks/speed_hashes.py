@@ -10,6 +10,9 @@ Trials: real ones where $MARKERFILL_DATA / $MARKERFILL_CONFORMANCE have them (cm
 synthetic ones (a 26-marker 3 000-frame session with 200 gaps; 82 markers, 8 gaps; with ``--heavy``
 also ``bench.speed``'s 512-gap 20 000-frame trial and 800-gap session).  ``--save``
 keeps the fills, and ``--against`` that file prints the largest difference (mm) from them.
+``--outcomes F.json`` also writes every gap's outcome (status, samples filled, each piece's
+rows, the model that filled it and why) and each report's notes, so that the acceptance step's
+results of two trees can be compared too (``cmp before.json after.json``).
 """
 
 from __future__ import annotations
@@ -68,6 +71,7 @@ def main(argv=None) -> int:
     ap.add_argument("--save", metavar="NPZ", help="also save the filled positions (to diff two trees)")
     ap.add_argument("--heavy", action="store_true", help="also the 512-gap trial and the 800-gap session (slow)")
     ap.add_argument("--against", metavar="NPZ", help="print the largest difference (mm) from a --save file")
+    ap.add_argument("--outcomes", metavar="JSON", help="also write every gap's outcome and the notes (to diff two trees)")
     args = ap.parse_args(argv)
     from threadpoolctl import threadpool_limits
 
@@ -90,6 +94,15 @@ def main(argv=None) -> int:
         saved[f"{name}|{m}"] = pos
     if args.save:
         np.savez_compressed(args.save, **saved)
+    if args.outcomes:
+        import json
+
+        with open(args.outcomes, "w") as fh:
+            json.dump([{"trial": name, "method": m, "notes": rep.notes,
+                        "gaps": [[o.gap.marker, o.gap.first, o.gap.last, o.status, o.filled,
+                                  [[p.first, p.last, p.model, p.reason] for p in (o.pieces or [])]]
+                                 for o in rep.outcomes]}
+                       for name, m, _, rep in results], fh, indent=0, default=str)
     return 0
 
 
