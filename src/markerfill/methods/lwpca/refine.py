@@ -28,7 +28,8 @@ _POSE_FRAMES = 50  # frames of a gap piece (evenly spaced) that pose distances a
 
 def _solve_own(m: np.ndarray, target: np.ndarray, chunks: list[tuple[np.ndarray, np.ndarray]],
                dist: np.ndarray, p: _Params, info: dict, confidence: np.ndarray | None = None,
-               trial_rows: tuple[np.ndarray, int] | None = None, out: np.ndarray | None = None) -> np.ndarray:
+               trial_rows: tuple[np.ndarray, int] | None = None, out: np.ndarray | None = None,
+               out_row: int = 0) -> np.ndarray:
     """The refined solve of one window: every gap (or piece of a gap) filled by its own map.
 
     For a piece of a gap (marker j, rows a..b), the predictors are the markers observed through
@@ -42,7 +43,9 @@ def _solve_own(m: np.ndarray, target: np.ndarray, chunks: list[tuple[np.ndarray,
     trial's own chunks come from, so their rows are gathered from there, not copied
     (:class:`.plan._StackedRows`).  ``out`` (L, n, 3): the fill is written there instead of
     into a new array (the rows whose three coordinates are all filled, with their confidence:
-    what a caller would copy; issue 15, memory) and returned.
+    what a caller would copy; issue 15, memory) and returned.  ``out_row``: ``out`` and
+    ``confidence`` hold the window's rows from this one on (as many as they have; every target
+    row among them): the fill of the rows they do not hold is not written.
     """
     L, n = m.shape[:2]
     direct = out is not None
@@ -71,12 +74,16 @@ def _solve_own(m: np.ndarray, target: np.ndarray, chunks: list[tuple[np.ndarray,
             got = _fill_piece(m, miss, x_all, r_all, obs, n_frames_row, dist, p, j, a, b, a0, b0, rows_frames, info)
             if got is not None:
                 vals, sd = got
-                sel = target[a0: b0 + 1, j]
+                r0, r1 = max(a0, out_row), min(b0 + 1, out_row + out.shape[0])  # the rows out holds
+                if r0 >= r1:
+                    continue
+                vals, sd = vals[r0 - a0: r1 - a0], sd[r0 - a0: r1 - a0]
+                sel = target[r0: r1, j]
                 if direct:
                     sel = sel & ~np.isnan(vals).any(axis=1)
-                out[a0: b0 + 1, j][sel] = vals[sel]
+                out[r0 - out_row: r1 - out_row, j][sel] = vals[sel]
                 if confidence is not None:
-                    confidence[a0: b0 + 1, j][sel] = sd[sel]
+                    confidence[r0 - out_row: r1 - out_row, j][sel] = sd[sel]
     return out
 
 
@@ -179,10 +186,12 @@ def _fill_piece(m, miss, x_all, r_all, obs, n_frames_row, dist, p, j, a, b, a0, 
     # 15, memory), each (m, rows, 3 x markers) de-meaned in its own frame, in place; the pose
     # weights are measured in the first member's frame and shared by the others
     mus, tcs, t_edges, grams = [], [], [], []
-    xt = xu0 = t2 = use = None  # xt: the first member's masked, weighted training coordinates
+    xu0 = t2 = use = None
     n_use = 0
     for g0, g1 in members.groups:
         xl, tl = members.rows(g0, g1)
+        if g1 == members.count:
+            members.rows = None  # the gathered rows and their frames, no longer needed (memory)
         xc = xl.reshape(g1 - g0, -1, d)
         mu = xc.mean(axis=1)  # (m, d)
         xc -= mu[:, None]
@@ -192,8 +201,13 @@ def _fill_piece(m, miss, x_all, r_all, obs, n_frames_row, dist, p, j, a, b, a0, 
         del xl, tl
         if g0 == 0:
             if p.sigma_pose is not None:
-                xt = xc[0][:, keep] * swk
+                # (the first member's masked, weighted training coordinates: not kept for the
+                # residual, which computes the same values again, so that they and the Gram's
+                # operands never coexist: issue 15, memory)
+                xt = xc[0][:, keep]
+                xt *= swk  # (in place: one temporary, the same values)
                 trow = trow * _pose_weights(xt, (tc[0, :nt: max(1, nt // _POSE_FRAMES)] * sw)[:, keep], p.sigma_pose)
+                del xt
             use = trow > _TINY_WEIGHT
             n_use = int(np.count_nonzero(use))
             if n_use < 8:
@@ -202,7 +216,6 @@ def _fill_piece(m, miss, x_all, r_all, obs, n_frames_row, dist, p, j, a, b, a0, 
                 t2 = trow ** 2
             else:
                 t2 = trow[use] ** 2
-                xt = None  # (xt[use] would hold the same values in another layout)
         if n_use == use.size:
             xu = xc  # no copy when all rows count
         elif g1 - g0 == 1:
@@ -233,7 +246,10 @@ def _fill_piece(m, miss, x_all, r_all, obs, n_frames_row, dist, p, j, a, b, a0, 
         rj = ut @ (tmat @ u[c3].T)  # the three columns of R = Ũ T Uᵀ that give marker j
         preds.append(tcw[k] @ rj + mu[k, c3])
         if k == 0:  # the model's weighted error on its own training rows (for the confidence)
-            res = xu0[:, c3] - (xu0[:, keep] * swk if xt is None else xt) @ rj[keep]
+            xk = xu0[:, keep]
+            xk *= swk  # (in place: one temporary, the same values)
+            res = xu0[:, c3] - xk @ rj[keep]
+            del xk
             resid = float(np.sqrt((t2 @ np.einsum("ij,ij->i", res, res)) / t2.sum()))
     pred = np.stack(preds)  # (M, nt + edge rows, 3) in each member's frame
     stack = pred[:, :nt]
