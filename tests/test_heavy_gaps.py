@@ -6,8 +6,8 @@ import numpy as np
 import pytest
 
 from markerfill import fill
-from markerfill.acceptance import (NOTHING_OBSERVED_INSIDE, RIGID_MIN_COMMON, interpolation_error, rigid_fill,
-                                   whole_frames_limit)
+from markerfill.acceptance import (NOTHING_OBSERVED_INSIDE, RIGID_MIN_COMMON, RIGID_SPAN_FACTOR, interpolation_error,
+                                   rigid_fill, whole_frames_limit)
 from markerfill.bench import protocol
 from markerfill.bench.runner import load_truth
 from markerfill.constraints import GroundedRanges, check_edge_steps, check_grounded, observed_ranges
@@ -184,6 +184,10 @@ def test_rigid_carriers_must_be_seen_with_the_marker_long_enough():
     vals = rigid_fill(gappy.positions, gappy.positions.copy(), j, 200, 260)
     assert vals is not None and np.isfinite(vals).all()
     assert others  # (the carriers are among the observed markers)
+    # 35 frames together say nothing of a piece four times longer (RIGID_SPAN_FACTOR)
+    n = RIGID_SPAN_FACTOR * (RIGID_MIN_COMMON + 5)
+    assert rigid_fill(gappy.positions, gappy.positions.copy(), j, 50, 50 + n - 1) is not None
+    assert rigid_fill(gappy.positions, gappy.positions.copy(), j, 50, 50 + n) is None
 
 
 @pytest.mark.parametrize("name", ["sample02/pc_real.c3d", "sample04/sub_labels.c3d"])

@@ -59,6 +59,10 @@ VALIDATE_INTERPOLATION_S = 0.4
 #: the rigid fallback's carriers must be observed with the marker over as many frames as the
 #: piece spans, at least 10 and at most this many
 RIGID_MIN_COMMON = 30
+#: ... and over at least 1/this of the piece's frames: a distance seen steady over 30 frames says
+#: little of 370 (cmu 85_12, M9 cross: a knee seen 30 frames "rigid" with the hip and shoulder,
+#: carried 512 mm off through a walk, where lwpca's flagged fill was 80 mm off)
+RIGID_SPAN_FACTOR = 4
 #: an estimated error (mm, the largest over a gap) above this flags the gap in the report
 ERROR_BOUND_MM = 100.0
 #: why frames at the trial's start or end where at most one marker is observed (more than
@@ -575,7 +579,8 @@ def rigid_fill(pos: np.ndarray, ctx: np.ndarray, j: int, a: int, b: int, count: 
                usable: np.ndarray | None = None, cache: dict | None = None) -> np.ndarray | None:
     """Marker ``j`` on rows a..b carried rigidly with the ``count`` markers observed (in ``pos``)
     through those rows whose distance to it varies least where both are observed (over as many
-    frames as the piece spans, :data:`RIGID_MIN_COMMON` at most): its mean
+    frames as the piece spans, :data:`RIGID_MIN_COMMON` at most, and a quarter of them at least:
+    :data:`RIGID_SPAN_FACTOR`): its mean
     position in their frame, ramped to meet ``ctx`` at the piece's edges.  ``usable`` (markers,)
     masks the markers that may carry it (the trial's ``fillable``: a model output stored as a
     point, an ankle power, is no position).  ``cache``: a dict kept over the pieces of one trial
@@ -604,7 +609,9 @@ def rigid_fill(pos: np.ndarray, ctx: np.ndarray, j: int, a: int, b: int, count: 
     spread, n_common = cache[j][0][cand], cache[j][1][cand]
     # a distance seen steady over fewer frames than the piece spans says little of it (a foot
     # "rigid" with the other leg over 13 frames carried it through a stance at 40 mm per frame)
-    spread = np.where(n_common >= min(RIGID_MIN_COMMON, max(10, b - a + 1)), spread, np.inf)
+    length = b - a + 1
+    need = max(min(RIGID_MIN_COMMON, max(10, length)), -(-length // RIGID_SPAN_FACTOR))
+    spread = np.where(n_common >= need, spread, np.inf)
     chosen = cand[np.argsort(spread, kind="stable")[:count]]
     if not np.isfinite(np.sort(spread)[:count]).all():
         return None

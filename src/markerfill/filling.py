@@ -406,12 +406,18 @@ def fill(
         src = g.held_row()
         values[g.first : g.stop, g.marker] = trial.positions[src, g.marker]
 
-    # write the gap samples only; observed samples are never assigned.  The copy is taken only
-    # now, after the method's work, so its arrays and the output never coexist (issue 15: memory)
-    out = trial.copy()
+    # write the gap samples only; observed samples are never assigned.  The output's positions
+    # are ``values`` itself (accept's array, the method's work done) with every other sample
+    # copied in from the trial, bit for bit: no third trial-sized array (issue 15: memory)
     target = gap_mask(to_method + to_hold, trial.positions.shape[:2])
     target &= np.isfinite(values).all(axis=2)
-    np.copyto(out.positions, values, where=target[:, :, None])  # (no copy of the written values: memory)
+    if (values.dtype == trial.positions.dtype and values.shape == trial.positions.shape
+            and values.flags.writeable and not np.may_share_memory(values, trial.positions)):
+        np.copyto(values, trial.positions, where=~target[:, :, None])
+        out = trial._copy_with(positions=values)
+    else:
+        out = trial.copy()
+        np.copyto(out.positions, values, where=target[:, :, None])  # (no copy of the written values: memory)
     if out.residuals is not None:
         out.residuals[target] = 0.0  # the C3D convention for interpolated samples
     if confidence is not None:  # accept's own array (copy=False): masked in place
