@@ -272,7 +272,7 @@ def _observed_counts(pos: np.ndarray, j: int) -> tuple[np.ndarray, np.ndarray]:
     """Marker ``j``'s observed mask (frames,) and its cumulative sum with a leading 0 (frames + 1,):
     ``c[b] - c[a]`` frames observed in rows a..b-1."""
     seen = np.isfinite(pos[:, j]).all(axis=1)
-    return seen, np.concatenate([[0], np.cumsum(seen)])
+    return seen, np.concatenate([np.zeros(1, np.int32), np.cumsum(seen, dtype=np.int32)])  # (int32: half the memory)
 
 
 def interpolation_error(pos: np.ndarray, j: int, length: int, support: int = 10, count: int = 8,
@@ -601,11 +601,11 @@ def rigid_fill(pos: np.ndarray, ctx: np.ndarray, j: int, a: int, b: int, count: 
     if j not in cache:  # the spread of j's distance to every marker, over the frames both are seen
         both = obs[:, j][:, None] & obs
         d = distances_to(pos, j)  # (np.linalg.norm's bits without its (frames, markers, 3) temporaries)
-        d = np.where(both, d, np.nan)
+        np.copyto(d, np.nan, where=~both)  # (in place: no second (frames, markers) array)
         n_common = both.sum(axis=0)
+        d[:, n_common < 10] = 0.0
         with np.errstate(all="ignore"):
-            cache[j] = (np.where(n_common >= 10, np.nanstd(np.where(n_common >= 10, d, 0.0), axis=0), np.inf),
-                        n_common)
+            cache[j] = (np.where(n_common >= 10, np.nanstd(d, axis=0), np.inf), n_common)
     spread, n_common = cache[j][0][cand], cache[j][1][cand]
     # a distance seen steady over fewer frames than the piece spans says little of it (a foot
     # "rigid" with the other leg over 13 frames carried it through a stance at 40 mm per frame)
