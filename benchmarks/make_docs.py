@@ -56,6 +56,11 @@ DECISIONS = """\
   learn get no training windows. Samples a method leaves missing are counted (`unfilled`),
   shown as "x% unfilled" in the tables and exclude the method from "best" in that cell; a method
   that raises is recorded per trial (`error` column, "failed").
+- **Which methods.** Every registered method but `auto` (`--methods` lists them): `auto`
+  validates every gap's candidates on the trial, 5-10x lwpca's time per trial, which would
+  make this run hours long; its cells and the default method's (`--methods default`: lwpca, or
+  auto on a short heavily gapped trial) on scenario T are in docs/selection.md and the README.
+  The speed section covers the methods issue 15 measures (lwpca, pca-r2, pchip).
 """
 
 USAGE = """\
@@ -119,6 +124,12 @@ def _time_split(out: Path) -> list[str]:
             "command is given at the top (it includes loading, gap punching and scoring).", ""]
 
 
+def _bench_plots(img: Path) -> list[Path]:
+    """The plots ``markerfill bench --plots`` draws (box plots, trajectories): the only files of
+    docs/img this script replaces (the view's screenshots and fill plots there are kept)."""
+    return sorted([*img.glob("box_*.png"), *img.glob("trajectory_*.png")])
+
+
 def _run(argv: list[str]) -> str:
     env = Environment(stdout=io.StringIO(), stderr=sys.stderr)
     status = program(argv, env)
@@ -146,11 +157,11 @@ def main(argv: list[str]) -> int:
         from markerfill.bench import plots
         from markerfill.bench.runner import load_result
 
-        for old in img.glob("*.png"):
+        for old in _bench_plots(img):
             old.unlink()
         plots.draw_all(load_result(out), img)
     else:
-        for old in img.glob("*.png"):
+        for old in _bench_plots(img):
             old.unlink()
         t0 = time.perf_counter()
         _run(bench_argv)
@@ -165,7 +176,7 @@ def main(argv: list[str]) -> int:
     speed_file = out / "speed.md"
     speed_text = speed_file.read_text() if speed_file.exists() else ""
     speed = bool(speed_text)
-    pngs = sorted(p.name for p in img.glob("*.png"))
+    pngs = sorted(p.name for p in _bench_plots(img))
     parts = [
         "# Benchmarks",
         "",
