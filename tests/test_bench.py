@@ -193,8 +193,10 @@ def test_quick_table_shape_and_finite_figures(quick):
             assert np.isfinite(figures).all(), s
         elif (s["method"], s["scenario"][0]) == ("pca-r2", "F"):  # it cannot fill whole frames, and says so
             assert float(s["unfilled_pct"]) == 100.0, s
-        else:  # elsewhere only the few pieces the acceptance step found implausible are left (issue 10.1)
-            assert float(s["unfilled_pct"]) < 5.0, s
+        else:  # elsewhere only the pieces the acceptance step found implausible, with no fallback, are left
+            # (issue 10.1; pca-r2 and lowrank on cmu 85_12's M3 within windows: a third, once the rigid
+            # fallback needs a reference of a quarter of the piece, docs/plausibility.md 2.2 rule 5)
+            assert float(s["unfilled_pct"]) < (40.0 if s["method"] in ("pca-r2", "lowrank") else 5.0), s
         assert int(s["failed"]) == 0
     text = (out / "summary.md").read_text()
     assert text in env.stdout.getvalue()

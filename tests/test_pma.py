@@ -154,7 +154,10 @@ def test_real_window_below_pca_r2():
         case = protocol.make_case(truth, "hdm05/HDM_mm_01-02_03_120.c3d", "M3", "self", i, seed)
         for name in errs:
             filled, _ = markerfill.fill(case.gappy, name)
-            errs[name].append(np.linalg.norm(filled.positions[case.mask] - case.truth[case.mask], axis=1).mean())
+            e = np.linalg.norm(filled.positions[case.mask] - case.truth[case.mask], axis=1)
+            if name == "pma":  # (pca-r2's implausible pieces are left: compared where it fills)
+                assert np.isfinite(e).mean() > 0.8
+            errs[name].append(np.nanmean(e))
     assert np.mean(errs["pma"]) < np.mean(errs["pca-r2"])
 
 
