@@ -42,7 +42,7 @@ import numpy as np
 from .constraints import (STEP_FACTOR, GroundedRanges, apply_constraints, check_edge_steps, check_grounded, check_piece,
                           distances_to, hard_guard, linear_ramp,
                           observed_ranges, split_gap, unobserved_runs)
-from .gaps import Gap
+from .gaps import Gap, runs
 
 __all__ = ["Accepted", "Piece", "accept", "short_piece", "whole_frames_limit", "ERROR_BOUND_MM", "LEAVE_BOUND_MM", "MIN_PIECE",
            "WELL_OBSERVED"]
@@ -156,12 +156,12 @@ def accept(trial_mm, values: np.ndarray, gaps: Sequence[Gap], method, training=(
     np.copyto(ctx, pos, where=~miss[:, :, None])
     grounded = GroundedRanges(pos, usable) if checks else None
     # frames where enough markers are observed for a fill to follow (one column: unobserved_runs)
-    seen_any = ((~miss & usable[None, :]).sum(axis=1) >= MIN_OBSERVED_MARKERS)[:, None]
+    enough_seen = ((~miss & usable[None, :]).sum(axis=1) >= MIN_OBSERVED_MARKERS)[:, None]
     failed: list[tuple[Gap, Piece, str]] = []
     interp_cache: dict = {}  # interpolation errors validated per (marker, length)
     for g in gaps:
         pieces = []
-        for a, b, left in _pieces(miss, seen_any, g, checks, trial_mm.rate):
+        for a, b, left in _pieces(miss, enough_seen, g, checks, trial_mm.rate):
             if left is not None:  # frames where nothing is observed: left, no context
                 pieces.append(Piece(a, b, None, left))
                 ctx[a: b + 1, g.marker] = pos[a: b + 1, g.marker]
@@ -320,12 +320,12 @@ def _one_sided(g: Gap, n_frames: int) -> bool:
     return g.first == 0 or g.last == n_frames - 1
 
 
-def _pieces(miss: np.ndarray, seen_any: np.ndarray, g: Gap, checks: bool, rate: float
+def _pieces(miss: np.ndarray, enough_seen: np.ndarray, g: Gap, checks: bool, rate: float
             ) -> list[tuple[int, int, str | None]]:
     """The gap's pieces (:func:`split_gap`) as (first, last, why it is left or None).
 
     With ``checks``, runs of frames where fewer than :data:`MIN_OBSERVED_MARKERS` usable markers
-    are observed (``seen_any``: frames x 1, whether enough are; whole-frame gaps and the like:
+    are observed (``enough_seen``: frames x 1, whether enough are; whole-frame gaps and the like:
     nothing for a fill to follow) are cut off into pieces of their own that are left: at the
     trial's start or end when more than :func:`short_piece` frames (:data:`NOTHING_OBSERVED`), inside the
     trial when longer than :func:`whole_frames_limit` (:data:`NOTHING_OBSERVED_INSIDE`).
@@ -337,7 +337,7 @@ def _pieces(miss: np.ndarray, seen_any: np.ndarray, g: Gap, checks: bool, rate: 
     n = miss.shape[0]
     short, inside = short_piece(rate), whole_frames_limit(rate)
     left = [(a, b, NOTHING_OBSERVED if (a == 0 or b == n - 1) else NOTHING_OBSERVED_INSIDE)
-            for a, b in unobserved_runs(seen_any, g.first, g.last)
+            for a, b in unobserved_runs(enough_seen, g.first, g.last)
             if b - a + 1 > (short if (a == 0 or b == n - 1) else inside)]
     if not left:
         return [(a, b, None) for a, b in pieces]
@@ -462,41 +462,42 @@ def _repair_locally(ctx, pos, g: Gap, piece: Piece, reason: str, fill: np.ndarra
     if fill is None or conf is None or n < 4 * w or _one_sided(g, ctx.shape[0]) or np.isnan(fill).any():
         return None
     ctx[a: b + 1, j] = fill
+
+    def undo() -> None:  # the piece's rows of ctx as they were (its fill is not written)
+        ctx[a: b + 1, j] = pos[a: b + 1, j]
+
     bad = np.zeros(n, bool)
     for c0 in range(a, b + 1, w):  # (windows of a failed piece only: a few dozen checks)
         c1 = min(c0 + w - 1, b)
-        est = conf[c0: c1 + 1, j] if conf is not None else np.empty(0)
-        if _check(ctx, g, c0, c1, ranges, grounded, span=n) is not None or np.nanmax(est, initial=0.0) > LEAVE_BOUND_MM:
+        if (_check(ctx, g, c0, c1, ranges, grounded, span=n) is not None
+                or np.nanmax(conf[c0: c1 + 1, j], initial=0.0) > LEAVE_BOUND_MM):
             lo, hi = max(c0 - w // 2, a), min(c1 + w // 2, b)
             bad[lo - a: hi - a + 1] = True
     est = conf[a: b + 1, j][~bad]
     est = est[np.isfinite(est)]
-    if (not bad.any() or bad.sum() > REPAIR_MAX_SHARE * n or not est.size
-            or np.sqrt(np.mean(est ** 2)) > REPAIR_MAX_ESTIMATE_MM):
-        ctx[a: b + 1, j] = pos[a: b + 1, j]
-        return None
-    edges = np.flatnonzero(np.diff(np.r_[0, bad.astype(np.int8), 0]))
-    runs = [(a + s, a + e - 1) for s, e in zip(edges[::2], edges[1::2])]
-    if runs[0][0] == a or runs[-1][1] == b:  # a fill that fails where it meets its sides is off as a whole
-        ctx[a: b + 1, j] = pos[a: b + 1, j]
+    stretches = [(a + int(s), a + int(e)) for s, e in runs(bad)]
+    if (not stretches or bad.sum() > REPAIR_MAX_SHARE * n or not est.size
+            or np.sqrt(np.mean(est ** 2)) > REPAIR_MAX_ESTIMATE_MM
+            or stretches[0][0] == a or stretches[-1][1] == b):  # failing where it meets its sides: off as a whole
+        undo()
         return None
     models = []
-    for r0, r1 in runs:
+    for r0, r1 in stretches:
         vals = rigid_fill(pos, ctx, j, r0, r1, usable=usable, cache=rigid_cache)
         model = "rigid"
         if vals is None and r1 - r0 + 1 <= w:
             vals, model = interpolate_piece(ctx, j, r0, r1), "pchip"
         if vals is None or not np.isfinite(vals).all():
-            ctx[a: b + 1, j] = pos[a: b + 1, j]
+            undo()
             return None
         ctx[r0: r1 + 1, j] = vals
         models.append(model)
     if _check(ctx, g, a, b, ranges, grounded) is not None:
-        ctx[a: b + 1, j] = pos[a: b + 1, j]
+        undo()
         return None
     parts, start = [], a
     why = f"{name}: {reason}; re-solved on these frames only"
-    for (r0, r1), model in zip(runs, models):
+    for (r0, r1), model in zip(stretches, models):
         if r0 > start:
             parts.append(Piece(start, r0 - 1, name))
         parts.append(Piece(r0, r1, model, why))

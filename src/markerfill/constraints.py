@@ -307,6 +307,16 @@ def max_observed_steps(positions: np.ndarray) -> np.ndarray:
     return np.where(top >= 0, top, np.nan)
 
 
+def jump_steps(positions: np.ndarray) -> np.ndarray:
+    """(markers,) the step (mm) the protocol's jump rule scales (:func:`plausibility_counts`): each
+    marker's largest observed step, the trial's largest for a marker never seen twice in a row
+    (inf when no marker is)."""
+    steps = max_observed_steps(positions)
+    if np.isfinite(steps).all():
+        return steps
+    return np.where(np.isfinite(steps), steps, np.nanmax(steps) if np.isfinite(steps).any() else np.inf)
+
+
 def hard_guard(values: np.ndarray) -> np.ndarray:
     """(…,) mask of samples (…, 3) mm that may be written at all: finite, within
     :data:`HARD_LIMIT_MM` of the origin."""
@@ -646,9 +656,7 @@ def plausibility_counts(gappy: np.ndarray, filled: np.ndarray, volume_margin: fl
         w = volume_margin * (hi - lo)
         vals = filled[new]
         n_out = int(((vals < lo - w) | (vals > hi + w)).any(axis=1).sum())
-    mstep = max_observed_steps(gappy)
-    if not np.isfinite(mstep).all():  # a marker never seen in two consecutive frames: the trial's largest
-        mstep = np.where(np.isfinite(mstep), mstep, np.nanmax(mstep) if np.isfinite(mstep).any() else np.inf)
+    mstep = jump_steps(gappy)
     with np.errstate(all="ignore"):
         step_f = np.linalg.norm(np.diff(filled, axis=0), axis=2)
         big = np.isfinite(step_f) & (step_f > step_factor * mstep[None, :])

@@ -13,7 +13,7 @@ from typing import Sequence
 
 import numpy as np
 
-from ..constraints import STEP_FACTOR, max_observed_steps
+from ..constraints import STEP_FACTOR, jump_steps
 from ..gaps import Gap
 from ..selection import PRIOR_WEIGHT, Choice, choose, trial_prior, validate_candidates
 from ..trial import Trial
@@ -148,7 +148,7 @@ class Auto(FillMethod):
         PMA's frame-by-frame model average steps 100-230 mm inside fills where the marker moves
         20-30 mm per frame (TYPE-2.C3D, pc_real.c3d, scenario T); its validated error, a mean,
         hardly sees a few such frames."""
-        limit = STEP_FACTOR * _own_steps(trial.positions)
+        limit = STEP_FACTOR * jump_steps(trial.positions)
         todo = {g: list(chosen[g].ranking[1:]) for g in gaps
                 if len(chosen[g].ranking) > 1 and gap_jumps(trial.positions, out.positions, g, limit[g.marker])}
         while todo:
@@ -170,14 +170,6 @@ class Auto(FillMethod):
                     todo[g].pop(0)
                     if not todo[g]:
                         del todo[g]
-
-
-def _own_steps(positions: np.ndarray) -> np.ndarray:
-    """(markers,) each marker's largest observed step (mm), the trial's largest where it is never
-    seen twice in a row (as :func:`markerfill.constraints.plausibility_counts`)."""
-    steps = max_observed_steps(positions)
-    top = np.nanmax(steps) if np.isfinite(steps).any() else np.inf
-    return np.where(np.isfinite(steps), steps, top)
 
 
 def gap_jumps(observed: np.ndarray, values: np.ndarray, g: Gap, limit: float) -> int:
