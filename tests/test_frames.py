@@ -323,3 +323,33 @@ def test_real_gaps_next_to_whole_frames_do_not_blow_up():
         assert written.sum() >= 0.9 * scored.sum(), method
         errs[method] = np.linalg.norm(filled.positions[written] - case.truth[written], axis=-1).mean()
     assert errs["lwpca-frames"] < 2 * errs["pchip"] + 1.0, errs
+
+
+def test_gram_by_blocks_equals_the_gram_of_every_window():
+    """_source_gram sums the complete windows of columns with their own gaps block by block
+    (memory); the sum is that of every window's outer product, up to rounding."""
+    from markerfill.methods.frames import _source_gram
+
+    rng = np.random.default_rng(3)
+    src = np.cumsum(rng.normal(size=(400, 30)), axis=0)
+    for j in range(30):  # gaps of their own in every column, so every column is irregular
+        a = rng.integers(0, 380)
+        src[a: a + rng.integers(1, 20), j] = np.nan
+    length, first, last = 25, 10, 300
+    gram, n_cols = _source_gram(src, length, first, last)
+    windows = [src[s: s + length, c] for s in range(first, last + 1) for c in range(30)]
+    windows = np.array([w for w in windows if np.isfinite(w).all()])
+    assert n_cols == len(windows)
+    assert np.allclose(gram, windows.T @ windows, rtol=1e-12, atol=1e-9)
+
+
+def test_bridge_of_some_columns_equals_the_bridge_of_their_copy():
+    from markerfill.methods.frames import _bridge
+
+    rng = np.random.default_rng(4)
+    data = np.cumsum(rng.normal(size=(200, 9)), axis=0)
+    data[50:80, 2] = np.nan
+    data[:20, 5] = np.nan
+    data[150:, 7] = np.nan
+    cols, rows = np.array([2, 5, 7]), np.arange(40, 190)
+    assert np.allclose(_bridge(data, rows, cols), _bridge(data[:, cols], rows), rtol=0, atol=1e-12, equal_nan=True)

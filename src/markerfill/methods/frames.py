@@ -99,7 +99,7 @@ def _columns(trial: Trial) -> tuple[np.ndarray, np.ndarray]:
     markers = np.flatnonzero(trial.fillable)
     if markers.size == trial.n_markers:  # every marker labelled: a view, no copy
         return trial.positions.reshape(trial.n_frames, -1), markers
-    data = trial.positions[:, markers, :].reshape(trial.n_frames, -1)
+    data = trial.positions.take(markers, axis=1).reshape(trial.n_frames, -1)  # (C-ordered: one copy)
     return data, markers
 
 
@@ -128,12 +128,17 @@ def _source_gram(src: np.ndarray, length: int, first: int, last: int) -> tuple[n
     gram = np.zeros((length, length))
     n_cols = 0
     if regular.any():
-        x = np.where(finite[:, regular], seg[:, regular], 0.0)
+        # the regular columns with their missing rows zeroed, padded with length - 1 zero rows
+        # (written into the padded array: one copy of the columns, not two; issue 15, memory)
+        cols_r = np.flatnonzero(regular)
+        xpad = np.zeros((seg.shape[0] + length - 1, cols_r.size))
+        x = xpad[: seg.shape[0]]
+        np.take(seg, cols_r, axis=1, out=x)
+        x[~seen_row] = 0.0
         holes = np.concatenate([[0], np.cumsum(~seen_row)])
         valid = (holes[length : length + n_starts] - holes[:n_starts] == 0).astype(float)
         n_cols += int(valid.sum()) * int(regular.sum())
         # lagged products prod[t, lag] = Σ_c x[t, c] x[t + lag, c], all lags in one batched product
-        xpad = np.vstack([x, np.zeros((length - 1, x.shape[1]))])
         lagged = sliding_window_view(xpad, length, axis=0)  # (frames, columns, lag)
         prod = np.matmul(x[:, None, :], lagged)[:, 0, :]
         # band[i, lag] = Σ_s valid[s] · prod[s + i, lag] = G[i, i + lag]
@@ -142,15 +147,25 @@ def _source_gram(src: np.ndarray, length: int, first: int, last: int) -> tuple[n
         gram[rows, rows + lags] = band[rows, lags]
         gram[rows + lags, rows] = band[rows, lags]
     if not regular.all():
-        # the complete windows (start, column) in the order of the (starts, columns, length) windows,
-        # gathered straight into the (windows, length) matrix: no copy of every window first, nor
-        # its finite mask (issue 15: memory; the same matrix, so the same Gram)
-        sub = seg[:, ~regular]
-        holes = np.concatenate([np.zeros((1, sub.shape[1]), dtype=np.intp), np.cumsum(~np.isfinite(sub), axis=0)])
-        starts, which = np.nonzero(holes[length:] - holes[: holes.shape[0] - length] == 0)
-        cols = sliding_window_view(sub, length, axis=0)[starts, which]  # (windows, length), C-ordered
-        gram += cols.T @ cols
-        n_cols += cols.shape[0]
+        # the complete windows (start, column), a block of columns and then of windows at a time,
+        # each block's (windows, length) matrix gathered straight from the windows' view and
+        # added to the Gram: the trial's windows are never held at once (issue 15: memory; the
+        # same sum, in another order, so equal up to rounding)
+        irregular = np.flatnonzero(~regular)
+        budget = max(1 << 12, min(1 << 16, src.size // 8))  # values per block
+        per_col = max(1, budget // max(3 * seg.shape[0], 1))  # (its window starts: two int64 each)
+        per_row = max(64, budget // length)
+        for c0 in range(0, irregular.size, per_col):
+            part = seg[:, irregular[c0: c0 + per_col]]
+            holes = np.zeros((part.shape[0] + 1, part.shape[1]), dtype=np.int32)
+            np.cumsum(~np.isfinite(part), axis=0, out=holes[1:])
+            starts, which = np.nonzero(holes[length:] - holes[: holes.shape[0] - length] == 0)
+            del holes
+            views = sliding_window_view(part, length, axis=0)  # (starts, columns, length), a view
+            for r0 in range(0, starts.size, per_row):
+                cols = views[starts[r0: r0 + per_row], which[r0: r0 + per_row]]  # C-ordered
+                gram += cols.T @ cols
+            n_cols += starts.size
     return gram, n_cols
 
 
@@ -273,32 +288,45 @@ def _solve_group(gram: np.ndarray, g: _Group, p: dict) -> np.ndarray:
     return np.tensordot(alpha, preds, axes=1)
 
 
-def _bridge(data: np.ndarray, rows: np.ndarray) -> np.ndarray:
+def _bridge(data: np.ndarray, rows: np.ndarray, columns: np.ndarray | None = None) -> np.ndarray:
     """PCHIP through each column's observed samples at ``rows``, holding the first/last observed
-    sample beyond them (PCHIP's cubic extrapolation runs off); NaN for a column with none."""
-    out = np.full((rows.size, data.shape[1]), np.nan)
-    seen = np.isfinite(data)
+    sample beyond them (PCHIP's cubic extrapolation runs off); NaN for a column with none.
+    ``columns``: only these columns of ``data``, one result column each (read in place, not
+    copied out first: issue 15, memory)."""
+    src = np.arange(data.shape[1]) if columns is None else np.asarray(columns)
+    out = np.full((rows.size, src.size), np.nan)
+    seen = np.isfinite(data) if columns is None else np.isfinite(data)[:, src]
     # one interpolator per set of columns observed at the same rows (a marker's x, y, z; markers
     # missing together), not per column: PCHIP works column by column on a 2-D y, same values
-    _, group = np.unique(seen.T, axis=0, return_inverse=True)
+    # (on the patterns packed 8 rows to a byte: the same groups, in the same order, from a
+    # sixty-fourth of the trial's size)
+    _, group = np.unique(np.packbits(seen.T, axis=1), axis=0, return_inverse=True)
     for k in range(int(group.max(initial=-1)) + 1):
         cols = np.flatnonzero(group.ravel() == k)
+        at = src[cols]
         ok = np.flatnonzero(seen[:, cols[0]])
         if ok.size == 1:
-            out[:, cols] = data[ok[0], cols]
+            out[:, cols] = data[ok[0], at]
         elif ok.size >= 2:
-            inside = PchipInterpolator(ok.astype(float), data[np.ix_(ok, cols)], axis=0, extrapolate=False)(rows)
+            # only the observed rows around ``rows``' span enter: PCHIP's value between two
+            # knots depends on them and one knot beyond each (the slopes there), so the values are
+            # those of the whole column's interpolator, without its copy (issue 15: memory)
+            k0 = max(int(np.searchsorted(ok, rows.min(), "right")) - 2, 0) if rows.size else 0
+            k1 = min(int(np.searchsorted(ok, rows.max(), "left")) + 2, ok.size) if rows.size else ok.size
+            near = ok[k0: max(k1, k0 + 2)]
+            inside = PchipInterpolator(near.astype(float), data[np.ix_(near, at)], axis=0, extrapolate=False)(rows)
             before, after = (rows < ok[0])[:, None], (rows > ok[-1])[:, None]
-            out[:, cols] = np.where(before, data[ok[0], cols], np.where(after, data[ok[-1], cols], inside))
+            out[:, cols] = np.where(before, data[ok[0], at], np.where(after, data[ok[-1], at], inside))
     return out
 
 
-def _prefill(data: np.ndarray, lo: int, hi: int, obs_rows: np.ndarray) -> np.ndarray:
-    """The window's observed rows with any other missing sample bridged from its own column."""
-    block = data[lo + obs_rows].copy()
+def _prefill(data: np.ndarray, lo: int, hi: int, obs_rows: np.ndarray, columns: np.ndarray) -> np.ndarray:
+    """The window's observed rows of ``data``'s ``columns`` (indices) with any other missing
+    sample bridged from its own column (the window's rows taken first: no copy of the columns)."""
+    block = data[lo + obs_rows][:, columns]
     bad = np.flatnonzero(~np.isfinite(block).all(axis=0))
     if bad.size:
-        block[:, bad] = _bridge(data[:, bad], lo + obs_rows)
+        block[:, bad] = _bridge(data, lo + obs_rows, columns[bad])
     return block
 
 
@@ -328,12 +356,16 @@ def fill_whole_frames(
     return out
 
 
-def _fill_whole_frames(trial_mm, runs, training=(), **params):
+def _fill_whole_frames(trial_mm, runs, training=(), out=None, **params):
+    """:func:`fill_whole_frames` and its info; ``out`` (frames, markers, 3): the estimates are
+    written there (the rows of ``runs``, the labelled markers; nothing else is touched) instead
+    of into a new trial-sized array (issue 15: memory)."""
     unknown = set(params) - set(FRAME_DEFAULTS)
     if unknown:
         raise TypeError(f"fill_whole_frames: unknown parameter(s) {', '.join(sorted(unknown))}")
     p = {**FRAME_DEFAULTS, **params}
-    out = np.full(trial_mm.positions.shape, np.nan)
+    if out is None:
+        out = np.full(trial_mm.positions.shape, np.nan)
     runs = [(int(a), int(b)) for a, b in runs]
     for a, b in runs:
         if not 0 <= a <= b < trial_mm.n_frames:
@@ -343,6 +375,7 @@ def _fill_whole_frames(trial_mm, runs, training=(), **params):
         return out, info
     data, markers = _columns(trial_mm)
     whole = ~np.isfinite(data).any(axis=1)
+    unseen = whole.copy()  # rows where data has no finite value at all
     alive = np.isfinite(data).any(axis=0)  # columns never observed stay NaN: nothing to fill from
     target = np.zeros(trial_mm.n_frames, dtype=bool)
     for a, b in runs:
@@ -351,7 +384,8 @@ def _fill_whole_frames(trial_mm, runs, training=(), **params):
     whole |= target
     sources = [_columns(tr)[0] for tr in training]
     if p["use_self"]:
-        sources.append(np.where(whole[:, None], np.nan, data))
+        # (data itself where every whole-frame row is unobserved already: no copy)
+        sources.append(data if np.array_equal(whole, unseen) else np.where(whole[:, None], np.nan, data))
     for g in _groups(whole, runs, int(p["margin"])):
         info["groups"] += 1
         obs_rows = np.flatnonzero(~g.missing)
@@ -364,7 +398,7 @@ def _fill_whole_frames(trial_mm, runs, training=(), **params):
             reason = f"{n_cols} complete training columns (< {_MIN_COLUMNS})"
             if n_cols >= _MIN_COLUMNS:
                 pred = _solve_group(gram, g, p)
-                block = _prefill(data[:, alive], g.lo, g.hi, obs_rows)
+                block = _prefill(data, g.lo, g.hi, obs_rows, np.flatnonzero(alive))
                 mean = block.mean(axis=0)
                 est = np.full((miss_rows.size, data.shape[1]), np.nan)
                 est[:, alive] = pred @ (block - mean) + mean

@@ -75,27 +75,30 @@ def _rigid_fallback(m, x_all, obs, dist, rows_frames, p, j, a, b, a0, b0, cand, 
 
 
 
-def _fill_whole_frames(trial: Trial, frame_runs, training, info) -> np.ndarray | None:
-    """Whole-frame gaps: handed to ``methods.frames.fill_whole_frames`` when it exists."""
+def _fill_whole_frames(trial: Trial, frame_runs, training, info, out: np.ndarray) -> None:
+    """Whole-frame gaps: handed to ``methods.frames.fill_whole_frames`` when it exists; the
+    estimates are written into ``out`` (frames, markers, 3) mm at the runs' rows, for the
+    labelled markers (those of ``trial.fillable``), NaN where there is none."""
+    rows = np.concatenate([np.arange(a, b + 1) for a, b in frame_runs])
+    labelled = np.flatnonzero(trial.fillable)
     try:
-        from ..frames import fill_whole_frames  # noqa: PLC0415 (lands separately)
+        from ..frames import _fill_whole_frames as frames_fill  # noqa: PLC0415 (lands separately)
     except ImportError:
-        fill_whole_frames = None
-    if fill_whole_frames is not None:
+        frames_fill = None
+    if frames_fill is not None:
         try:
             info["whole frames"] = "lwpca-frames (Eq. 11-14)"
-            return np.asarray(fill_whole_frames(trial, list(frame_runs), list(training)), dtype=float)
+            frames_fill(trial, list(frame_runs), list(training), out=out)
+            return
         except Exception as exc:  # noqa: BLE001 - fall back rather than fail the whole fill
             info["whole frames"] = f"lwpca-frames failed ({exc}); linear interpolation instead"
+            out[rows[:, None], labelled[None, :]] = np.nan  # (whatever it wrote before failing)
     else:
         info["whole frames"] = "lwpca-frames not available: linear interpolation instead"
     pos = trial.positions
-    out = np.full(pos.shape, np.nan)
-    rows = np.concatenate([np.arange(a, b + 1) for a, b in frame_runs])
     obs = ~np.isnan(pos).any(axis=2)
-    for j in range(pos.shape[1]):
+    for j in labelled:
         seen = np.flatnonzero(obs[:, j])
         if seen.size >= 2:
             for c in range(3):
                 out[rows, j, c] = np.interp(rows, seen, pos[seen, j, c])
-    return out

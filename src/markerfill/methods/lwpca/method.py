@@ -225,15 +225,15 @@ class LWPCA(FillMethod):
             if pos is trial.positions:
                 pos = pos.copy()
             frame_runs = [(int(a), int(b)) for a, b in runs(whole)]
-            vals = _fill_whole_frames(trial, frame_runs, training, info)
-            if vals is not None:
-                wt = target & whole[:, None]
-                if store is None:
-                    out.positions[wt] = vals[wt]
-                else:
-                    store.put(0, np.where(wt[:, :, None], vals, np.nan))
-                ok = whole[:, None] & ~np.isnan(vals).any(axis=2) & fillable[None, :]
-                pos[ok] = vals[ok]  # filled whole frames become predictors for the rest
+            # written straight into the predictors' copy (whole rows: every labelled marker is
+            # missing there): filled whole frames become predictors for the rest
+            _fill_whole_frames(trial, frame_runs, training, info, out=pos)
+            pos[whole[:, None] & np.isnan(pos).any(axis=2)] = np.nan  # (a partial sample: none)
+            wt = target & whole[:, None]
+            if store is None:
+                out.positions[wt] = pos[wt]
+            else:
+                store.put(0, np.where(wt[:, :, None], pos, np.nan))
             target &= ~whole[:, None]
 
         sources = [t.positions for t in training]
