@@ -325,3 +325,24 @@ def test_plane_fit_equals_the_least_squares_fit_with_the_normal_and_survives_deg
     rot = rotations_onto(bad - bad.mean(axis=1, keepdims=True), shape)
     assert np.isfinite(rot).all()
     assert np.allclose(np.matmul(rot, rot.transpose(0, 2, 1)), np.eye(3), atol=1e-8)
+
+
+def test_plane_frames_by_coordinate_equal_plane_rotations_and_their_centroids():
+    from markerfill.bodyframe import plane_frames
+
+    rng = np.random.default_rng(11)
+    pts = rng.normal(size=(3, 50, 3, 3)) * 80.0 + rng.normal(size=(3, 50, 1, 3)) * 500.0  # (M, F, 3, 3)
+    template = rng.normal(size=(3, 3, 3)) * 60.0 + 300.0
+    pts[1, 7] = [[0.0, 0, 0], [1, 0, 0], [2, 0, 0]]  # a degenerate triangle: NaN, as plane_rotations gives
+    coords = np.ascontiguousarray(pts.transpose(2, 3, 0, 1))
+    with np.errstate(invalid="ignore", divide="ignore"):
+        want = plane_rotations(pts, template)
+        c, rot = plane_frames(coords.copy(), template)
+    good = np.isfinite(want).all(axis=(2, 3))
+    assert not good[1, 7] and not np.isfinite(rot[1, 7]).all()
+    assert np.allclose(rot[good], want[good], atol=1e-12)
+    assert np.allclose(c.transpose(1, 2, 0), pts.mean(axis=2), atol=1e-9)
+    out = np.empty_like(rot)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        _, got = plane_frames(coords.copy(), template, out=out)
+    assert got is out and np.array_equal(out, rot, equal_nan=True)

@@ -349,3 +349,16 @@ def test_own_chunks_cut_to_the_rows_the_temporal_mask_reaches():
     assert frames.min() >= reach[0] and frames.max() < reach[1]
     assert frames.min() < 10000 - 0.9 * r and frames.max() > 10100 + 0.9 * r  # ... and reach that far
     assert _reach(0, 10, float("inf")) is None
+
+
+def test_pose_weights_equal_the_distance_to_the_nearest_piece_frame_whatever_the_blocks():
+    from markerfill.methods.lwpca.refine import _pose_weights
+
+    rng = np.random.default_rng(8)
+    x, tt = rng.normal(size=(700, 12)) * 30.0, rng.normal(size=(20, 12)) * 30.0
+    w = rng.uniform(0.0, 1.0, 12)
+    w[3:6] = 0.0  # the gap marker's coordinates
+    d2 = (((x[:, None, :] - tt[None]) ** 2) * w).sum(axis=2).min(axis=1)
+    want = np.exp(-d2 / (np.median(d2) * 1.5 ** 2))
+    for budget in (1 << 17, 700, 50):  # one block, blocks of rows, the smallest blocks
+        assert np.allclose(_pose_weights(x, tt, w, 1.5, budget), want, rtol=1e-9, atol=0)

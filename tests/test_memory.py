@@ -53,10 +53,11 @@ def test_grounded_ranges_and_distances_without_3d_temporaries(short):
     assert peak < 0.8 * pos.nbytes  # the result and one scratch array of (frames, markers)
 
 
-@pytest.mark.parametrize("method, bound", [("pchip", 3.0), ("pca-r2", 3.0), ("lwpca", 3.6)])
+@pytest.mark.parametrize("method, bound", [("pchip", 3.0), ("pca-r2", 3.0), ("lwpca", 3.0)])
 def test_fill_peak(short, method, bound):
     """The whole fill, output copy included (lwpca on a trial this short: its pieces train on
-    every row of the trial, ~3.4x; 4.8x before issue 15's memory work)."""
+    every row of the trial; 4.8x before issue 15's memory work, 3.4x before its members' frames
+    were fitted one at a time and its Gram taken from the rows scaled in place: ~2.7x)."""
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         _, peak = _peak(markerfill.fill, short, method)
@@ -116,3 +117,32 @@ def test_fill_pieces_is_the_fill(heavy, method):
         if errors is not None:
             assert errors[i].tobytes() == full.confidence[g.first: g.stop, g.marker].tobytes()
     assert np.isfinite(np.concatenate(values)).any()
+
+
+@pytest.fixture(scope="module")
+def whole_frames(short):
+    """The short trial with three runs of 40 frames where no marker is observed, besides its gaps."""
+    pos = short.positions.copy()
+    for a in (300, 900, 1500):
+        pos[a: a + 40] = np.nan
+    return markerfill.Trial.from_array(pos, short.labels, rate=short.rate)
+
+
+def test_whole_frame_regressor_peak(whole_frames):
+    """The frame regressor (Eq. 11-14) reads the trial's columns in place and sums its windows'
+    Gram block by block: 10.3x before issue 15's memory work, ~2.4x after."""
+    from markerfill.methods.frames import fill_whole_frames
+
+    est, peak = _peak(fill_whole_frames, whole_frames, [(300, 339), (900, 939), (1500, 1539)])
+    assert np.isfinite(est[300:340]).all() and np.isnan(est[:300]).all()
+    assert peak < 3.0 * whole_frames.positions.nbytes
+
+
+def test_lwpca_peak_with_whole_frame_gaps(whole_frames):
+    """lwpca with whole frames missing writes the regressor's estimates straight into its
+    predictors' copy (12.8x before, ~3.9x after: that copy, the output, the regressor's lagged
+    products)."""
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        _, peak = _peak(markerfill.fill, whole_frames, "lwpca")
+    assert peak < 4.5 * whole_frames.positions.nbytes

@@ -16,7 +16,7 @@ All positions in millimetres, frames along axis 0::
 or, on any markers, ``fit_body_frames(positions[:, cols], reference=None, weights=None)``.
 The rotation fits themselves: :func:`kabsch` (weighted, batched SVD, with its diagnostics) and
 the fast unweighted :func:`rotations_onto` / :func:`plane_rotations` / :func:`polar_rotations`
-that lwpca's local frames use.
+(and :func:`plane_frames`, the same plane fit laid out by coordinate) that lwpca's local frames use.
 The transform of frame ``f`` maps body coordinates ``x`` to global ``R_f x + t_f``.  Frames
 are fitted from their own markers where at least 3 non-collinear ones are observed, and
 interpolated (slerp) in between; ``BodyFrames.fitted`` says which.
@@ -43,6 +43,7 @@ __all__ = [
     "rotations_onto",
     "polar_rotations",
     "plane_rotations",
+    "plane_frames",
     "vertical_axis",
 ]
 
@@ -250,6 +251,75 @@ def plane_rotations(points: np.ndarray, template: np.ndarray, centroids: np.ndar
     lead = cols.shape[:-3]
     onto = np.broadcast_to(onto, lead + (1, 3, 3)).reshape(-1, 3, 3)
     return np.matmul(cols.reshape(-1, 3 * f, 3), onto).reshape(cols.shape)
+
+
+def _cross0(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Cross product over the first axis (3, ...)."""
+    return np.stack([a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]])
+
+
+def _unit0(v: np.ndarray) -> np.ndarray:
+    """``v`` (3, ...) divided by its length over the first axis, in place."""
+    v /= np.sqrt(v[0] * v[0] + v[1] * v[1] + v[2] * v[2])
+    return v
+
+
+def plane_frames(coords: np.ndarray, template: np.ndarray, out: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`plane_rotations` of many triangles given coordinate by coordinate, with their centroids.
+
+    ``coords`` (3 points, 3 coordinates, M, F) mm: M sets of F triangles (overwritten: centred
+    in place); ``template`` (M, 3, 3) one shape per set (points x coordinates).  Returns
+    (centroids (3, M, F), rotations (M, F, 3, 3), written into ``out`` if given), the rotations
+    those of :func:`plane_rotations` up to rounding (NaN where a triangle is degenerate).  Why a
+    second form: every operation runs on whole contiguous (M, F) planes and few temporaries
+    are alive at once; it is the hot path of lwpca's local frames (issue 15: per-gap cost and
+    the peak memory of short trials).
+    """
+    n_m, n_f = coords.shape[2:]
+    c = (coords[0] + coords[1] + coords[2]) / 3.0  # (3, M, F)
+    pc = coords
+    pc -= c
+    u = pc[1] - pc[0]
+    v = pc[2] - pc[0]
+    n = _unit0(_cross0(u, v))
+    del v
+    e1 = _unit0(u)
+    e2 = _cross0(n, e1)
+    # the template's in-plane axes and coordinates (small: (M, 3) each)
+    tc = template - template.mean(axis=-2, keepdims=True)
+    tu = tc[:, 1] - tc[:, 0]
+    bn = _unit0(_cross0(tu.T, (tc[:, 2] - tc[:, 0]).T)).T
+    b1 = tu / np.sqrt(np.einsum("mi,mi->m", tu, tu))[:, None]
+    b2 = _cross(bn, b1)
+    tx, ty = np.einsum("mki,mi->km", tc, b1)[..., None], np.einsum("mki,mi->km", tc, b2)[..., None]  # (3, M, 1)
+    # the points' in-plane coordinates (3 points, M, F) and the best in-plane angle (cos, sin)
+    px = pc[:, 0] * e1[0] + pc[:, 1] * e1[1] + pc[:, 2] * e1[2]
+    cs, sn = (px * tx).sum(axis=0), (px * ty).sum(axis=0)
+    del px
+    py = pc[:, 0] * e2[0] + pc[:, 1] * e2[1] + pc[:, 2] * e2[2]
+    cs += (py * ty).sum(axis=0)
+    sn -= (py * tx).sum(axis=0)
+    del py
+    r = np.hypot(cs, sn)
+    cs /= r
+    sn /= r
+    # the in-plane axes turned by θ (columns of the frame; the third is the normal n), ...
+    col0 = cs * e1
+    col0 -= sn * e2
+    col1 = sn * e1
+    col1 += cs * e2
+    del e1, e2, u
+    # ... then onto the template's axes: R = [col0 col1 n] @ [b1; b2; bn], column by column
+    onto = np.stack([b1, b2, bn], axis=1)  # (M, row, 3)
+    if out is None:
+        out = np.empty((n_m, n_f, 3, 3))
+    for j in range(3):
+        w = onto[:, :, j]  # (M, 3)
+        t = col0 * w[:, 0, None]
+        t += col1 * w[:, 1, None]
+        t += n * w[:, 2, None]
+        out[:, :, :, j] = t.transpose(1, 2, 0)
+    return c, out
 
 
 # -- the weighted fit --------------------------------------------------------------------------

@@ -542,7 +542,7 @@ def _trial_stats(trial: Trial, training=(), pairs=None):
     sample = _sampled(pos)
     if callable(pairs):  # pairs chosen from the sample (inference's candidates)
         pairs = pairs(sample)
-    mean, std, count = _stats_of(sample, pairs=pairs, budget=pos.size // 16)
+    mean, std, count = _stats_of(sample, pairs=pairs, budget=pos.size // 32)
     lacking = count < MIN_COMMON_FRAMES
     if pairs is not None:
         lacking &= pairs | pairs.T | np.eye(len(labels), dtype=bool)

@@ -201,7 +201,9 @@ def lwpca_shapes(gappy: Trial, **options) -> tuple[list[tuple[int, int]], float]
 
 def floor_seconds(shapes: Sequence[tuple[int, int]], repeats: int = 3, seed: int = 0) -> float:
     """Time (s) of the linear algebra alone for these maps: per (rows, d), a weighted Gram
-    ``(X * t²)ᵀ X`` of a random (rows, d) X and two ``eigh`` of (d, d); best of ``repeats``."""
+    ``(T X)ᵀ (T X)`` of a random (rows, d) X (the rows scaled by their weight t, the product of a
+    matrix with its transpose: BLAS syrk, as lwpca computes it) and two ``eigh`` of (d, d); best
+    of ``repeats``."""
     rng = np.random.default_rng(seed)
     cache: dict[tuple[int, int], float] = {}
     total = 0.0
@@ -209,11 +211,12 @@ def floor_seconds(shapes: Sequence[tuple[int, int]], repeats: int = 3, seed: int
         key = (max(rows, d), d)
         if key not in cache:
             x = rng.standard_normal(key)
-            t2 = rng.uniform(0.1, 1.0, key[0])
+            t = np.sqrt(rng.uniform(0.1, 1.0, key[0]))
             best = np.inf
             for _ in range(repeats):
                 t0 = time.perf_counter()
-                c = (x * t2[:, None]).T @ x
+                xs = x * t[:, None]
+                c = xs.T @ xs
                 np.linalg.eigh(c)
                 np.linalg.eigh(c * 0.5)
                 best = min(best, time.perf_counter() - t0)

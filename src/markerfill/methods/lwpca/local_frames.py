@@ -8,7 +8,7 @@ import itertools
 
 import numpy as np
 
-from ...bodyframe import plane_rotations, rotations_onto
+from ...bodyframe import plane_frames, rotations_onto
 
 
 #: members' arrays (members x rows x 3 markers) larger than this many float64 are worked on one
@@ -16,6 +16,10 @@ from ...bodyframe import plane_rotations, rotations_onto
 #: arithmetic either way): the largest arrays of a fill on a short trial (issue 15: memory),
 #: while small pieces keep the fewer, stacked calls (speed)
 _MEMBER_LOOP_ELEMENTS = 1 << 16
+#: ... and the members' frames are fitted one member at a time where their triangles (members x
+#: rows x 9) exceed this many float64 (a few hundred rows: below, the per-call cost of fitting
+#: each member apart shows; above, one member's temporaries at a time cost nothing in speed)
+_FRAME_LOOP_ELEMENTS = 1 << 14
 
 
 # -- body frames ------------------------------------------------------------------------------
@@ -139,6 +143,16 @@ class _BodyFrame:
 
 
 
+def _to_local(rows: np.ndarray, c: np.ndarray, rot: np.ndarray) -> np.ndarray:
+    """Rows (..., N, markers, 3) mm in the frames (centroids (..., N, 1, 3), rotations (..., N, 3, 3)):
+    ``(rows - c) @ rot``, computed as ``rows @ rot - c @ rot`` so that no temporary of the rows'
+    size is made beside the result (issue 15: memory; the same values up to rounding)."""
+    local = np.matmul(rows, rot)
+    local -= np.matmul(c, rot)
+    return local
+
+
+
 def _subsets(available: int, size: int, count: int) -> list[tuple[int, ...]]:
     """The first ``count`` sets of ``size`` ranks out of ``available``, most rigid first:
     (0, 1, 2), then the sets that add rank 3 ((0, 1, 3), (0, 2, 3), (1, 2, 3)), then rank 4, ..."""
@@ -169,7 +183,7 @@ class _Members:
 
 
 
-def _piece_frames(x, test, nt, jp, colsu, p, info, both=None, lazy=False):
+def _piece_frames(x, test, nt, jp, colsu, p, info, both=None, lazy=False, budget=None):
     """The members of a piece's fill, stacked: (training rows (M, N, markers, 3), test rows
     (M, T, markers, 3), frames of the test rows (centroids (M, T, 1, 3), rotations (M, T, 3, 3)
     or None) or None), each member's rows in its own frame.  One member per frame: the global
@@ -182,9 +196,10 @@ def _piece_frames(x, test, nt, jp, colsu, p, info, both=None, lazy=False):
     rotation, which the regression is invariant to.  ``both``: ``x`` and ``test`` already
     stacked in one array (``x`` and ``test`` its views), which saves a copy.  ``lazy``: a
     :class:`_Members` instead, whose local-frame members are computed one at a time where they
-    are large (the same values)."""
+    are large (the same values).  ``budget``: float64 values above which the members' arrays count
+    as large, where that is below the fixed bounds (a small trial's fraction: issue 15, memory)."""
     if lazy:
-        got = _piece_frames(x, test, nt, jp, colsu, p, info, both=both, lazy=None)
+        got = _piece_frames(x, test, nt, jp, colsu, p, info, both=both, lazy=None, budget=budget)
         return got if isinstance(got, _Members) else _Members.stacked(*got)
     if p.frame == "global":
         return x[None], test[None], None
@@ -196,29 +211,49 @@ def _piece_frames(x, test, nt, jp, colsu, p, info, both=None, lazy=False):
             if both is None:
                 both = np.concatenate([x, test])
             idx = np.array(sets)  # (M, 3) reference markers of each member
-            pts = np.moveaxis(both[:, idx], 1, 0)  # (M, N + T, 3, 3)
-            c = (pts[:, :, 0] + pts[:, :, 1] + pts[:, :, 2])[:, :, None] / 3.0  # (mean: slow on small axes)
-            with np.errstate(invalid="ignore", divide="ignore"):
-                rot = plane_rotations(pts, x[0, idx], centroids=c)
-            # a rotation's entries are bounded: one sum per member is finite iff all of them are
-            for k in np.flatnonzero(~np.isfinite(rot.reshape(rot.shape[0], -1).sum(axis=1))):
-                bad = ~np.isfinite(rot[k]).all(axis=(1, 2))  # degenerate triangles: the general fit
-                rot[k, bad] = rotations_onto(pts[k, bad] - c[k, bad], x[0, idx[k]] - x[0, idx[k]].mean(axis=0))
-            del pts
+            n_m, n_all = idx.shape[0], both.shape[0]
+            limit = _MEMBER_LOOP_ELEMENTS if budget is None else min(_MEMBER_LOOP_ELEMENTS, budget)
+            one_by_one = n_m * both.size > limit
+            by_member = n_m * n_all * 9 > min(_FRAME_LOOP_ELEMENTS, limit)  # (the frames' own arrays)
             n_x = x.shape[0]
-            frames = (c[:, n_x:].copy(), rot[:, n_x:].copy())
-            if idx.shape[0] * both.size > _MEMBER_LOOP_ELEMENTS:
-                # member by member: one member's (rows, markers, 3) at a time (issue 15: memory)
+
+            def fit(k0, k1):
+                """(centroids (m, N + T, 1, 3), rotations (m, N + T, 3, 3)) of members k0:k1."""
+                c, rot = np.empty((k1 - k0, n_all, 1, 3)), np.empty((k1 - k0, n_all, 3, 3))
+                # fitted coordinate plane by coordinate plane (:func:`plane_frames`), member by
+                # member where the members' arrays are large (their temporaries are the peak of a
+                # fill on a short trial: issue 15, memory)
+                for a0, a1 in [(k, k + 1) for k in range(k0, k1)] if by_member else [(k0, k1)]:
+                    coords = np.ascontiguousarray(both[:, idx[a0:a1]].transpose(2, 3, 1, 0))  # (3, 3, m, N + T)
+                    with np.errstate(invalid="ignore", divide="ignore"):
+                        cc, _ = plane_frames(coords, x[0, idx[a0:a1]], out=rot[a0 - k0: a1 - k0])
+                    c[a0 - k0: a1 - k0, :, 0] = cc.transpose(1, 2, 0)
+                    del coords, cc
+                # a rotation's entries are bounded: one sum per member is finite iff all of them are
+                for k in np.flatnonzero(~np.isfinite(rot.reshape(k1 - k0, -1).sum(axis=1))):
+                    bad = ~np.isfinite(rot[k]).all(axis=(1, 2))  # degenerate triangles: the general fit
+                    ref_k = idx[k0 + k]
+                    rot[k, bad] = rotations_onto(both[bad][:, ref_k] - c[k, bad], x[0, ref_k] - x[0, ref_k].mean(axis=0))
+                return c, rot
+
+            # the test rows' frames (to turn the fill back), filled in as each member is fitted
+            frames = (np.empty((n_m, n_all - n_x, 1, 3)), np.empty((n_m, n_all - n_x, 3, 3)))
+            if one_by_one:
+                # member by member: one member's frames and (rows, markers, 3) at a time (issue 15: memory)
                 def rows(k0, k1):
-                    local = np.matmul(both - c[k0], rot[k0])[None]
+                    c, rot = fit(k0, k1)
+                    frames[0][k0:k1], frames[1][k0:k1] = c[:, n_x:], rot[:, n_x:]
+                    local = _to_local(both[None], c, rot)
                     return local[:, :n_x], local[:, n_x:]
 
-                members = _Members(idx.shape[0], rows, frames, one_by_one=True)
+                members = _Members(n_m, rows, frames, one_by_one=True)
                 if lazy is None:
                     return members
-                local = np.concatenate([np.matmul(both - c[k], rot[k])[None] for k in range(idx.shape[0])])
-                return local[:, :n_x], local[:, n_x:], frames
-            local = np.matmul(both[None] - c, rot)
+                got = [rows(k, k + 1) for k in range(n_m)]
+                return np.concatenate([g[0] for g in got]), np.concatenate([g[1] for g in got]), frames
+            c, rot = fit(0, n_m)
+            frames[0][:], frames[1][:] = c[:, n_x:], rot[:, n_x:]
+            local = _to_local(both[None], c, rot)
             return local[:, :n_x], local[:, n_x:], frames
     elif p.frame == "local":
         order = _rigid_order(x, ref, jp)

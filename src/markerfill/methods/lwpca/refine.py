@@ -167,7 +167,9 @@ def _fill_piece(m, miss, x_all, r_all, obs, n_frames_row, dist, p, j, a, b, a0, 
     # decides its rounding, so every array below keeps the layout it always had)
     both = x_all.gather(at, colsu)
     x, test = both[:n_x], both[n_x:]
-    members = _piece_frames(x, test, nt, jp, colsu, p, info, both=both, lazy=True)
+    # (members' arrays above an eighth of the trial's positions are worked one at a time)
+    budget = x_all.shape[0] * x_all.shape[1] * 3 // 8
+    members = _piece_frames(x, test, nt, jp, colsu, p, info, both=both, lazy=True, budget=budget)
     frames = members.frames
     del both, x, test
 
@@ -181,12 +183,11 @@ def _fill_piece(m, miss, x_all, r_all, obs, n_frames_row, dist, p, j, a, b, a0, 
     trow = np.exp(-(dt / p.sigma_t) ** 2) if math.isfinite(p.sigma_t) else np.ones(ridx.size)
     sm = np.exp(-(dist[j, colsu] / sigma_s) ** 2) if math.isfinite(sigma_s) else np.ones(nm)
     sw = np.repeat(sm, 3)
-    swk = sw[keep]
     # the members in groups (all at once, or one at a time where their arrays are large: issue
     # 15, memory), each (m, rows, 3 x markers) de-meaned in its own frame, in place; the pose
     # weights are measured in the first member's frame and shared by the others
     mus, tcs, t_edges, grams = [], [], [], []
-    xu0 = t2 = use = None
+    c0 = t2 = use = None
     n_use = 0
     for g0, g1 in members.groups:
         xl, tl = members.rows(g0, g1)
@@ -201,21 +202,16 @@ def _fill_piece(m, miss, x_all, r_all, obs, n_frames_row, dist, p, j, a, b, a0, 
         del xl, tl
         if g0 == 0:
             if p.sigma_pose is not None:
-                # (the first member's masked, weighted training coordinates: not kept for the
-                # residual, which computes the same values again, so that they and the Gram's
-                # operands never coexist: issue 15, memory)
-                xt = xc[0][:, keep]
-                xt *= swk  # (in place: one temporary, the same values)
-                trow = trow * _pose_weights(xt, (tc[0, :nt: max(1, nt // _POSE_FRAMES)] * sw)[:, keep], p.sigma_pose)
-                del xt
+                # measured in the first member's frame on the masked, weighted coordinates (the
+                # weights folded into the test rows: no masked copy of the training rows)
+                w2 = sw * sw * keep
+                trow = trow * _pose_weights(xc[0], tc[0, :nt: max(1, nt // _POSE_FRAMES)], w2, p.sigma_pose, budget)
             use = trow > _TINY_WEIGHT
             n_use = int(np.count_nonzero(use))
             if n_use < 8:
                 return None
-            if n_use == use.size:
-                t2 = trow ** 2
-            else:
-                t2 = trow[use] ** 2
+            t1 = trow if n_use == use.size else trow[use]
+            t2 = t1 ** 2
         if n_use == use.size:
             xu = xc  # no copy when all rows count
         elif g1 - g0 == 1:
@@ -226,10 +222,13 @@ def _fill_piece(m, miss, x_all, r_all, obs, n_frames_row, dist, p, j, a, b, a0, 
         else:
             xu = xc[:, use]
         del xc
-        # Grams of A_w = T X S and Ã_w = T Z S (Z: X with marker j zeroed) from C = Xᵀ T² X
-        grams.append(np.matmul((xu * t2[:, None]).transpose(0, 2, 1), xu))
+        # Grams of A_w = T X S and Ã_w = T Z S (Z: X with marker j zeroed) from C = (T X)ᵀ (T X):
+        # the rows scaled by their weight in place (no weighted copy: issue 15, memory), the
+        # product of a matrix with its own transpose (BLAS syrk: half the work of a general one)
+        xu *= t1[:, None]
+        grams.append(np.stack([xk.T @ xk for xk in xu]) if xu.shape[0] > 1 else (xu[0].T @ xu[0])[None])
         if g0 == 0:
-            xu0 = xu[0]  # for the first member's residual
+            c0 = grams[0][0].copy()  # the first member's Gram before the spatial weights (its residual)
         del xu
         mus.append(mu)
         tcs.append(tc)
@@ -246,11 +245,12 @@ def _fill_piece(m, miss, x_all, r_all, obs, n_frames_row, dist, p, j, a, b, a0, 
         rj = ut @ (tmat @ u[c3].T)  # the three columns of R = Ũ T Uᵀ that give marker j
         preds.append(tcw[k] @ rj + mu[k, c3])
         if k == 0:  # the model's weighted error on its own training rows (for the confidence)
-            xk = xu0[:, keep]
-            xk *= swk  # (in place: one temporary, the same values)
-            res = xu0[:, c3] - xk @ rj[keep]
-            del xk
-            resid = float(np.sqrt((t2 @ np.einsum("ij,ij->i", res, res)) / t2.sum()))
+            # T res = T X A with A = E_j - S_keep R_j (E_j: marker j's coordinates), so
+            # Σ |T res|² = trace(Aᵀ C A) from the member's Gram C = (T X)ᵀ (T X): the rows need not
+            # be kept until the map is known (issue 15, memory)
+            amat = rj * -(sw * keep)[:, None]
+            amat[c3] += np.eye(3)
+            resid = float(np.sqrt(max(float(np.einsum("ij,ij->", amat, c0 @ amat)), 0.0) / t2.sum()))
     pred = np.stack(preds)  # (M, nt + edge rows, 3) in each member's frame
     stack = pred[:, :nt]
     if p.ramp:
@@ -296,12 +296,21 @@ def _ramp_members(values, before, after, decay):
 
 
 
-def _pose_weights(xt: np.ndarray, tt: np.ndarray, sigma: float) -> np.ndarray:
-    """Locality in pose: each training row (``xt``, masked, weighted coordinates) weighs
-    exp(-d²/(σ² median d²)), d = its distance to the nearest frame of the piece (``tt``)."""
-    # min over the piece's frames of |x - t|² = |x|² + min(|t|² - 2 x·t), one pass over (rows, frames)
-    g = xt @ tt.T
-    g *= -2.0
-    g += np.einsum("ij,ij->i", tt, tt)[None, :]
-    d2 = np.maximum(g.min(axis=1) + np.einsum("ij,ij->i", xt, xt), 0.0)
+def _pose_weights(x: np.ndarray, tt: np.ndarray, w: np.ndarray, sigma: float, budget: int = 1 << 17) -> np.ndarray:
+    """Locality in pose: each training row of ``x`` (rows, d) weighs exp(-d²/(σ² median d²)),
+    d² = min over the piece's frames ``tt`` (frames, d) of Σ w (x - t)² (``w`` (d,): the squared
+    spatial weights, 0 on the gap marker's coordinates).  ``budget``: float64 values of the
+    (rows, frames) products held at once."""
+    # Σ w (x - t)² = Σ w x² + (Σ w t² - 2 Σ w x t): the products in blocks of rows, so that the
+    # (rows, frames) matrix stays small (issue 15, memory)
+    tw = tt * w
+    tt2 = np.einsum("ij,ij->i", tw, tt)
+    near = np.empty(x.shape[0])
+    block = x.shape[0] if x.shape[0] * tt.shape[0] <= budget else max(16, budget // max(tt.shape[0], 1))
+    for r0 in range(0, x.shape[0], block):
+        g = x[r0: r0 + block] @ tw.T
+        g *= -2.0
+        g += tt2[None, :]
+        near[r0: r0 + block] = g.min(axis=1)
+    d2 = np.maximum(near + np.einsum("ij,j,ij->i", x, w, x), 0.0)
     return np.exp(-d2 / (max(float(np.median(d2)), 1e-12) * sigma ** 2))
