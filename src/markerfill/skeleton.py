@@ -248,16 +248,22 @@ def distance_stats(positions: np.ndarray, *, chunk: int | None = None, pairs: np
         for i in range(3):
             sums[i] = blk[i].sum(axis=0)
     pairs, total, total_sq = sums[0, :a.size], sums[1, :a.size], sums[2, :a.size]
-    total = _symmetric(total, a, b, n_markers)
-    total_sq = _symmetric(total_sq, a, b, n_markers)
     count = np.rint(_symmetric(pairs, a, b, n_markers)).astype(np.int64)
     np.fill_diagonal(count, seen_count)
-    enough = count >= MIN_COMMON_FRAMES
-    n = np.where(enough, count, 1)
-    mean0 = total / n
-    var = np.maximum(total_sq / n - np.square(mean0), 0.0)
-    mean = np.where(enough, mean0, np.nan)
-    std = np.where(enough, np.sqrt(var), np.nan)
+    lacking = count < MIN_COMMON_FRAMES
+    n = np.where(lacking, 1, count)
+    # (markers, markers) arrays worked in place, a few alive at once: on a short trial with many
+    # markers they weigh as much as its positions (issue 15: memory); the same operations
+    mean = _symmetric(total, a, b, n_markers)
+    mean /= n
+    std = _symmetric(total_sq, a, b, n_markers)
+    std /= n
+    del n
+    std -= np.square(mean)
+    np.maximum(std, 0.0, out=std)
+    np.sqrt(std, out=std)
+    mean[lacking] = np.nan
+    std[lacking] = np.nan
     np.fill_diagonal(mean, 0.0)
     np.fill_diagonal(std, 0.0)
     return mean, std, count
@@ -297,7 +303,10 @@ def candidate_pairs(positions: np.ndarray, k: int = CANDIDATES, frames: int = CA
     if n <= k + 1:
         return None
     rows = np.unique(np.linspace(0, max(n_frames - 1, 0), min(frames, n_frames)).round().astype(np.intp))
-    mean, std, count = distance_stats(positions[rows], budget=positions.size // 8)
+    # (the sample's rows read in place: no copy of them, which on a short trial is all of it; a
+    # long trial's frame sample, :class:`_Rows`, read from its trial)
+    src, at = (positions.pos, positions.rows[rows]) if isinstance(positions, _Rows) else (positions, rows)
+    mean, std, count = distance_stats(src, rows=at, budget=positions.size // 8)
     known = count >= 8
     rough = np.where(known, std, np.inf)
     np.fill_diagonal(rough, np.inf)
