@@ -16,10 +16,8 @@ from ...bodyframe import plane_frames, rotations_onto
 #: arithmetic either way): the largest arrays of a fill on a short trial (issue 15: memory),
 #: while small pieces keep the fewer, stacked calls (speed)
 _MEMBER_LOOP_ELEMENTS = 1 << 16
-#: ... and the members' frames are fitted one member at a time where their triangles (members x
-#: rows x 9) exceed this many float64 (a few hundred rows: below, the per-call cost of fitting
-#: each member apart shows; above, one member's temporaries at a time cost nothing in speed)
-_FRAME_LOOP_ELEMENTS = 1 << 14
+#: (and their frames are fitted one member at a time where their triangles, members x rows x 9,
+#: exceed it: stacked, the fit costs fewer calls)
 
 
 # -- body frames ------------------------------------------------------------------------------
@@ -214,7 +212,7 @@ def _piece_frames(x, test, nt, jp, colsu, p, info, both=None, lazy=False, budget
             n_m, n_all = idx.shape[0], both.shape[0]
             limit = _MEMBER_LOOP_ELEMENTS if budget is None else min(_MEMBER_LOOP_ELEMENTS, budget)
             one_by_one = n_m * both.size > limit
-            by_member = n_m * n_all * 9 > min(_FRAME_LOOP_ELEMENTS, limit)  # (the frames' own arrays)
+            by_member = n_m * n_all * 9 > limit  # (the frames' own arrays: their triangles)
             n_x = x.shape[0]
 
             def fit(k0, k1):
