@@ -140,23 +140,25 @@ def accept(trial_mm, values: np.ndarray, gaps: Sequence[Gap], method, training=(
         if fast is not None:
             return Accepted(values, conf, fast)
     usable = trial_mm.fillable
-    ranges = (observed_ranges(pos, usable, markers=sorted({g.marker for g in gaps}))
+    miss = trial_mm.missing  # (one pass per coordinate: the values of isnan(pos).any(axis=2))
+    obs = ~miss
+    obs &= usable[None, :]  # the usable observed samples, one mask for every check
+    ranges = (observed_ranges(pos, usable, markers=sorted({g.marker for g in gaps}), observed=obs)
               if (checks or "segments" in constraints) else None)
     out = Accepted(values, conf)
     if constraints:
         out.moved = apply_constraints(pos, values, gaps, constraints, ranges)
-    miss = np.isnan(pos).any(axis=2)
     ok = hard_guard(values) & miss
-    refused = miss & ~ok & ~np.isnan(values).all(axis=2)  # given, but non-finite or out of range
+    refused = miss & ~ok & ~_all_nan(values)  # given, but non-finite or out of range
     np.copyto(values, np.nan, where=~ok[:, :, None])  # what the hard guard refuses is never written
     # the context the checks see (observed samples and the fills so far) is ``values`` itself with
     # the observed samples written in (no third array of the trial's size: issue 15, memory); they
     # are taken out again before it is returned
     ctx = values
     np.copyto(ctx, pos, where=~miss[:, :, None])
-    grounded = GroundedRanges(pos, usable) if checks else None
+    grounded = GroundedRanges(pos, usable, observed=obs) if checks else None
     # frames where enough markers are observed for a fill to follow (one column: unobserved_runs)
-    enough_seen = ((~miss & usable[None, :]).sum(axis=1) >= MIN_OBSERVED_MARKERS)[:, None]
+    enough_seen = (obs.sum(axis=1) >= MIN_OBSERVED_MARKERS)[:, None]
     failed: list[tuple[Gap, Piece, str]] = []
     interp_cache: dict = {}  # interpolation errors validated per (marker, length)
     for g in gaps:
@@ -208,6 +210,15 @@ def accept(trial_mm, values: np.ndarray, gaps: Sequence[Gap], method, training=(
             if conf is not None and p.model != method.name and not (p.model or "").endswith("(fewer predictors)"):
                 conf[rows, g.marker] = np.nan
     np.copyto(values, np.nan, where=~miss[:, :, None])  # (a boolean index would build index arrays)
+    return out
+
+
+def _all_nan(values: np.ndarray) -> np.ndarray:
+    """(frames, markers) bool: samples of ``values`` (frames, markers, 3) with every coordinate
+    NaN; one pass per coordinate (the values of ``isnan(values).all(axis=2)``)."""
+    out = np.isnan(values[..., 0])
+    out &= np.isnan(values[..., 1])
+    out &= np.isnan(values[..., 2])
     return out
 
 
@@ -292,12 +303,24 @@ def interpolation_error(pos: np.ndarray, j: int, length: int, support: int = 10,
     starts = starts[c[starts + length + 1] - c[starts - 1] == length + 2]
     if not starts.size:
         return None
-    errs = []
-    for s in starts[np.unique(np.linspace(0, starts.size - 1, count).round().astype(int))]:
+    picks = starts[np.unique(np.linspace(0, starts.size - 1, count).round().astype(int))]
+    # stretches whose observed support lies the same way around them (most: all 2 x ``support``
+    # frames) share one interpolator, each stretch a column of it, on rows relative to its
+    # start: PCHIP's slopes and coefficients depend on the rows' spacing alone, elementwise per
+    # column, and integer rows shift exactly, so each column has the bits of its own interpolation
+    groups: dict[tuple, list[int]] = {}
+    for i, s in enumerate(picks):
         rows = np.r_[max(0, s - support): s, s + length: min(n, s + length + support)]
         rows = rows[seen[rows]]
-        vals = PchipInterpolator(rows, pos[rows, j], axis=0)(np.arange(s, s + length))
-        errs.append(np.linalg.norm(vals - pos[s: s + length, j], axis=1).mean())
+        groups.setdefault(tuple((rows - s).tolist()), []).append(i)
+    errs = [0.0] * picks.size
+    for rel, members in groups.items():
+        rel = np.array(rel)
+        ys = np.stack([pos[picks[i] + rel, j] for i in members], axis=1)  # (support rows, stretches, 3)
+        vals = PchipInterpolator(rel, ys, axis=0)(np.arange(length))  # (length, stretches, 3)
+        for col, i in enumerate(members):
+            s = picks[i]
+            errs[i] = np.linalg.norm(vals[:, col] - pos[s: s + length, j], axis=1).mean()
     return float(np.mean(errs))
 
 
@@ -386,7 +409,8 @@ def _fallbacks(trial_mm, ctx, failed, method, training, ranges, checks, grounded
     it is taken its own estimate replaces the first fill's in ``conf``."""
     pos = trial_mm.positions
     short = short_piece(trial_mm.rate)
-    rigid_cache: dict = {}
+    # (the rigid fill's observed mask is the checks' own: same positions, same usable markers)
+    rigid_cache: dict = {} if grounded is None else {"obs": grounded.obs}
     split: dict[int, list[Piece]] = {}
     if checks and kept:
         for g, piece, reason in failed:

@@ -18,7 +18,7 @@ import numpy as np
 
 from .gaps import Gap
 
-__all__ = ["distances_to", "edge_jumps", "linear_ramp", "ramp_weights", "ObservedRanges", "observed_ranges", "hard_guard",
+__all__ = ["distances_to", "edge_jumps", "observed_mask", "linear_ramp", "ramp_weights", "ObservedRanges", "observed_ranges", "hard_guard",
            "check_piece", "check_edge_steps", "GroundedRanges", "check_grounded", "unobserved_edge", "unobserved_runs", "plausibility_counts", "split_gap", "apply_constraints", "CONSTRAINTS"]
 
 
@@ -175,13 +175,16 @@ def _frame_blocks(n_frames: int, n_markers: int, overlap: int = 0, width: int | 
         yield start, min(start + size + overlap, n_frames)
 
 
-def _distances(diff, shape) -> tuple[np.ndarray, np.ndarray]:
+def _distances(diff, shape, out: np.ndarray | None = None, tmp: np.ndarray | None = None
+               ) -> tuple[np.ndarray, np.ndarray]:
     """Euclidean distances (mm) of shape ``shape`` from their coordinate differences, and a
     scratch array of that shape: ``diff(a, buf)`` writes the differences along axis ``a`` into
     ``buf``.  One coordinate at a time, so no (..., 3) temporary (issue 15: memory); the squares
     are added (x² + y²) + z², the order of a sum over a last axis of three, so the bits are those
-    of ``np.sqrt(((x - y) ** 2).sum(axis=-1))`` and of ``np.linalg.norm(x - y, axis=-1)``."""
-    out, tmp = np.empty(shape), np.empty(shape)
+    of ``np.sqrt(((x - y) ** 2).sum(axis=-1))`` and of ``np.linalg.norm(x - y, axis=-1)``.
+    ``out``, ``tmp``: arrays (views) of that shape to write into instead of new ones."""
+    out = np.empty(shape) if out is None else out
+    tmp = np.empty(shape) if tmp is None else tmp
     diff(0, out)
     np.multiply(out, out, out=out)
     for a in (1, 2):
@@ -201,11 +204,27 @@ def distances_to(positions: np.ndarray, marker: int) -> np.ndarray:
     return d
 
 
+def observed_mask(positions: np.ndarray, usable: np.ndarray | None = None) -> np.ndarray:
+    """(frames, markers) bool: the samples of ``positions`` (frames, markers, 3) observed (no
+    coordinate NaN) of the ``usable`` markers (default: all).  One pass per coordinate, no
+    (frames, markers, 3) temporary: the values of ``~isnan(positions).any(axis=2) & usable``."""
+    obs = np.isnan(positions[..., 0])
+    obs |= np.isnan(positions[..., 1])
+    obs |= np.isnan(positions[..., 2])
+    np.logical_not(obs, out=obs)
+    if usable is not None:
+        obs &= np.asarray(usable, bool)[None, :]
+    return obs
+
+
 def observed_ranges(positions: np.ndarray, usable: np.ndarray | None = None,
-                    n_neighbours: int = N_NEIGHBOURS, markers=None) -> ObservedRanges:
+                    n_neighbours: int = N_NEIGHBOURS, markers=None, observed: np.ndarray | None = None
+                    ) -> ObservedRanges:
     """The ranges of :class:`ObservedRanges` from ``positions`` (frames, markers, 3) mm, NaN =
     missing; ``usable`` (markers,) masks the markers that count (default: all); neighbours
-    only for ``markers`` (indices; default: all), the others get none.
+    only for ``markers`` (indices; default: all), the others get none.  ``observed``: the
+    (frames, markers) mask of usable observed samples (:func:`observed_mask`), when the caller
+    has it (not recomputed).
 
     The passes over every frame run block by block (:data:`_BLOCK_SAMPLES`): the temporaries stay
     a bounded fraction of the positions however long the trial (issue 15: memory); minima,
@@ -213,15 +232,17 @@ def observed_ranges(positions: np.ndarray, usable: np.ndarray | None = None,
     pos = np.asarray(positions, dtype=float)
     n_frames, n = pos.shape[:2]
     usable = np.ones(n, bool) if usable is None else np.asarray(usable, bool)
-    obs = ~np.isnan(pos).any(axis=2) & usable[None, :]
+    obs = observed_mask(pos, usable) if observed is None else observed
     lo, hi = np.full(3, np.inf), np.full(3, -np.inf)
     max_step = np.full(n, -1.0)
     for b0, b1 in _frame_blocks(n_frames, n, overlap=1):
         blk = np.where(obs[b0:b1, :, None], pos[b0:b1], np.nan)
         ok = obs[b0:b1]
         if ok.any():
-            lo = np.minimum(lo, np.fmin.reduce(blk, axis=(0, 1)))  # (fmin/fmax: the NaN of what is not seen left out)
-            hi = np.maximum(hi, np.fmax.reduce(blk, axis=(0, 1)))
+            # (fmin/fmax: the NaN of what is not seen left out; frames first, then markers: a
+            # reduction over both axes at once is ~3x slower, and min/max are exact in any order)
+            lo = np.minimum(lo, np.fmin.reduce(np.fmin.reduce(blk, axis=0), axis=0))
+            hi = np.maximum(hi, np.fmax.reduce(np.fmax.reduce(blk, axis=0), axis=0))
         if b1 - b0 > 1:
             max_step = np.maximum(max_step, _top_steps(blk))
         del blk
@@ -321,8 +342,14 @@ def hard_guard(values: np.ndarray) -> np.ndarray:
     """(…,) mask of samples (…, 3) mm that may be written at all: finite, within
     :data:`HARD_LIMIT_MM` of the origin."""
     v = np.asarray(values, dtype=float)
-    # two comparisons (False for NaN, and inf is beyond the limit): no float temporary of v's size
-    return ((v >= -HARD_LIMIT_MM) & (v <= HARD_LIMIT_MM)).all(axis=-1)
+    # two comparisons (False for NaN, and inf is beyond the limit): no float temporary of v's size;
+    # one coordinate at a time (no (…, 3) boolean temporaries, no reduction over a last axis of 3)
+    out = np.ones(v.shape[:-1], bool)
+    for a in range(v.shape[-1]):
+        c = v[..., a]
+        out &= c >= -HARD_LIMIT_MM
+        out &= c <= HARD_LIMIT_MM
+    return out
 
 
 def check_piece(context: np.ndarray, marker: int, first: int, last: int, ranges: ObservedRanges) -> str | None:
@@ -421,11 +448,13 @@ class GroundedRanges:
     observed: its spread (std; inf where they share fewer than :data:`GROUNDED_MIN_COMMON`
     frames) and range, computed on first use and kept.  The reference of :func:`check_grounded`."""
 
-    def __init__(self, positions: np.ndarray, usable: np.ndarray | None = None):
+    def __init__(self, positions: np.ndarray, usable: np.ndarray | None = None, observed: np.ndarray | None = None):
+        """``observed``: the (frames, markers) mask of usable observed samples
+        (:func:`observed_mask`), when the caller has it (kept, not copied)."""
         self.pos = np.asarray(positions, dtype=float)
         n = self.pos.shape[1]
         usable = np.ones(n, bool) if usable is None else np.asarray(usable, bool)
-        self.obs = ~np.isnan(self.pos).any(axis=2) & usable[None, :]
+        self.obs = observed_mask(self.pos, usable) if observed is None else observed
         self._cache: dict = {}
 
     def of(self, marker: int, min_common: int | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -443,13 +472,15 @@ class GroundedRanges:
             rows = rows[:: -(-rows.size // GROUNDED_MAX_ROWS)] if rows.size > GROUNDED_MAX_ROWS else rows
             both = self.obs[rows]
             both[:, marker] = False
-
-            cols = np.arange(self.pos.shape[1])
-
-            def diff(a, buf):  # (one gather of the rows' coordinate a: no copy of the whole column)
-                np.subtract(self.pos[rows[:, None], cols, a], self.pos[rows, marker, a][:, None], out=buf)
-
-            d, tmp = _distances(diff, (rows.size, self.pos.shape[1]))
+            n = self.pos.shape[1]
+            d, tmp = np.empty((rows.size, n)), np.empty((rows.size, n))
+            per = max(16, min(_BLOCK_SAMPLES, rows.size * n // 8) // max(n, 1))  # (as _frame_blocks)
+            for r0 in range(0, rows.size, per):
+                # a block of whole rows taken at once (a few times faster than a gather per
+                # coordinate, rows[:, None], cols, a), a bounded one: no copy of the trial's size
+                at = np.take(self.pos, rows[r0: r0 + per], axis=0)
+                _distances(lambda a, buf: np.subtract(at[:, :, a], at[:, marker, a][:, None], out=buf), None,
+                           out=d[r0: r0 + per], tmp=tmp[r0: r0 + per])
             np.copyto(d, 0.0, where=~both)
             count = both.sum(axis=0)
             mean = d.sum(axis=0) / np.maximum(count, 1)
@@ -494,8 +525,12 @@ def _reach_envelope(x: np.ndarray, ok: np.ndarray) -> np.ndarray:
     k = 1
     while k < max(n, 2):
         both = ok[k:] & ok[:-k]
-        out.append(float(np.linalg.norm(np.where(both[:, None], x[k:] - x[:-k], 0.0), axis=1).max())
-                   if both.any() else extent)
+        if both.any():  # (the distances one coordinate at a time, the largest where both are seen:
+            # the bits of the norm of the masked differences, without their (frames, 3) temporaries)
+            d, _ = _distances(lambda a, buf: np.subtract(x[k:, a], x[:-k, a], out=buf), (n - k,))
+            out.append(float(np.max(d, where=both, initial=0.0)))
+        else:
+            out.append(extent)
         k *= 2
     return np.maximum.accumulate(np.array(out))
 
@@ -535,16 +570,21 @@ def check_grounded(context: np.ndarray, marker: int, first: int, last: int, grou
     if order.size:
         seen = grounded.obs[first: last + 1][:, order]
         used = seen & (np.cumsum(seen, axis=1) <= GROUNDED_NEIGHBOURS)
-        d = np.linalg.norm(vals[:, None, :] - grounded.pos[first: last + 1][:, order], axis=2)
-        lo, hi = lo[order], hi[order]
+        # the distances to the neighbours used alone (at most GROUNDED_NEIGHBOURS a frame, not every
+        # marker ranked), in row-major order: the first largest excess is the one a scan of the
+        # (frames, ranked markers) table finds
+        r, c = np.nonzero(used)
+        k = order[c]
+        d = np.linalg.norm(vals[r] - grounded.pos[first + r, k], axis=1)
+        lo, hi = lo[k], hi[k]
         tol = DISTANCE_MARGIN * (hi - lo) + DISTANCE_MARGIN_REL * hi + GROUNDED_MARGIN_MM
         with np.errstate(invalid="ignore"):
-            excess = np.where(used, np.maximum(lo - tol - d, d - hi - tol), -np.inf)
+            excess = np.maximum(lo - tol - d, d - hi - tol)
         if (excess > 0).any():
-            r, c = np.unravel_index(int(np.argmax(excess)), excess.shape)
+            i = int(np.argmax(excess))
             return (f"{'extrapolated ' if motion else ''}away from the markers observed there: distance to one "
                     f"leaves its observed "
-                    f"range ({lo[c]:.0f}-{hi[c]:.0f} mm) by {excess[r, c]:.0f} mm")
+                    f"range ({lo[i]:.0f}-{hi[i]:.0f} mm) by {excess[i]:.0f} mm")
     if not motion:
         return None
     spread, lo, hi = grounded.of(marker)
