@@ -243,3 +243,46 @@ def test_an_unsure_fill_failing_on_a_stretch_is_not_kept_around_it():
     filled, report = fill(gappy, spiky)
     (o,) = report.outcomes
     assert all(p.model != "spiky-test" for p in o.pieces)
+
+
+def _pchip_error_by_scipy(pos, j, length, support=10, count=8):
+    """interpolation_error's definition spelled out with one scipy PchipInterpolator per stretch."""
+    from scipy.interpolate import PchipInterpolator
+
+    n = pos.shape[0]
+    seen = np.isfinite(pos[:, j]).all(axis=1)
+    starts = [s for s in range(1, n - length) if seen[s - 1: s + length + 1].all()]
+    if not starts:
+        return None
+    errs = []
+    for s in np.array(starts)[np.unique(np.linspace(0, len(starts) - 1, count).round().astype(int))]:
+        rows = np.r_[max(0, s - support): s, s + length: min(n, s + length + support)]
+        rows = rows[seen[rows]]
+        vals = PchipInterpolator(rows, pos[rows, j], axis=0)(np.arange(s, s + length))
+        errs.append(np.linalg.norm(vals - pos[s: s + length, j], axis=1).mean())
+    return float(np.mean(errs))
+
+
+@pytest.mark.parametrize("kind", ["walk", "noise", "steps"])
+def test_interpolation_error_has_scipys_bits(kind):
+    """The validated PCHIP error, all stretches at once, is scipy's PCHIP per stretch bit for bit
+    (issue 15: a pure reorganisation), with holes in the support, flat runs and sign changes."""
+    from markerfill.acceptance import interpolation_error
+
+    rng = np.random.default_rng({"walk": 1, "noise": 2, "steps": 3}[kind])
+    for _ in range(40):
+        n = int(rng.integers(6, 300))
+        if kind == "walk":
+            x = np.cumsum(rng.normal(size=(n, 1, 3)), axis=0) * 10
+        elif kind == "noise":
+            x = rng.normal(size=(n, 1, 3)) * 100
+        else:  # plateaus and exact zero slopes
+            x = np.cumsum(rng.integers(-1, 2, size=(n, 1, 3)), axis=0) * 1.0
+        x[rng.random(n) < rng.uniform(0, 0.5)] = np.nan
+        for length in (1, 3, 12, 40):
+            for support in (10, 2):
+                got = interpolation_error(x, 0, length, support=support)
+                want = _pchip_error_by_scipy(x, 0, length, support=support)
+                assert (got is None) == (want is None)
+                if got is not None:
+                    assert np.float64(got).tobytes() == np.float64(want).tobytes()

@@ -292,9 +292,11 @@ def interpolation_error(pos: np.ndarray, j: int, length: int, support: int = 10,
     answer is known: at up to ``count`` evenly spaced stretches where the marker is observed
     over the ``length`` frames and the frame on each side, interpolated from up to ``support``
     observed frames on each side.  None where the marker has no such stretch.  ``seen``: the
-    marker's observed mask and its cumulative sum (with a leading 0), when the caller keeps them."""
-    from scipy.interpolate import PchipInterpolator  # noqa: PLC0415
+    marker's observed mask and its cumulative sum (with a leading 0), when the caller keeps them.
 
+    The stretches are interpolated all at once (:func:`_pchip_across`: the values
+    ``scipy.interpolate.PchipInterpolator`` gives there, bit for bit, without building one per
+    stretch: issue 15)."""
     n = pos.shape[0]
     seen, c = _observed_counts(pos, j) if seen is None else seen
     starts = np.arange(1, n - length)
@@ -303,25 +305,73 @@ def interpolation_error(pos: np.ndarray, j: int, length: int, support: int = 10,
     starts = starts[c[starts + length + 1] - c[starts - 1] == length + 2]
     if not starts.size:
         return None
-    picks = starts[np.unique(np.linspace(0, starts.size - 1, count).round().astype(int))]
-    # stretches whose observed support lies the same way around them (most: all 2 x ``support``
-    # frames) share one interpolator, each stretch a column of it, on rows relative to its
-    # start: PCHIP's slopes and coefficients depend on the rows' spacing alone, elementwise per
-    # column, and integer rows shift exactly, so each column has the bits of its own interpolation
-    groups: dict[tuple, list[int]] = {}
-    for i, s in enumerate(picks):
-        rows = np.r_[max(0, s - support): s, s + length: min(n, s + length + support)]
-        rows = rows[seen[rows]]
-        groups.setdefault(tuple((rows - s).tolist()), []).append(i)
-    errs = [0.0] * picks.size
-    for rel, members in groups.items():
-        rel = np.array(rel)
-        ys = np.stack([pos[picks[i] + rel, j] for i in members], axis=1)  # (support rows, stretches, 3)
-        vals = PchipInterpolator(rel, ys, axis=0)(np.arange(length))  # (length, stretches, 3)
-        for col, i in enumerate(members):
-            s = picks[i]
-            errs[i] = np.linalg.norm(vals[:, col] - pos[s: s + length, j], axis=1).mean()
+    s = starts[np.unique(np.linspace(0, starts.size - 1, count).round().astype(int))]
+    # each stretch's support: up to ``support`` observed frames on each side, the nearest (s - 1,
+    # s + length) observed by the choice of starts; PCHIP inside the stretch needs besides them
+    # only the next observed frame out on each side (none: an end point of the support)
+    w = max(support - 1, 0)
+    left = s[:, None] - 2 - np.arange(w)  # (stretches, w): s - 2, s - 3, ... down to s - support
+    right = s[:, None] + length + 1 + np.arange(w)  # s + length + 1, ... up to s + length + support - 1
+    ok_l = (left >= 0) & seen[np.clip(left, 0, n - 1)]
+    ok_r = (right < n) & seen[np.clip(right, 0, n - 1)]
+    has_l, has_r = ok_l.any(axis=1), ok_r.any(axis=1)
+    # (where the support stops, the nearest frame stands in: its slope is never used)
+    xl = np.where(has_l, left[np.arange(s.size), ok_l.argmax(axis=1)] if w else s - 1, s - 1)
+    xr = np.where(has_r, right[np.arange(s.size), ok_r.argmax(axis=1)] if w else s + length, s + length)
+    vals = _pchip_across(pos[:, j], s, length, xl, xr, has_l, has_r)  # (stretches, length, 3)
+    truth = pos[s[:, None] + np.arange(length), j]
+    errs = np.linalg.norm(vals - truth, axis=2).mean(axis=1)
     return float(np.mean(errs))
+
+
+def _pchip_across(x: np.ndarray, s: np.ndarray, length: int, xl: np.ndarray, xr: np.ndarray, has_l: np.ndarray,
+                  has_r: np.ndarray) -> np.ndarray:
+    """PCHIP of ``x`` (frames, 3) over rows s..s+length-1 of each stretch (``s``: (stretches,)),
+    through its observed support: (stretches, length, 3).  Inside the stretch a PCHIP depends on
+    the samples at s - 1 and s + length and, where the support goes on (``has_l``, ``has_r``), at
+    the next observed rows out, ``xl`` and ``xr``: the derivatives at s - 1 and s + length (the
+    weighted harmonic mean of the slopes on either side at an inner point, the one-sided
+    three-point estimate at an end point, the chord where the support is two points) and the
+    cubic between them, evaluated as ``scipy.interpolate.PchipInterpolator`` does (its
+    ``_find_derivatives``, ``_edge_case``, ``CubicHermiteSpline`` coefficients and ``PPoly``
+    evaluation: the same operations in the same order on the same numbers, so the same bits;
+    rows enter only as differences, exact in floating point)."""
+    x0, x1 = (s - 1).astype(float)[:, None], (s + length).astype(float)[:, None]
+    y0, y1 = x[s - 1], x[s + length]
+    yl, yr = x[xl], x[xr]
+    hl, hr = x0 - xl.astype(float)[:, None], xr.astype(float)[:, None] - x1
+    with np.errstate(divide="ignore", invalid="ignore"):
+        hg = x1 - x0
+        mg = (y1 - y0) / hg
+        ml = (y0 - yl) / hl
+        mr = (yr - y1) / hr
+        d0 = np.where(has_l[:, None], _pchip_inner(hl, hg, ml, mg),
+                      np.where(has_r[:, None], _pchip_end(hg, hr, mg, mr), mg))
+        d1 = np.where(has_r[:, None], _pchip_inner(hg, hr, mg, mr),
+                      np.where(has_l[:, None], _pchip_end(hg, hl, mg, ml), mg))
+        slope = (y1 - y0) / hg
+        t = (d0 + d1 - 2 * slope) / hg
+        c0, c1, c2, c3 = t / hg, (slope - d0) / hg - t, d0, y0
+        z = np.arange(1, length + 1, dtype=float)[None, :, None]  # rows from s - 1
+        z2 = z * z
+        return (((0.0 + c3[:, None] * 1.0) + c2[:, None] * z) + c1[:, None] * z2) + c0[:, None] * (z2 * z)
+
+
+def _pchip_inner(h0, h1, m0, m1):
+    """PCHIP's derivative at an inner point: 0 where the slopes ``m0`` (before) and ``m1`` (after)
+    differ in sign or one is 0, else their harmonic mean weighted by the spacings ``h0``, ``h1``."""
+    flat = (np.sign(m1) != np.sign(m0)) | (m1 == 0) | (m0 == 0)
+    w1, w2 = 2 * h1 + h0, h1 + 2 * h0
+    return np.where(flat, 0.0, 1.0 / ((w1 / m0 + w2 / m1) / (w1 + w2)))
+
+
+def _pchip_end(h0, h1, m0, m1):
+    """PCHIP's derivative at an end point: the one-sided three-point estimate from the end
+    interval (spacing ``h0``, slope ``m0``) and the next (``h1``, ``m1``), kept in shape."""
+    d = ((2 * h0 + h1) * m0 - h0 * m1) / (h0 + h1)
+    off = np.sign(d) != np.sign(m0)
+    big = ~off & (np.sign(m0) != np.sign(m1)) & (np.abs(d) > 3. * np.abs(m0))
+    return np.where(off, 0.0, np.where(big, 3. * m0, d))
 
 
 def _guard_only(values: np.ndarray, gaps: Sequence[Gap], name: str) -> dict | None:
