@@ -286,3 +286,63 @@ def test_interpolation_error_has_scipys_bits(kind):
                 assert (got is None) == (want is None)
                 if got is not None:
                     assert np.float64(got).tobytes() == np.float64(want).tobytes()
+
+
+def test_interpolate_piece_has_scipys_bits():
+    """The PCHIP fill of a piece is scipy's PchipInterpolator through the whole known support,
+    bit for bit (issue 15: no scipy import, no pass over the trial)."""
+    from scipy.interpolate import PchipInterpolator
+
+    rng = np.random.default_rng(4)
+    checked = 0
+    for it in range(300):
+        n = int(rng.integers(3, 80))
+        x = (np.cumsum(rng.normal(size=(n, 2, 3)), axis=0) * 10 if it % 2 else
+             np.cumsum(rng.integers(-1, 2, size=(n, 2, 3)), axis=0) * 1.0)
+        x[rng.random(n) < 0.3, 1] = np.nan
+        a = int(rng.integers(0, n))
+        b = int(rng.integers(a, min(n, a + 30)))
+        support = int(rng.choice([10, 2, 1]))
+        known = np.isfinite(x[:, 1]).all(axis=1)
+        left = [r for r in range(a - 1, max(a - 1 - support, -1), -1)]
+        right = [r for r in range(b + 1, min(b + 1 + support, n))]
+        left = left[: next((i for i, r in enumerate(left) if not known[r]), len(left))]
+        right = right[: next((i for i, r in enumerate(right) if not known[r]), len(right))]
+        got = interpolate_piece(x, 1, a, b, support)
+        if not left or not right:
+            assert got is None
+            continue
+        rows = np.array(left[::-1] + right)
+        want = PchipInterpolator(rows, x[rows, 1], axis=0)(np.arange(a, b + 1))
+        assert got.tobytes() == want.tobytes()
+        checked += 1
+    assert checked > 50
+
+
+def _split_by_scan(missing, first, last, min_len):
+    """split_gap's rule as a scan for the shortest piece after every merge."""
+    pat = missing[first: last + 1]
+    cuts = [0, *(np.flatnonzero((pat[1:] != pat[:-1]).any(axis=1)) + 1).tolist(), last - first + 1]
+    while len(cuts) > 2:
+        lengths = np.diff(cuts)
+        i = int(np.argmin(lengths))
+        if lengths[i] >= min_len:
+            break
+        if i == 0:
+            del cuts[1]
+        elif i == len(lengths) - 1:
+            del cuts[-2]
+        else:
+            del cuts[i if lengths[i - 1] <= lengths[i + 1] else i + 1]
+    return [(first + c0, first + c1 - 1) for c0, c1 in zip(cuts[:-1], cuts[1:])]
+
+
+def test_split_gap_merges_as_a_scan_does():
+    rng = np.random.default_rng(8)
+    for _ in range(500):
+        n = int(rng.integers(1, 200))
+        miss = np.repeat(rng.random((n, 3)) < 0.5, rng.integers(1, 8), axis=0)[:n]
+        a = int(rng.integers(0, miss.shape[0]))
+        b = int(rng.integers(a, miss.shape[0]))
+        for min_len in (1, 3, 30):
+            assert split_gap(miss, 0, a, b, min_len) == _split_by_scan(miss, a, b, min_len)

@@ -728,21 +728,21 @@ def rigid_fill(pos: np.ndarray, ctx: np.ndarray, j: int, a: int, b: int, count: 
 
 def interpolate_piece(ctx: np.ndarray, j: int, a: int, b: int, support: int = 10) -> np.ndarray | None:
     """PCHIP through up to ``support`` known samples of marker ``j`` on each side of rows a..b
-    (observed or accepted fills, the nearest run); None unless both sides are known."""
-    from scipy.interpolate import PchipInterpolator  # noqa: PLC0415
+    (observed or accepted fills, the nearest run); None unless both sides are known.
 
-    known = np.isfinite(ctx[:, j]).all(axis=1)
-    left = []
-    r = a - 1
-    while r >= 0 and known[r] and len(left) < support:
-        left.append(r)
-        r -= 1
-    right = []
-    r = b + 1
-    while r < ctx.shape[0] and known[r] and len(right) < support:
-        right.append(r)
-        r += 1
-    if not left or not right:
+    Inside rows a..b only the samples at a - 1 and b + 1 and the next ones out (a - 2, b + 2, where
+    known and ``support`` reaches them) shape the PCHIP: :func:`_pchip_across` gives its values
+    bit for bit as ``scipy.interpolate.PchipInterpolator`` through the whole support does,
+    without scipy (slow to import) or a pass over the trial."""
+    n = ctx.shape[0]
+
+    def known(r: int) -> bool:
+        return 0 <= r < n and bool(np.isfinite(ctx[r, j]).all())
+
+    if not known(a - 1) or not known(b + 1):
         return None
-    rows = np.array(left[::-1] + right)
-    return PchipInterpolator(rows, ctx[rows, j], axis=0)(np.arange(a, b + 1))
+    has_l = np.array([support >= 2 and known(a - 2)])
+    has_r = np.array([support >= 2 and known(b + 2)])
+    s = np.array([a])
+    return _pchip_across(ctx[:, j], s, b - a + 1, np.where(has_l, a - 2, a - 1), np.where(has_r, b + 2, b + 1),
+                         has_l, has_r)[0]

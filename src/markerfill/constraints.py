@@ -709,22 +709,52 @@ def plausibility_counts(gappy: np.ndarray, filled: np.ndarray, volume_margin: fl
 def split_gap(missing: np.ndarray, marker: int, first: int, last: int, min_len: int) -> list[tuple[int, int]]:
     """Rows (first, last) of the pieces of a gap of ``marker`` (rows first..last), cut where the
     set of other missing markers (``missing``, frames x markers) changes; pieces shorter than
-    ``min_len`` frames are merged into a neighbour, shortest first."""
+    ``min_len`` frames are merged into a neighbour, shortest first (the first of equals; into the
+    shorter neighbour, the earlier of equals).
+
+    The merges run off a heap of (length, start) over a linked list of the pieces: the order of
+    a scan for the shortest piece after each merge, in O(pieces log pieces) rather than a scan
+    per merge (a gap of a heavy session cuts into hundreds of pieces: issue 15)."""
+    import heapq  # noqa: PLC0415
+
     pat = missing[first: last + 1]
     change = np.flatnonzero((pat[1:] != pat[:-1]).any(axis=1)) + 1
     cuts = [0, *change.tolist(), last - first + 1]
-    while len(cuts) > 2:
-        lengths = np.diff(cuts)
-        i = int(np.argmin(lengths))
-        if lengths[i] >= min_len:
+    starts, ends = cuts[:-1], cuts[1:]
+    m = len(starts)
+    prev, nxt = list(range(-1, m - 1)), [*range(1, m), -1]
+    heap = [(ends[k] - starts[k], starts[k], k) for k in range(m)]
+    heapq.heapify(heap)
+    alive = m
+    while alive > 1:
+        length, start, k = heap[0]
+        if ends[k] - starts[k] != length or starts[k] != start:  # (stale: k was merged or grew)
+            heapq.heappop(heap)
+            continue
+        if length >= min_len:
             break
-        if i == 0:
-            del cuts[1]
-        elif i == len(lengths) - 1:
-            del cuts[-2]
+        heapq.heappop(heap)
+        p, q = prev[k], nxt[k]
+        into_left = q < 0 or (p >= 0 and ends[p] - starts[p] <= ends[q] - starts[q])
+        if into_left:
+            ends[p] = ends[k]
+            nxt[p] = q
+            if q >= 0:
+                prev[q] = p
+            heapq.heappush(heap, (ends[p] - starts[p], starts[p], p))
         else:
-            del cuts[i if lengths[i - 1] <= lengths[i + 1] else i + 1]
-    return [(first + c0, first + c1 - 1) for c0, c1 in zip(cuts[:-1], cuts[1:])]
+            starts[q] = starts[k]
+            prev[q] = p
+            if p >= 0:
+                nxt[p] = q
+            heapq.heappush(heap, (ends[q] - starts[q], starts[q], q))
+        starts[k], ends[k] = -1, -2  # (dead: its entries never match again)
+        alive -= 1
+    out, k = [], next(i for i in range(m) if starts[i] >= 0 and prev[i] < 0)
+    while k >= 0:
+        out.append((first + starts[k], first + ends[k] - 1))
+        k = nxt[k]
+    return out
 
 
 # -- post-processing constraints, on or off by name ----------------------------------------------
