@@ -363,7 +363,9 @@ def check_piece(context: np.ndarray, marker: int, first: int, last: int, ranges:
     :data:`DISTANCE_MARGIN` of its width + :data:`DISTANCE_MARGIN_MM`.
     """
     vals = context[first: last + 1, marker]
-    if not hard_guard(vals[~np.isnan(vals).any(axis=1)]).all():
+    # the hard guard on the samples given (no NaN): |v| > limit is NaN-blind and catches inf
+    big = np.abs(vals) > HARD_LIMIT_MM
+    if big.any() and (big.any(axis=1) & ~np.isnan(vals).any(axis=1)).any():
         return "non-finite or out-of-range values"
     widen = VOLUME_MARGIN * (ranges.hi - ranges.lo)
     if ((vals < ranges.lo - widen) | (vals > ranges.hi + widen)).any():
@@ -372,16 +374,16 @@ def check_piece(context: np.ndarray, marker: int, first: int, last: int, ranges:
     lo, hi = max(first - 1, 0), min(last + 2, context.shape[0])
     steps = np.linalg.norm(np.diff(context[lo:hi, marker], axis=0), axis=1)
     limit = ranges.step_limit(marker)
-    if steps.size and np.nanmax(steps, initial=0.0) > limit:
+    if steps.size and np.fmax.reduce(steps, initial=0.0) > limit:  # (nanmax's value, without its overhead)
         return f"a {np.nanmax(steps):.0f} mm step (limit {limit:.0f} mm)"
-    for c, k in enumerate(ranges.neighbours[marker]):
-        if k < 0:
-            continue
-        d = np.linalg.norm(vals - context[first: last + 1, k], axis=1)
-        d = d[np.isfinite(d)]
-        width = ranges.dist_hi[marker, c] - ranges.dist_lo[marker, c]
-        tol = DISTANCE_MARGIN * width + DISTANCE_MARGIN_REL * ranges.dist_hi[marker, c] + DISTANCE_MARGIN_MM
-        if d.size and ((d < ranges.dist_lo[marker, c] - tol) | (d > ranges.dist_hi[marker, c] + tol)).any():
+    cols = np.flatnonzero(ranges.neighbours[marker] >= 0)
+    if cols.size:  # every rigid neighbour at once; the first (in rank) whose range is left is named
+        d = np.linalg.norm(vals[:, None, :] - context[first: last + 1][:, ranges.neighbours[marker, cols]], axis=2)
+        d_lo, d_hi = ranges.dist_lo[marker, cols], ranges.dist_hi[marker, cols]
+        tol = DISTANCE_MARGIN * (d_hi - d_lo) + DISTANCE_MARGIN_REL * d_hi + DISTANCE_MARGIN_MM
+        left = (np.isfinite(d) & ((d < d_lo - tol) | (d > d_hi + tol))).any(axis=0)
+        if left.any():
+            c = cols[int(np.argmax(left))]
             return (f"distance to a rigid neighbour outside its observed range "
                     f"({ranges.dist_lo[marker, c]:.0f}-{ranges.dist_hi[marker, c]:.0f} mm)")
     return None
@@ -497,6 +499,17 @@ class GroundedRanges:
             self._cache[marker] = (spread, lo, hi, count)
         return self._cache[marker]
 
+    def ranked(self, marker: int, min_common: int | None = None) -> np.ndarray:
+        """The markers whose spread against ``marker`` is finite (:meth:`of`), least spread first
+        (a stable sort), kept per (marker, min_common): the order :func:`check_grounded` takes
+        neighbours in, sorted once rather than per piece."""
+        key = ("ranked", marker, min_common)
+        if key not in self._cache:
+            spread = self.of(marker, min_common)[0]
+            order = np.argsort(spread, kind="stable")
+            self._cache[key] = order[np.isfinite(spread[order])]
+        return self._cache[key]
+
     def reach(self, marker: int, lags: np.ndarray, other: int | None = None) -> np.ndarray:
         """(len(lags),) mm: the farthest ``marker`` is observed to move over ``lags`` frames or
         fewer, relative to marker ``other`` if given (its position minus the other's, where both
@@ -564,9 +577,8 @@ def check_grounded(context: np.ndarray, marker: int, first: int, last: int, grou
     need = max(GROUNDED_MIN_COMMON_DISTANCE, last - first + 1 if span is None else span)
     if motion:  # (one-sided: as before the distance part had its own reference, 100 frames at most)
         need = min(GROUNDED_MIN_COMMON, need)
-    spread, lo, hi = grounded.of(marker, need)
-    order = np.argsort(spread, kind="stable")
-    order = order[np.isfinite(spread[order])]
+    order = grounded.ranked(marker, need)
+    _, lo, hi, _ = grounded._of(marker)
     if order.size:
         seen = grounded.obs[first: last + 1][:, order]
         used = seen & (np.cumsum(seen, axis=1) <= GROUNDED_NEIGHBOURS)
@@ -587,9 +599,7 @@ def check_grounded(context: np.ndarray, marker: int, first: int, last: int, grou
                     f"range ({lo[i]:.0f}-{hi[i]:.0f} mm) by {excess[i]:.0f} mm")
     if not motion:
         return None
-    spread, lo, hi = grounded.of(marker)
-    order = np.argsort(spread, kind="stable")
-    order = order[np.isfinite(spread[order])]
+    order = grounded.ranked(marker)
     if not order.size:
         return None
     seen = grounded.obs[first: last + 1][:, order]
@@ -720,6 +730,8 @@ def split_gap(missing: np.ndarray, marker: int, first: int, last: int, min_len: 
     pat = missing[first: last + 1]
     change = np.flatnonzero((pat[1:] != pat[:-1]).any(axis=1)) + 1
     cuts = [0, *change.tolist(), last - first + 1]
+    if len(cuts) == 2 or min(e - s for s, e in zip(cuts[:-1], cuts[1:])) >= min_len:  # nothing to merge
+        return [(first + c0, first + c1 - 1) for c0, c1 in zip(cuts[:-1], cuts[1:])]
     starts, ends = cuts[:-1], cuts[1:]
     m = len(starts)
     prev, nxt = list(range(-1, m - 1)), [*range(1, m), -1]
