@@ -282,7 +282,10 @@ def _prefer_interpolation(ctx, pos, conf, g: Gap, piece: Piece, rate: float, ran
 def _observed_counts(pos: np.ndarray, j: int) -> tuple[np.ndarray, np.ndarray]:
     """Marker ``j``'s observed mask (frames,) and its cumulative sum with a leading 0 (frames + 1,):
     ``c[b] - c[a]`` frames observed in rows a..b-1."""
-    seen = np.isfinite(pos[:, j]).all(axis=1)
+    x = pos[:, j]
+    seen = np.isfinite(x[:, 0])  # (one coordinate at a time: isfinite(x).all(axis=1) without its temporaries)
+    seen &= np.isfinite(x[:, 1])
+    seen &= np.isfinite(x[:, 2])
     return seen, np.concatenate([np.zeros(1, np.int32), np.cumsum(seen, dtype=np.int32)])  # (int32: half the memory)
 
 
