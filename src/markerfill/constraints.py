@@ -483,19 +483,21 @@ class GroundedRanges:
                 at = np.take(self.pos, rows[r0: r0 + per], axis=0)
                 _distances(lambda a, buf: np.subtract(at[:, :, a], at[:, marker, a][:, None], out=buf), None,
                            out=d[r0: r0 + per], tmp=tmp[r0: r0 + per])
-            np.copyto(d, 0.0, where=~both)
-            count = both.sum(axis=0)
+            apart = ~both
+            np.copyto(d, 0.0, where=apart)
+            count = np.count_nonzero(both, axis=0)
             mean = d.sum(axis=0) / np.maximum(count, 1)
             np.subtract(d, mean, out=tmp)
-            np.copyto(tmp, 0.0, where=~both)
+            np.copyto(tmp, 0.0, where=apart)
             np.multiply(tmp, tmp, out=tmp)
             spread = np.sqrt(tmp.sum(axis=0) / np.maximum(count, 1))
             spread = np.where(count >= 2, spread, np.inf)
+            # the largest: distances are >= 0 and 0 where the pair is not seen, so the zeros change
+            # no largest of a pair seen at least once (-inf where never, as a masked maximum gives)
+            hi = np.where(count > 0, d.max(axis=0, initial=-np.inf), -np.inf)
             np.copyto(tmp, d)
-            np.copyto(tmp, np.inf, where=~both)
+            np.copyto(tmp, np.inf, where=apart)
             lo = tmp.min(axis=0, initial=np.inf)  # (a marker never seen: no rows)
-            np.copyto(tmp, -np.inf, where=~both)
-            hi = tmp.max(axis=0, initial=-np.inf)
             self._cache[marker] = (spread, lo, hi, count)
         return self._cache[marker]
 
