@@ -503,14 +503,16 @@ class GroundedRanges:
 
     def ranked(self, marker: int, min_common: int | None = None) -> np.ndarray:
         """The markers whose spread against ``marker`` is finite (:meth:`of`), least spread first
-        (a stable sort), kept per (marker, min_common): the order :func:`check_grounded` takes
-        neighbours in, sorted once rather than per piece."""
-        key = ("ranked", marker, min_common)
+        (a stable sort): the order :func:`check_grounded` takes neighbours in.  The marker's
+        spreads are sorted once and kept; a ``min_common`` only filters that order (the pairs it
+        keeps have the same spreads, so the same stable order)."""
+        spread, _, _, count = self._of(marker)
+        key = ("order", marker)
         if key not in self._cache:
-            spread = self.of(marker, min_common)[0]
-            order = np.argsort(spread, kind="stable")
-            self._cache[key] = order[np.isfinite(spread[order])]
-        return self._cache[key]
+            self._cache[key] = np.argsort(spread, kind="stable")
+        order = self._cache[key]
+        need = GROUNDED_MIN_COMMON if min_common is None else min_common
+        return order[(count[order] >= need) & np.isfinite(spread[order])]
 
     def reach(self, marker: int, lags: np.ndarray, other: int | None = None) -> np.ndarray:
         """(len(lags),) mm: the farthest ``marker`` is observed to move over ``lags`` frames or
