@@ -140,23 +140,25 @@ def accept(trial_mm, values: np.ndarray, gaps: Sequence[Gap], method, training=(
         if fast is not None:
             return Accepted(values, conf, fast)
     usable = trial_mm.fillable
-    ranges = (observed_ranges(pos, usable, markers=sorted({g.marker for g in gaps}))
+    miss = trial_mm.missing  # (one pass per coordinate: the values of isnan(pos).any(axis=2))
+    obs = ~miss
+    obs &= usable[None, :]  # the usable observed samples, one mask for every check
+    ranges = (observed_ranges(pos, usable, markers=sorted({g.marker for g in gaps}), observed=obs)
               if (checks or "segments" in constraints) else None)
     out = Accepted(values, conf)
     if constraints:
         out.moved = apply_constraints(pos, values, gaps, constraints, ranges)
-    miss = np.isnan(pos).any(axis=2)
     ok = hard_guard(values) & miss
-    refused = miss & ~ok & ~np.isnan(values).all(axis=2)  # given, but non-finite or out of range
+    refused = miss & ~ok & ~_all_nan(values)  # given, but non-finite or out of range
     np.copyto(values, np.nan, where=~ok[:, :, None])  # what the hard guard refuses is never written
     # the context the checks see (observed samples and the fills so far) is ``values`` itself with
     # the observed samples written in (no third array of the trial's size: issue 15, memory); they
     # are taken out again before it is returned
     ctx = values
     np.copyto(ctx, pos, where=~miss[:, :, None])
-    grounded = GroundedRanges(pos, usable) if checks else None
+    grounded = GroundedRanges(pos, usable, observed=obs) if checks else None
     # frames where enough markers are observed for a fill to follow (one column: unobserved_runs)
-    enough_seen = ((~miss & usable[None, :]).sum(axis=1) >= MIN_OBSERVED_MARKERS)[:, None]
+    enough_seen = (obs.sum(axis=1) >= MIN_OBSERVED_MARKERS)[:, None]
     failed: list[tuple[Gap, Piece, str]] = []
     interp_cache: dict = {}  # interpolation errors validated per (marker, length)
     for g in gaps:
@@ -208,6 +210,15 @@ def accept(trial_mm, values: np.ndarray, gaps: Sequence[Gap], method, training=(
             if conf is not None and p.model != method.name and not (p.model or "").endswith("(fewer predictors)"):
                 conf[rows, g.marker] = np.nan
     np.copyto(values, np.nan, where=~miss[:, :, None])  # (a boolean index would build index arrays)
+    return out
+
+
+def _all_nan(values: np.ndarray) -> np.ndarray:
+    """(frames, markers) bool: samples of ``values`` (frames, markers, 3) with every coordinate
+    NaN; one pass per coordinate (the values of ``isnan(values).all(axis=2)``)."""
+    out = np.isnan(values[..., 0])
+    out &= np.isnan(values[..., 1])
+    out &= np.isnan(values[..., 2])
     return out
 
 
@@ -271,7 +282,10 @@ def _prefer_interpolation(ctx, pos, conf, g: Gap, piece: Piece, rate: float, ran
 def _observed_counts(pos: np.ndarray, j: int) -> tuple[np.ndarray, np.ndarray]:
     """Marker ``j``'s observed mask (frames,) and its cumulative sum with a leading 0 (frames + 1,):
     ``c[b] - c[a]`` frames observed in rows a..b-1."""
-    seen = np.isfinite(pos[:, j]).all(axis=1)
+    x = pos[:, j]
+    seen = np.isfinite(x[:, 0])  # (one coordinate at a time: isfinite(x).all(axis=1) without its temporaries)
+    seen &= np.isfinite(x[:, 1])
+    seen &= np.isfinite(x[:, 2])
     return seen, np.concatenate([np.zeros(1, np.int32), np.cumsum(seen, dtype=np.int32)])  # (int32: half the memory)
 
 
@@ -281,9 +295,11 @@ def interpolation_error(pos: np.ndarray, j: int, length: int, support: int = 10,
     answer is known: at up to ``count`` evenly spaced stretches where the marker is observed
     over the ``length`` frames and the frame on each side, interpolated from up to ``support``
     observed frames on each side.  None where the marker has no such stretch.  ``seen``: the
-    marker's observed mask and its cumulative sum (with a leading 0), when the caller keeps them."""
-    from scipy.interpolate import PchipInterpolator  # noqa: PLC0415
+    marker's observed mask and its cumulative sum (with a leading 0), when the caller keeps them.
 
+    The stretches are interpolated all at once (:func:`_pchip_across`: the values
+    ``scipy.interpolate.PchipInterpolator`` gives there, bit for bit, without building one per
+    stretch: issue 15)."""
     n = pos.shape[0]
     seen, c = _observed_counts(pos, j) if seen is None else seen
     starts = np.arange(1, n - length)
@@ -292,13 +308,73 @@ def interpolation_error(pos: np.ndarray, j: int, length: int, support: int = 10,
     starts = starts[c[starts + length + 1] - c[starts - 1] == length + 2]
     if not starts.size:
         return None
-    errs = []
-    for s in starts[np.unique(np.linspace(0, starts.size - 1, count).round().astype(int))]:
-        rows = np.r_[max(0, s - support): s, s + length: min(n, s + length + support)]
-        rows = rows[seen[rows]]
-        vals = PchipInterpolator(rows, pos[rows, j], axis=0)(np.arange(s, s + length))
-        errs.append(np.linalg.norm(vals - pos[s: s + length, j], axis=1).mean())
+    s = starts[np.unique(np.linspace(0, starts.size - 1, count).round().astype(int))]
+    # each stretch's support: up to ``support`` observed frames on each side, the nearest (s - 1,
+    # s + length) observed by the choice of starts; PCHIP inside the stretch needs besides them
+    # only the next observed frame out on each side (none: an end point of the support)
+    w = max(support - 1, 0)
+    left = s[:, None] - 2 - np.arange(w)  # (stretches, w): s - 2, s - 3, ... down to s - support
+    right = s[:, None] + length + 1 + np.arange(w)  # s + length + 1, ... up to s + length + support - 1
+    ok_l = (left >= 0) & seen[np.clip(left, 0, n - 1)]
+    ok_r = (right < n) & seen[np.clip(right, 0, n - 1)]
+    has_l, has_r = ok_l.any(axis=1), ok_r.any(axis=1)
+    # (where the support stops, the nearest frame stands in: its slope is never used)
+    xl = np.where(has_l, left[np.arange(s.size), ok_l.argmax(axis=1)] if w else s - 1, s - 1)
+    xr = np.where(has_r, right[np.arange(s.size), ok_r.argmax(axis=1)] if w else s + length, s + length)
+    vals = _pchip_across(pos[:, j], s, length, xl, xr, has_l, has_r)  # (stretches, length, 3)
+    truth = pos[s[:, None] + np.arange(length), j]
+    errs = np.linalg.norm(vals - truth, axis=2).mean(axis=1)
     return float(np.mean(errs))
+
+
+def _pchip_across(x: np.ndarray, s: np.ndarray, length: int, xl: np.ndarray, xr: np.ndarray, has_l: np.ndarray,
+                  has_r: np.ndarray) -> np.ndarray:
+    """PCHIP of ``x`` (frames, 3) over rows s..s+length-1 of each stretch (``s``: (stretches,)),
+    through its observed support: (stretches, length, 3).  Inside the stretch a PCHIP depends on
+    the samples at s - 1 and s + length and, where the support goes on (``has_l``, ``has_r``), at
+    the next observed rows out, ``xl`` and ``xr``: the derivatives at s - 1 and s + length (the
+    weighted harmonic mean of the slopes on either side at an inner point, the one-sided
+    three-point estimate at an end point, the chord where the support is two points) and the
+    cubic between them, evaluated as ``scipy.interpolate.PchipInterpolator`` does (its
+    ``_find_derivatives``, ``_edge_case``, ``CubicHermiteSpline`` coefficients and ``PPoly``
+    evaluation: the same operations in the same order on the same numbers, so the same bits;
+    rows enter only as differences, exact in floating point)."""
+    x0, x1 = (s - 1).astype(float)[:, None], (s + length).astype(float)[:, None]
+    y0, y1 = x[s - 1], x[s + length]
+    yl, yr = x[xl], x[xr]
+    hl, hr = x0 - xl.astype(float)[:, None], xr.astype(float)[:, None] - x1
+    with np.errstate(divide="ignore", invalid="ignore"):
+        hg = x1 - x0
+        mg = (y1 - y0) / hg
+        ml = (y0 - yl) / hl
+        mr = (yr - y1) / hr
+        d0 = np.where(has_l[:, None], _pchip_inner(hl, hg, ml, mg),
+                      np.where(has_r[:, None], _pchip_end(hg, hr, mg, mr), mg))
+        d1 = np.where(has_r[:, None], _pchip_inner(hg, hr, mg, mr),
+                      np.where(has_l[:, None], _pchip_end(hg, hl, mg, ml), mg))
+        slope = (y1 - y0) / hg
+        t = (d0 + d1 - 2 * slope) / hg
+        c0, c1, c2, c3 = t / hg, (slope - d0) / hg - t, d0, y0
+        z = np.arange(1, length + 1, dtype=float)[None, :, None]  # rows from s - 1
+        z2 = z * z
+        return (((0.0 + c3[:, None] * 1.0) + c2[:, None] * z) + c1[:, None] * z2) + c0[:, None] * (z2 * z)
+
+
+def _pchip_inner(h0, h1, m0, m1):
+    """PCHIP's derivative at an inner point: 0 where the slopes ``m0`` (before) and ``m1`` (after)
+    differ in sign or one is 0, else their harmonic mean weighted by the spacings ``h0``, ``h1``."""
+    flat = (np.sign(m1) != np.sign(m0)) | (m1 == 0) | (m0 == 0)
+    w1, w2 = 2 * h1 + h0, h1 + 2 * h0
+    return np.where(flat, 0.0, 1.0 / ((w1 / m0 + w2 / m1) / (w1 + w2)))
+
+
+def _pchip_end(h0, h1, m0, m1):
+    """PCHIP's derivative at an end point: the one-sided three-point estimate from the end
+    interval (spacing ``h0``, slope ``m0``) and the next (``h1``, ``m1``), kept in shape."""
+    d = ((2 * h0 + h1) * m0 - h0 * m1) / (h0 + h1)
+    off = np.sign(d) != np.sign(m0)
+    big = ~off & (np.sign(m0) != np.sign(m1)) & (np.abs(d) > 3. * np.abs(m0))
+    return np.where(off, 0.0, np.where(big, 3. * m0, d))
 
 
 def _guard_only(values: np.ndarray, gaps: Sequence[Gap], name: str) -> dict | None:
@@ -386,7 +462,8 @@ def _fallbacks(trial_mm, ctx, failed, method, training, ranges, checks, grounded
     it is taken its own estimate replaces the first fill's in ``conf``."""
     pos = trial_mm.positions
     short = short_piece(trial_mm.rate)
-    rigid_cache: dict = {}
+    # (the rigid fill's observed mask is the checks' own: same positions, same usable markers)
+    rigid_cache: dict = {} if grounded is None else {"obs": grounded.obs}
     split: dict[int, list[Piece]] = {}
     if checks and kept:
         for g, piece, reason in failed:
@@ -654,21 +731,21 @@ def rigid_fill(pos: np.ndarray, ctx: np.ndarray, j: int, a: int, b: int, count: 
 
 def interpolate_piece(ctx: np.ndarray, j: int, a: int, b: int, support: int = 10) -> np.ndarray | None:
     """PCHIP through up to ``support`` known samples of marker ``j`` on each side of rows a..b
-    (observed or accepted fills, the nearest run); None unless both sides are known."""
-    from scipy.interpolate import PchipInterpolator  # noqa: PLC0415
+    (observed or accepted fills, the nearest run); None unless both sides are known.
 
-    known = np.isfinite(ctx[:, j]).all(axis=1)
-    left = []
-    r = a - 1
-    while r >= 0 and known[r] and len(left) < support:
-        left.append(r)
-        r -= 1
-    right = []
-    r = b + 1
-    while r < ctx.shape[0] and known[r] and len(right) < support:
-        right.append(r)
-        r += 1
-    if not left or not right:
+    Inside rows a..b only the samples at a - 1 and b + 1 and the next ones out (a - 2, b + 2, where
+    known and ``support`` reaches them) shape the PCHIP: :func:`_pchip_across` gives its values
+    bit for bit as ``scipy.interpolate.PchipInterpolator`` through the whole support does,
+    without scipy (slow to import) or a pass over the trial."""
+    n = ctx.shape[0]
+
+    def known(r: int) -> bool:
+        return 0 <= r < n and bool(np.isfinite(ctx[r, j]).all())
+
+    if not known(a - 1) or not known(b + 1):
         return None
-    rows = np.array(left[::-1] + right)
-    return PchipInterpolator(rows, ctx[rows, j], axis=0)(np.arange(a, b + 1))
+    has_l = np.array([support >= 2 and known(a - 2)])
+    has_r = np.array([support >= 2 and known(b + 2)])
+    s = np.array([a])
+    return _pchip_across(ctx[:, j], s, b - a + 1, np.where(has_l, a - 2, a - 1), np.where(has_r, b + 2, b + 1),
+                         has_l, has_r)[0]

@@ -18,7 +18,7 @@ import numpy as np
 
 from .gaps import Gap
 
-__all__ = ["distances_to", "edge_jumps", "linear_ramp", "ramp_weights", "ObservedRanges", "observed_ranges", "hard_guard",
+__all__ = ["distances_to", "edge_jumps", "observed_mask", "linear_ramp", "ramp_weights", "ObservedRanges", "observed_ranges", "hard_guard",
            "check_piece", "check_edge_steps", "GroundedRanges", "check_grounded", "unobserved_edge", "unobserved_runs", "plausibility_counts", "split_gap", "apply_constraints", "CONSTRAINTS"]
 
 
@@ -175,13 +175,16 @@ def _frame_blocks(n_frames: int, n_markers: int, overlap: int = 0, width: int | 
         yield start, min(start + size + overlap, n_frames)
 
 
-def _distances(diff, shape) -> tuple[np.ndarray, np.ndarray]:
+def _distances(diff, shape, out: np.ndarray | None = None, tmp: np.ndarray | None = None
+               ) -> tuple[np.ndarray, np.ndarray]:
     """Euclidean distances (mm) of shape ``shape`` from their coordinate differences, and a
     scratch array of that shape: ``diff(a, buf)`` writes the differences along axis ``a`` into
     ``buf``.  One coordinate at a time, so no (..., 3) temporary (issue 15: memory); the squares
     are added (x² + y²) + z², the order of a sum over a last axis of three, so the bits are those
-    of ``np.sqrt(((x - y) ** 2).sum(axis=-1))`` and of ``np.linalg.norm(x - y, axis=-1)``."""
-    out, tmp = np.empty(shape), np.empty(shape)
+    of ``np.sqrt(((x - y) ** 2).sum(axis=-1))`` and of ``np.linalg.norm(x - y, axis=-1)``.
+    ``out``, ``tmp``: arrays (views) of that shape to write into instead of new ones."""
+    out = np.empty(shape) if out is None else out
+    tmp = np.empty(shape) if tmp is None else tmp
     diff(0, out)
     np.multiply(out, out, out=out)
     for a in (1, 2):
@@ -201,11 +204,27 @@ def distances_to(positions: np.ndarray, marker: int) -> np.ndarray:
     return d
 
 
+def observed_mask(positions: np.ndarray, usable: np.ndarray | None = None) -> np.ndarray:
+    """(frames, markers) bool: the samples of ``positions`` (frames, markers, 3) observed (no
+    coordinate NaN) of the ``usable`` markers (default: all).  One pass per coordinate, no
+    (frames, markers, 3) temporary: the values of ``~isnan(positions).any(axis=2) & usable``."""
+    obs = np.isnan(positions[..., 0])
+    obs |= np.isnan(positions[..., 1])
+    obs |= np.isnan(positions[..., 2])
+    np.logical_not(obs, out=obs)
+    if usable is not None:
+        obs &= np.asarray(usable, bool)[None, :]
+    return obs
+
+
 def observed_ranges(positions: np.ndarray, usable: np.ndarray | None = None,
-                    n_neighbours: int = N_NEIGHBOURS, markers=None) -> ObservedRanges:
+                    n_neighbours: int = N_NEIGHBOURS, markers=None, observed: np.ndarray | None = None
+                    ) -> ObservedRanges:
     """The ranges of :class:`ObservedRanges` from ``positions`` (frames, markers, 3) mm, NaN =
     missing; ``usable`` (markers,) masks the markers that count (default: all); neighbours
-    only for ``markers`` (indices; default: all), the others get none.
+    only for ``markers`` (indices; default: all), the others get none.  ``observed``: the
+    (frames, markers) mask of usable observed samples (:func:`observed_mask`), when the caller
+    has it (not recomputed).
 
     The passes over every frame run block by block (:data:`_BLOCK_SAMPLES`): the temporaries stay
     a bounded fraction of the positions however long the trial (issue 15: memory); minima,
@@ -213,15 +232,17 @@ def observed_ranges(positions: np.ndarray, usable: np.ndarray | None = None,
     pos = np.asarray(positions, dtype=float)
     n_frames, n = pos.shape[:2]
     usable = np.ones(n, bool) if usable is None else np.asarray(usable, bool)
-    obs = ~np.isnan(pos).any(axis=2) & usable[None, :]
+    obs = observed_mask(pos, usable) if observed is None else observed
     lo, hi = np.full(3, np.inf), np.full(3, -np.inf)
     max_step = np.full(n, -1.0)
     for b0, b1 in _frame_blocks(n_frames, n, overlap=1):
         blk = np.where(obs[b0:b1, :, None], pos[b0:b1], np.nan)
         ok = obs[b0:b1]
         if ok.any():
-            lo = np.minimum(lo, np.fmin.reduce(blk, axis=(0, 1)))  # (fmin/fmax: the NaN of what is not seen left out)
-            hi = np.maximum(hi, np.fmax.reduce(blk, axis=(0, 1)))
+            # (fmin/fmax: the NaN of what is not seen left out; frames first, then markers: a
+            # reduction over both axes at once is ~3x slower, and min/max are exact in any order)
+            lo = np.minimum(lo, np.fmin.reduce(np.fmin.reduce(blk, axis=0), axis=0))
+            hi = np.maximum(hi, np.fmax.reduce(np.fmax.reduce(blk, axis=0), axis=0))
         if b1 - b0 > 1:
             max_step = np.maximum(max_step, _top_steps(blk))
         del blk
@@ -321,8 +342,14 @@ def hard_guard(values: np.ndarray) -> np.ndarray:
     """(…,) mask of samples (…, 3) mm that may be written at all: finite, within
     :data:`HARD_LIMIT_MM` of the origin."""
     v = np.asarray(values, dtype=float)
-    # two comparisons (False for NaN, and inf is beyond the limit): no float temporary of v's size
-    return ((v >= -HARD_LIMIT_MM) & (v <= HARD_LIMIT_MM)).all(axis=-1)
+    # two comparisons (False for NaN, and inf is beyond the limit): no float temporary of v's size;
+    # one coordinate at a time (no (…, 3) boolean temporaries, no reduction over a last axis of 3)
+    out = np.ones(v.shape[:-1], bool)
+    for a in range(v.shape[-1]):
+        c = v[..., a]
+        out &= c >= -HARD_LIMIT_MM
+        out &= c <= HARD_LIMIT_MM
+    return out
 
 
 def check_piece(context: np.ndarray, marker: int, first: int, last: int, ranges: ObservedRanges) -> str | None:
@@ -336,7 +363,9 @@ def check_piece(context: np.ndarray, marker: int, first: int, last: int, ranges:
     :data:`DISTANCE_MARGIN` of its width + :data:`DISTANCE_MARGIN_MM`.
     """
     vals = context[first: last + 1, marker]
-    if not hard_guard(vals[~np.isnan(vals).any(axis=1)]).all():
+    # the hard guard on the samples given (no NaN): |v| > limit is NaN-blind and catches inf
+    big = np.abs(vals) > HARD_LIMIT_MM
+    if big.any() and (big.any(axis=1) & ~np.isnan(vals).any(axis=1)).any():
         return "non-finite or out-of-range values"
     widen = VOLUME_MARGIN * (ranges.hi - ranges.lo)
     if ((vals < ranges.lo - widen) | (vals > ranges.hi + widen)).any():
@@ -345,16 +374,16 @@ def check_piece(context: np.ndarray, marker: int, first: int, last: int, ranges:
     lo, hi = max(first - 1, 0), min(last + 2, context.shape[0])
     steps = np.linalg.norm(np.diff(context[lo:hi, marker], axis=0), axis=1)
     limit = ranges.step_limit(marker)
-    if steps.size and np.nanmax(steps, initial=0.0) > limit:
+    if steps.size and np.fmax.reduce(steps, initial=0.0) > limit:  # (nanmax's value, without its overhead)
         return f"a {np.nanmax(steps):.0f} mm step (limit {limit:.0f} mm)"
-    for c, k in enumerate(ranges.neighbours[marker]):
-        if k < 0:
-            continue
-        d = np.linalg.norm(vals - context[first: last + 1, k], axis=1)
-        d = d[np.isfinite(d)]
-        width = ranges.dist_hi[marker, c] - ranges.dist_lo[marker, c]
-        tol = DISTANCE_MARGIN * width + DISTANCE_MARGIN_REL * ranges.dist_hi[marker, c] + DISTANCE_MARGIN_MM
-        if d.size and ((d < ranges.dist_lo[marker, c] - tol) | (d > ranges.dist_hi[marker, c] + tol)).any():
+    cols = np.flatnonzero(ranges.neighbours[marker] >= 0)
+    if cols.size:  # every rigid neighbour at once; the first (in rank) whose range is left is named
+        d = np.linalg.norm(vals[:, None, :] - context[first: last + 1][:, ranges.neighbours[marker, cols]], axis=2)
+        d_lo, d_hi = ranges.dist_lo[marker, cols], ranges.dist_hi[marker, cols]
+        tol = DISTANCE_MARGIN * (d_hi - d_lo) + DISTANCE_MARGIN_REL * d_hi + DISTANCE_MARGIN_MM
+        left = (np.isfinite(d) & ((d < d_lo - tol) | (d > d_hi + tol))).any(axis=0)
+        if left.any():
+            c = cols[int(np.argmax(left))]
             return (f"distance to a rigid neighbour outside its observed range "
                     f"({ranges.dist_lo[marker, c]:.0f}-{ranges.dist_hi[marker, c]:.0f} mm)")
     return None
@@ -421,11 +450,13 @@ class GroundedRanges:
     observed: its spread (std; inf where they share fewer than :data:`GROUNDED_MIN_COMMON`
     frames) and range, computed on first use and kept.  The reference of :func:`check_grounded`."""
 
-    def __init__(self, positions: np.ndarray, usable: np.ndarray | None = None):
+    def __init__(self, positions: np.ndarray, usable: np.ndarray | None = None, observed: np.ndarray | None = None):
+        """``observed``: the (frames, markers) mask of usable observed samples
+        (:func:`observed_mask`), when the caller has it (kept, not copied)."""
         self.pos = np.asarray(positions, dtype=float)
         n = self.pos.shape[1]
         usable = np.ones(n, bool) if usable is None else np.asarray(usable, bool)
-        self.obs = ~np.isnan(self.pos).any(axis=2) & usable[None, :]
+        self.obs = observed_mask(self.pos, usable) if observed is None else observed
         self._cache: dict = {}
 
     def of(self, marker: int, min_common: int | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -443,28 +474,45 @@ class GroundedRanges:
             rows = rows[:: -(-rows.size // GROUNDED_MAX_ROWS)] if rows.size > GROUNDED_MAX_ROWS else rows
             both = self.obs[rows]
             both[:, marker] = False
-
-            cols = np.arange(self.pos.shape[1])
-
-            def diff(a, buf):  # (one gather of the rows' coordinate a: no copy of the whole column)
-                np.subtract(self.pos[rows[:, None], cols, a], self.pos[rows, marker, a][:, None], out=buf)
-
-            d, tmp = _distances(diff, (rows.size, self.pos.shape[1]))
-            np.copyto(d, 0.0, where=~both)
-            count = both.sum(axis=0)
+            n = self.pos.shape[1]
+            d, tmp = np.empty((rows.size, n)), np.empty((rows.size, n))
+            per = max(16, min(_BLOCK_SAMPLES, rows.size * n // 8) // max(n, 1))  # (as _frame_blocks)
+            for r0 in range(0, rows.size, per):
+                # a block of whole rows taken at once (a few times faster than a gather per
+                # coordinate, rows[:, None], cols, a), a bounded one: no copy of the trial's size
+                at = np.take(self.pos, rows[r0: r0 + per], axis=0)
+                _distances(lambda a, buf: np.subtract(at[:, :, a], at[:, marker, a][:, None], out=buf), None,
+                           out=d[r0: r0 + per], tmp=tmp[r0: r0 + per])
+            apart = ~both
+            np.copyto(d, 0.0, where=apart)
+            count = np.count_nonzero(both, axis=0)
             mean = d.sum(axis=0) / np.maximum(count, 1)
             np.subtract(d, mean, out=tmp)
-            np.copyto(tmp, 0.0, where=~both)
+            np.copyto(tmp, 0.0, where=apart)
             np.multiply(tmp, tmp, out=tmp)
             spread = np.sqrt(tmp.sum(axis=0) / np.maximum(count, 1))
             spread = np.where(count >= 2, spread, np.inf)
+            # the largest: distances are >= 0 and 0 where the pair is not seen, so the zeros change
+            # no largest of a pair seen at least once (-inf where never, as a masked maximum gives)
+            hi = np.where(count > 0, d.max(axis=0, initial=-np.inf), -np.inf)
             np.copyto(tmp, d)
-            np.copyto(tmp, np.inf, where=~both)
+            np.copyto(tmp, np.inf, where=apart)
             lo = tmp.min(axis=0, initial=np.inf)  # (a marker never seen: no rows)
-            np.copyto(tmp, -np.inf, where=~both)
-            hi = tmp.max(axis=0, initial=-np.inf)
             self._cache[marker] = (spread, lo, hi, count)
         return self._cache[marker]
+
+    def ranked(self, marker: int, min_common: int | None = None) -> np.ndarray:
+        """The markers whose spread against ``marker`` is finite (:meth:`of`), least spread first
+        (a stable sort): the order :func:`check_grounded` takes neighbours in.  The marker's
+        spreads are sorted once and kept; a ``min_common`` only filters that order (the pairs it
+        keeps have the same spreads, so the same stable order)."""
+        spread, _, _, count = self._of(marker)
+        key = ("order", marker)
+        if key not in self._cache:
+            self._cache[key] = np.argsort(spread, kind="stable")
+        order = self._cache[key]
+        need = GROUNDED_MIN_COMMON if min_common is None else min_common
+        return order[(count[order] >= need) & np.isfinite(spread[order])]
 
     def reach(self, marker: int, lags: np.ndarray, other: int | None = None) -> np.ndarray:
         """(len(lags),) mm: the farthest ``marker`` is observed to move over ``lags`` frames or
@@ -494,8 +542,12 @@ def _reach_envelope(x: np.ndarray, ok: np.ndarray) -> np.ndarray:
     k = 1
     while k < max(n, 2):
         both = ok[k:] & ok[:-k]
-        out.append(float(np.linalg.norm(np.where(both[:, None], x[k:] - x[:-k], 0.0), axis=1).max())
-                   if both.any() else extent)
+        if both.any():  # (the distances one coordinate at a time, the largest where both are seen:
+            # the bits of the norm of the masked differences, without their (frames, 3) temporaries)
+            d, _ = _distances(lambda a, buf: np.subtract(x[k:, a], x[:-k, a], out=buf), (n - k,))
+            out.append(float(np.max(d, where=both, initial=0.0)))
+        else:
+            out.append(extent)
         k *= 2
     return np.maximum.accumulate(np.array(out))
 
@@ -529,27 +581,29 @@ def check_grounded(context: np.ndarray, marker: int, first: int, last: int, grou
     need = max(GROUNDED_MIN_COMMON_DISTANCE, last - first + 1 if span is None else span)
     if motion:  # (one-sided: as before the distance part had its own reference, 100 frames at most)
         need = min(GROUNDED_MIN_COMMON, need)
-    spread, lo, hi = grounded.of(marker, need)
-    order = np.argsort(spread, kind="stable")
-    order = order[np.isfinite(spread[order])]
+    order = grounded.ranked(marker, need)
+    _, lo, hi, _ = grounded._of(marker)
     if order.size:
         seen = grounded.obs[first: last + 1][:, order]
         used = seen & (np.cumsum(seen, axis=1) <= GROUNDED_NEIGHBOURS)
-        d = np.linalg.norm(vals[:, None, :] - grounded.pos[first: last + 1][:, order], axis=2)
-        lo, hi = lo[order], hi[order]
+        # the distances to the neighbours used alone (at most GROUNDED_NEIGHBOURS a frame, not every
+        # marker ranked), in row-major order: the first largest excess is the one a scan of the
+        # (frames, ranked markers) table finds
+        r, c = np.nonzero(used)
+        k = order[c]
+        d = np.linalg.norm(vals[r] - grounded.pos[first + r, k], axis=1)
+        lo, hi = lo[k], hi[k]
         tol = DISTANCE_MARGIN * (hi - lo) + DISTANCE_MARGIN_REL * hi + GROUNDED_MARGIN_MM
         with np.errstate(invalid="ignore"):
-            excess = np.where(used, np.maximum(lo - tol - d, d - hi - tol), -np.inf)
+            excess = np.maximum(lo - tol - d, d - hi - tol)
         if (excess > 0).any():
-            r, c = np.unravel_index(int(np.argmax(excess)), excess.shape)
+            i = int(np.argmax(excess))
             return (f"{'extrapolated ' if motion else ''}away from the markers observed there: distance to one "
                     f"leaves its observed "
-                    f"range ({lo[c]:.0f}-{hi[c]:.0f} mm) by {excess[r, c]:.0f} mm")
+                    f"range ({lo[i]:.0f}-{hi[i]:.0f} mm) by {excess[i]:.0f} mm")
     if not motion:
         return None
-    spread, lo, hi = grounded.of(marker)
-    order = np.argsort(spread, kind="stable")
-    order = order[np.isfinite(spread[order])]
+    order = grounded.ranked(marker)
     if not order.size:
         return None
     seen = grounded.obs[first: last + 1][:, order]
@@ -669,22 +723,54 @@ def plausibility_counts(gappy: np.ndarray, filled: np.ndarray, volume_margin: fl
 def split_gap(missing: np.ndarray, marker: int, first: int, last: int, min_len: int) -> list[tuple[int, int]]:
     """Rows (first, last) of the pieces of a gap of ``marker`` (rows first..last), cut where the
     set of other missing markers (``missing``, frames x markers) changes; pieces shorter than
-    ``min_len`` frames are merged into a neighbour, shortest first."""
+    ``min_len`` frames are merged into a neighbour, shortest first (the first of equals; into the
+    shorter neighbour, the earlier of equals).
+
+    The merges run off a heap of (length, start) over a linked list of the pieces: the order of
+    a scan for the shortest piece after each merge, in O(pieces log pieces) rather than a scan
+    per merge (a gap of a heavy session cuts into hundreds of pieces: issue 15)."""
+    import heapq  # noqa: PLC0415
+
     pat = missing[first: last + 1]
     change = np.flatnonzero((pat[1:] != pat[:-1]).any(axis=1)) + 1
     cuts = [0, *change.tolist(), last - first + 1]
-    while len(cuts) > 2:
-        lengths = np.diff(cuts)
-        i = int(np.argmin(lengths))
-        if lengths[i] >= min_len:
+    if len(cuts) == 2 or min(e - s for s, e in zip(cuts[:-1], cuts[1:])) >= min_len:  # nothing to merge
+        return [(first + c0, first + c1 - 1) for c0, c1 in zip(cuts[:-1], cuts[1:])]
+    starts, ends = cuts[:-1], cuts[1:]
+    m = len(starts)
+    prev, nxt = list(range(-1, m - 1)), [*range(1, m), -1]
+    heap = [(ends[k] - starts[k], starts[k], k) for k in range(m)]
+    heapq.heapify(heap)
+    alive = m
+    while alive > 1:
+        length, start, k = heap[0]
+        if ends[k] - starts[k] != length or starts[k] != start:  # (stale: k was merged or grew)
+            heapq.heappop(heap)
+            continue
+        if length >= min_len:
             break
-        if i == 0:
-            del cuts[1]
-        elif i == len(lengths) - 1:
-            del cuts[-2]
+        heapq.heappop(heap)
+        p, q = prev[k], nxt[k]
+        into_left = q < 0 or (p >= 0 and ends[p] - starts[p] <= ends[q] - starts[q])
+        if into_left:
+            ends[p] = ends[k]
+            nxt[p] = q
+            if q >= 0:
+                prev[q] = p
+            heapq.heappush(heap, (ends[p] - starts[p], starts[p], p))
         else:
-            del cuts[i if lengths[i - 1] <= lengths[i + 1] else i + 1]
-    return [(first + c0, first + c1 - 1) for c0, c1 in zip(cuts[:-1], cuts[1:])]
+            starts[q] = starts[k]
+            prev[q] = p
+            if p >= 0:
+                nxt[p] = q
+            heapq.heappush(heap, (ends[q] - starts[q], starts[q], q))
+        starts[k], ends[k] = -1, -2  # (dead: its entries never match again)
+        alive -= 1
+    out, k = [], next(i for i in range(m) if starts[i] >= 0 and prev[i] < 0)
+    while k >= 0:
+        out.append((first + starts[k], first + ends[k] - 1))
+        k = nxt[k]
+    return out
 
 
 # -- post-processing constraints, on or off by name ----------------------------------------------
