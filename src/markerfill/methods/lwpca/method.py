@@ -238,6 +238,7 @@ class LWPCA(FillMethod):
 
         sources = [t.positions for t in training]
         self_pos = pos if self.self_train else None
+        seen = None  # the predictors' observed mask, once for every window (computed when first needed)
         for w0, w1, p0, p1 in _plan(target, self._flank(), self.window):
             tw = np.zeros((w1 - w0, n_markers), dtype=bool)
             tw[p0 - w0: p1 - w0] = target[p0:p1]
@@ -252,7 +253,9 @@ class LWPCA(FillMethod):
             else:
                 o_pos, o_conf = np.full((p1 - p0, n_markers, 3), np.nan), np.full((p1 - p0, n_markers), np.nan)
             if refined:
-                _solve_own(pos[w0:w1], tw, chunks, dist, p, info, o_conf, trial_rows=(pos, w0), out=o_pos,
+                if seen is None:
+                    seen = ~np.isnan(pos).any(axis=2)
+                _solve_own(pos[w0:w1], tw, chunks, dist, p, info, o_conf, trial_rows=(pos, w0, seen), out=o_pos,
                            out_row=p0 - w0)
             else:
                 vals = _solve_window(pos[w0:w1], tw, chunks, dist, p, info)[p0 - w0: p1 - w0]

@@ -137,9 +137,12 @@ class _StackedRows:
     ``stack[key]`` builds the whole stack once, for the code that indexes it freely (the rigid
     fallback)."""
 
-    def __init__(self, chunks, window: np.ndarray, trial_rows: tuple[np.ndarray, int] | None = None):
+    def __init__(self, chunks, window: np.ndarray, trial_rows: tuple | None = None):
         starts = getattr(chunks, "own_starts", None)
-        pos, w0 = trial_rows if trial_rows is not None else (None, 0)
+        pos, w0 = trial_rows[:2] if trial_rows is not None else (None, 0)
+        # (the trial's observed mask, (frames, markers), where the caller has it: the own rows'
+        # part of :meth:`observed` is read from it instead of testing their coordinates again)
+        self._seen = trial_rows[2] if trial_rows is not None and len(trial_rows) > 2 else None
         lazy = pos is not None and starts is not None and pos.flags.c_contiguous
         train, frames = [], []
         if lazy:
@@ -166,6 +169,9 @@ class _StackedRows:
 
     def observed(self) -> np.ndarray:
         """(rows, markers) bool: the marker observed (no NaN coordinate) on that row."""
+        if self._flat is not None and self._seen is not None:
+            train = [] if self._train is None else [~np.isnan(self._train.reshape(self._n_train, -1, 3)).any(axis=2)]
+            return np.concatenate(train + [self._seen[self._frame_of]])
         return np.concatenate([~np.isnan(a).any(axis=2) for a in self._parts])
 
     def gather(self, at: np.ndarray, cols: np.ndarray) -> np.ndarray:
