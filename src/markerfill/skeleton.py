@@ -32,6 +32,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 from ._lazy_scipy import connected_components, csr_matrix, minimum_spanning_tree, shortest_path
+from .constraints import observed_mask
 
 from .trial import Trial, is_unlabelled, strip_prefix
 
@@ -229,7 +230,7 @@ def distance_stats(positions: np.ndarray, *, chunk: int | None = None, pairs: np
     # are zeroed block by block (no trial-sized copy: issue 15, peak memory).
     for start in range(0, n_frames, chunk):
         part = pos[start:start + chunk] if sample is None else pos[sample[start:start + chunk]]
-        seen = ~np.isnan(part).any(axis=2)
+        seen = observed_mask(part)  # (one pass per coordinate: the same mask)
         seen_count += seen.sum(axis=0)
         p = np.where(seen[..., None], part, 0.0)
         del part
@@ -527,7 +528,7 @@ class _Rows:
 
 def _sampled(pos: np.ndarray) -> "np.ndarray | _Rows":
     """``pos`` itself, or its rows of :func:`sample_frames` on trials longer than STATS_FRAMES."""
-    rows = sample_frames(~np.isnan(pos).any(axis=2)) if pos.shape[0] > STATS_FRAMES else None
+    rows = sample_frames(observed_mask(pos)) if pos.shape[0] > STATS_FRAMES else None
     return pos if rows is None else _Rows(pos, rows)
 
 

@@ -8,6 +8,7 @@ from typing import Sequence
 
 import numpy as np
 
+from ...constraints import observed_mask
 from ...gaps import Gap, runs
 from ...trial import Trial
 from ..base import FillMethod, Filled, Interval, Options, register
@@ -254,7 +255,7 @@ class LWPCA(FillMethod):
                 o_pos, o_conf = np.full((p1 - p0, n_markers, 3), np.nan), np.full((p1 - p0, n_markers), np.nan)
             if refined:
                 if seen is None:
-                    seen = ~np.isnan(pos).any(axis=2)
+                    seen = observed_mask(pos)
                 _solve_own(pos[w0:w1], tw, chunks, dist, p, info, o_conf, trial_rows=(pos, w0, seen), out=o_pos,
                            out_row=p0 - w0)
             else:

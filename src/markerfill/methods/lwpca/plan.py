@@ -15,7 +15,7 @@ from typing import Sequence
 
 import numpy as np
 
-from ...constraints import split_gap
+from ...constraints import observed_mask, split_gap
 from ...gaps import runs
 from ...skeleton import skeleton_for
 from ...trial import Trial
@@ -170,9 +170,9 @@ class _StackedRows:
     def observed(self) -> np.ndarray:
         """(rows, markers) bool: the marker observed (no NaN coordinate) on that row."""
         if self._flat is not None and self._seen is not None:
-            train = [] if self._train is None else [~np.isnan(self._train.reshape(self._n_train, -1, 3)).any(axis=2)]
+            train = [] if self._train is None else [observed_mask(self._train.reshape(self._n_train, -1, 3))]
             return np.concatenate(train + [self._seen[self._frame_of]])
-        return np.concatenate([~np.isnan(a).any(axis=2) for a in self._parts])
+        return np.concatenate([observed_mask(a) for a in self._parts])
 
     def gather(self, at: np.ndarray, cols: np.ndarray) -> np.ndarray:
         """Rows ``at`` (indices into the stack), markers ``cols``: a C-ordered (rows, markers,

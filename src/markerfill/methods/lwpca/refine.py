@@ -13,7 +13,7 @@ import math
 
 import numpy as np
 
-from ...constraints import ramp_weights
+from ...constraints import observed_mask, ramp_weights
 from ...gaps import runs
 from . import confidence as _confidence_model
 from .fallbacks import _no_map
@@ -51,7 +51,7 @@ def _solve_own(m: np.ndarray, target: np.ndarray, chunks: list[tuple[np.ndarray,
     direct = out is not None
     if not direct:
         out = np.full(m.shape, np.nan)
-    miss = np.isnan(m).any(axis=2)
+    miss = ~observed_mask(m)
     rs = []
     frames_per_row = []  # frames of training data each row stands for (thinned chunks: the step)
     for arr, idx in chunks:  # rows keep their window row: self chunks lie outside the window
