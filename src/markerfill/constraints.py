@@ -17,6 +17,7 @@ from typing import Sequence
 import numpy as np
 
 from .gaps import Gap
+from .trial import missing_mask
 
 __all__ = ["distances_to", "edge_jumps", "observed_mask", "linear_ramp", "ramp_weights", "ObservedRanges", "observed_ranges", "hard_guard",
            "check_piece", "check_edge_steps", "GroundedRanges", "check_grounded", "unobserved_edge", "unobserved_runs", "plausibility_counts", "split_gap", "apply_constraints", "CONSTRAINTS"]
@@ -208,9 +209,7 @@ def observed_mask(positions: np.ndarray, usable: np.ndarray | None = None) -> np
     """(frames, markers) bool: the samples of ``positions`` (frames, markers, 3) observed (no
     coordinate NaN) of the ``usable`` markers (default: all).  One pass per coordinate, no
     (frames, markers, 3) temporary: the values of ``~isnan(positions).any(axis=2) & usable``."""
-    obs = np.isnan(positions[..., 0])
-    obs |= np.isnan(positions[..., 1])
-    obs |= np.isnan(positions[..., 2])
+    obs = missing_mask(positions)
     np.logical_not(obs, out=obs)
     if usable is not None:
         obs &= np.asarray(usable, bool)[None, :]

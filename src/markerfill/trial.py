@@ -19,7 +19,8 @@ from typing import Any, Iterable, Sequence
 
 import numpy as np
 
-__all__ = ["Trial", "TrialError", "strip_prefix", "is_unlabelled", "unique_labels", "zeros_to_missing", "MM_PER_UNIT"]
+__all__ = ["Trial", "TrialError", "strip_prefix", "is_unlabelled", "unique_labels", "zeros_to_missing", "missing_mask",
+           "MM_PER_UNIT"]
 
 #: Millimetres per unit for the length units found in C3D and TRC files.
 MM_PER_UNIT = {"mm": 1.0, "cm": 10.0, "dm": 100.0, "m": 1000.0, "in": 25.4}
@@ -80,6 +81,18 @@ def unique_labels(labels: Iterable[str]) -> tuple[list[str], dict[str, str]]:
         out.append(new)
         renamed[new] = label
     return out, renamed
+
+
+def missing_mask(positions: np.ndarray) -> np.ndarray:
+    """Boolean (frames, markers) of ``positions`` (frames, markers, 3): True where a sample is
+    missing (any coordinate NaN).
+
+    One pass per coordinate into a (frames, markers) array: no (frames, markers, 3) temporary,
+    about 3x faster than ``isnan(...).any(axis=2)`` (the same values) on long trials."""
+    out = np.isnan(positions[..., 0])
+    out |= np.isnan(positions[..., 1])
+    out |= np.isnan(positions[..., 2])
+    return out
 
 
 def zeros_to_missing(positions: np.ndarray, residuals: np.ndarray | None = None) -> int:
@@ -223,15 +236,9 @@ class Trial:
 
     @property
     def missing(self) -> np.ndarray:
-        """Boolean (frames, markers): True where a sample is missing (any coordinate NaN).
-
-        One pass per coordinate into a (frames, markers) array: no (frames, markers, 3)
-        temporary, about 3x faster than ``isnan(...).any(axis=2)`` on long trials."""
-        pos = self.positions
-        out = np.isnan(pos[..., 0])
-        out |= np.isnan(pos[..., 1])
-        out |= np.isnan(pos[..., 2])
-        return out
+        """Boolean (frames, markers): True where a sample is missing (any coordinate NaN);
+        :func:`missing_mask` of the positions."""
+        return missing_mask(self.positions)
 
     @property
     def mm_per_unit(self) -> float:

@@ -16,7 +16,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ..trial import Trial, TrialError
+from ..trial import Trial, TrialError, missing_mask
 
 __all__ = ["FORMATS", "FormatError", "load", "save", "format_for", "atomic_write_text", "clean_stale_temps",
            "new_temp_path", "readback_mismatch", "samples_mismatch", "bytes_mismatch", "TEMP_PREFIX", "pid_alive", "current_umask"]
@@ -314,7 +314,7 @@ def samples_mismatch(trial: Trial, got: np.ndarray, low: float = -np.inf, high: 
         beyond = None
         if bottom < low or top > high:
             beyond = ((want < low) | (want > high)).any(axis=2)
-    want_missing, got_missing = _missing(want), _missing(got)
+    want_missing, got_missing = missing_mask(want), missing_mask(got)
     if beyond is not None:
         want_missing |= beyond
     zero = ~want_missing & (want[..., 0] == 0.0) & (want[..., 1] == 0.0) & (want[..., 2] == 0.0)
@@ -338,14 +338,6 @@ def samples_mismatch(trial: Trial, got: np.ndarray, low: float = -np.inf, high: 
     if n_off:
         return f"{n_off} of {3 * int(np.count_nonzero(both))} coordinates changed"
     return ""
-
-
-def _missing(positions: np.ndarray) -> np.ndarray:
-    """(frames, markers): True where a coordinate is NaN."""
-    out = np.isnan(positions[..., 0])
-    out |= np.isnan(positions[..., 1])
-    out |= np.isnan(positions[..., 2])
-    return out
 
 
 def _check_options(module, path: Path, options: dict) -> None:
