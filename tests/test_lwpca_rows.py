@@ -28,7 +28,7 @@ def test_gather_equals_the_stacked_copy_with_and_without_training_chunks():
             assert rows.shape == whole.shape
             assert np.array_equal(rows.observed(), ~np.isnan(whole).any(axis=2))
             # the trial's observed mask handed over: the own rows read from it, the same mask
-            seen = _StackedRows(chunks, window, (pos, w0, ~np.isnan(pos).any(axis=2)))
+            seen = _StackedRows(chunks, window, (pos, w0), seen=~np.isnan(pos).any(axis=2))
             assert np.array_equal(seen.observed(), ~np.isnan(whole).any(axis=2))
             rng = np.random.default_rng(3)
             at = np.concatenate([np.sort(rng.choice(whole.shape[0], 60, replace=False)),

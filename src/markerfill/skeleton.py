@@ -33,7 +33,6 @@ from dataclasses import dataclass, field
 import numpy as np
 from ._lazy_scipy import connected_components, csr_matrix, minimum_spanning_tree, shortest_path
 from .constraints import observed_mask
-
 from .trial import Trial, is_unlabelled, strip_prefix
 
 __all__ = [

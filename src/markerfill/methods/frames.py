@@ -374,18 +374,19 @@ def _fill_whole_frames(trial_mm, runs, training=(), out=None, **params):
     if not runs or trial_mm.n_frames == 0:
         return out, info
     data, markers = _columns(trial_mm)
-    whole = ~np.isfinite(data).any(axis=1)
-    unseen = whole.copy()  # rows where data has no finite value at all
-    alive = np.isfinite(data).any(axis=0)  # columns never observed stay NaN: nothing to fill from
+    finite = np.isfinite(data)
+    unseen = ~finite.any(axis=1)  # rows where data has no finite value at all
+    alive = finite.any(axis=0)  # columns never observed stay NaN: nothing to fill from
+    del finite
     target = np.zeros(trial_mm.n_frames, dtype=bool)
     for a, b in runs:
         target[a : b + 1] = True
     # every whole-frame row inside a window is part of its pattern (requested or not)
-    whole |= target
+    whole = unseen | target
     sources = [_columns(tr)[0] for tr in training]
     if p["use_self"]:
         # (data itself where every whole-frame row is unobserved already: no copy)
-        sources.append(data if np.array_equal(whole, unseen) else np.where(whole[:, None], np.nan, data))
+        sources.append(np.where(whole[:, None], np.nan, data) if (target & ~unseen).any() else data)
     for g in _groups(whole, runs, int(p["margin"])):
         info["groups"] += 1
         obs_rows = np.flatnonzero(~g.missing)

@@ -13,11 +13,10 @@ from ...bodyframe import plane_frames, rotations_onto
 
 #: members' arrays (members x rows x 3 markers) larger than this many float64 are worked on one
 #: member at a time (one temporary of a member's size instead of all members'; the same
-#: arithmetic either way): the largest arrays of a fill on a short trial (issue 15: memory),
-#: while small pieces keep the fewer, stacked calls (speed)
+#: arithmetic either way), and their frames fitted one member at a time where their triangles
+#: (members x rows x 9) exceed it: the largest arrays of a fill on a short trial (issue 15:
+#: memory), while small pieces keep the fewer, stacked calls (speed)
 _MEMBER_LOOP_ELEMENTS = 1 << 16
-#: (and their frames are fitted one member at a time where their triangles, members x rows x 9,
-#: exceed it: stacked, the fit costs fewer calls)
 
 
 # -- body frames ------------------------------------------------------------------------------

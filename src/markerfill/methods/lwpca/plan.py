@@ -137,12 +137,13 @@ class _StackedRows:
     ``stack[key]`` builds the whole stack once, for the code that indexes it freely (the rigid
     fallback)."""
 
-    def __init__(self, chunks, window: np.ndarray, trial_rows: tuple | None = None):
+    def __init__(self, chunks, window: np.ndarray, trial_rows: tuple[np.ndarray, int] | None = None,
+                 seen: np.ndarray | None = None):
         starts = getattr(chunks, "own_starts", None)
-        pos, w0 = trial_rows[:2] if trial_rows is not None else (None, 0)
-        # (the trial's observed mask, (frames, markers), where the caller has it: the own rows'
-        # part of :meth:`observed` is read from it instead of testing their coordinates again)
-        self._seen = trial_rows[2] if trial_rows is not None and len(trial_rows) > 2 else None
+        pos, w0 = trial_rows if trial_rows is not None else (None, 0)
+        # ``seen``: the trial's observed mask (frames, markers) where the caller has it: the own
+        # rows' part of :meth:`observed` is read from it instead of testing their coordinates again
+        self._seen = seen
         lazy = pos is not None and starts is not None and pos.flags.c_contiguous
         train, frames = [], []
         if lazy:

@@ -29,7 +29,7 @@ _POSE_FRAMES = 50  # frames of a gap piece (evenly spaced) that pose distances a
 def _solve_own(m: np.ndarray, target: np.ndarray, chunks: list[tuple[np.ndarray, np.ndarray]],
                dist: np.ndarray, p: _Params, info: dict, confidence: np.ndarray | None = None,
                trial_rows: tuple[np.ndarray, int] | None = None, out: np.ndarray | None = None,
-               out_row: int = 0) -> np.ndarray:
+               out_row: int = 0, seen: np.ndarray | None = None) -> np.ndarray:
     """The refined solve of one window: every gap (or piece of a gap) filled by its own map.
 
     For a piece of a gap (marker j, rows a..b), the predictors are the markers observed through
@@ -59,7 +59,7 @@ def _solve_own(m: np.ndarray, target: np.ndarray, chunks: list[tuple[np.ndarray,
         frames_per_row.append(np.full(idx.size, idx[1] - idx[0] if idx.size > 1 else 1))
     rs.append(np.arange(L))
     frames_per_row.append(np.ones(L, dtype=int))
-    x_all = _StackedRows(chunks, m, trial_rows)  # every chunk row, then the window's
+    x_all = _StackedRows(chunks, m, trial_rows, seen)  # every chunk row, then the window's
     r_all = np.concatenate(rs)
     n_frames_row = np.concatenate(frames_per_row)
     obs = x_all.observed()
@@ -129,7 +129,7 @@ def _edge_rows(miss, j, colsu, e0, side, limit):
 
 
 
-def _fill_piece(m, miss, x_all, r_all, obs, n_frames_row, dist, p, j, a, b, a0, b0, rows_frames, info, counts=None):
+def _fill_piece(m, miss, x_all, r_all, obs, n_frames_row, dist, p, j, a, b, a0, b0, rows_frames, info, counts):
     """Fill rows a0..b0 of marker j (a piece of the gap a..b): ((b0-a0+1, 3) mm, the estimated
     error of each row, mm) or None.
 
@@ -151,7 +151,7 @@ def _fill_piece(m, miss, x_all, r_all, obs, n_frames_row, dist, p, j, a, b, a0, 
         return _no_map(m, x_all, obs, dist, rows_frames, p, j, a, b, a0, b0, cand, info)
     # a predictor the training rows rarely show would cost most rows: kept where seen in at least
     # half of them (counts: 2 c >= n is the exact test of c / n >= 0.5)
-    cand &= 2 * (counts or _ColumnCounts(obs)).among(rj) >= n_rj
+    cand &= 2 * counts.among(rj) >= n_rj  # (counts: the window's _ColumnCounts of obs)
     sigma_s = p.sigma_s
     if p.sigma_s_rich is not None and n_frames_row[rj].sum() >= p.rich_rows:
         # enough training rows for the marker afford more predictors: a wider spatial mask
