@@ -293,6 +293,29 @@ def test_distance_stats_on_a_subset_of_pairs_is_bit_identical_to_all_pairs():
     assert (part[2][~both & ~np.eye(trial.n_markers, dtype=bool)] == 0).all()
 
 
+def test_distance_stats_mean_is_the_sequential_sum_of_each_pair_bit_for_bit_at_any_block_size():
+    # the sums run frame by frame per pair whatever the blocks (or the gathers that read them):
+    # the mean is exactly a per-pair sum in frame order, (dx² + dy²) + dz² under the root
+    trial = make_trial(n_frames=97, seed=21)
+    pos = trial.positions.copy()
+    pos[::4, 2] = np.nan
+    pos[10:30, 7, 1] = np.nan
+    n = pos.shape[1]
+    seen = ~np.isnan(pos).any(axis=2)
+    p = np.where(seen[..., None], pos, 0.0)
+    diff = p[:, :, None, :] - p[:, None, :, :]
+    d = np.sqrt((diff[..., 0] * diff[..., 0] + diff[..., 1] * diff[..., 1]) + diff[..., 2] * diff[..., 2])
+    both = seen[:, :, None] & seen[:, None, :]
+    total = np.cumsum(np.where(both, d, 0.0), axis=0)[-1]  # sequential, in frame order
+    count = both.sum(axis=0)
+    i, j = np.triu_indices(n, 1)
+    ok = count[i, j] >= 3
+    for chunk in (1, 5, 97):
+        mean, _, cnt = distance_stats(pos, chunk=chunk)
+        np.testing.assert_array_equal(cnt[i, j], count[i, j])
+        np.testing.assert_array_equal(mean[i, j][ok], (total / np.maximum(count, 1))[i, j][ok])
+
+
 def test_preset_skeleton_lengths_are_the_mean_distances_over_all_frames():
     # the preset path computes only its own pairs when they join every marker: the lengths
     # must be exactly those of the all-pairs statistics

@@ -231,18 +231,31 @@ def distance_stats(positions: np.ndarray, *, chunk: int | None = None, pairs: np
         part = pos[start:start + chunk] if sample is None else pos[sample[start:start + chunk]]
         seen = observed_mask(part)  # (one pass per coordinate: the same mask)
         seen_count += seen.sum(axis=0)
-        p = np.where(seen[..., None], part, 0.0)
+        rows = part.shape[0]
+        # the block by coordinate planes (rows, markers), missing samples zeroed: the pairs'
+        # coordinates are then gathered along a contiguous axis (np.take, ~2x faster than
+        # p[:, a, k] on (rows, markers, 3); the same values, so the same bits: issue 15, speed)
+        planes = np.empty((3, rows, n_markers))
+        for k in range(3):
+            np.copyto(planes[k], part[:, :, k])
+            np.copyto(planes[k], 0.0, where=~seen)
         del part
         o = seen.astype(np.float64)
-        rows = p.shape[0]
         blk = np.zeros((3, rows + 1, width))
         blk[:, 0] = sums
         d2 = blk[2, 1:, :a.size]
+        at_a, at_b = np.empty((rows, a.size)), np.empty((rows, a.size))
         for k in range(3):
-            diff = p[:, a, k] - p[:, b, k]
-            d2 += diff * diff
+            np.take(planes[k], a, axis=1, out=at_a, mode="clip")  # (valid indices: "clip" only
+            np.take(planes[k], b, axis=1, out=at_b, mode="clip")  # spares take a buffered copy)
+            np.subtract(at_a, at_b, out=at_a)
+            np.multiply(at_a, at_a, out=at_a)
+            d2 += at_a
+        del planes
         both = blk[0, 1:, :a.size]
-        np.multiply(o[:, a], o[:, b], out=both)
+        np.multiply(np.take(o, a, axis=1, out=at_a, mode="clip"), np.take(o, b, axis=1, out=at_b, mode="clip"),
+                    out=both)
+        del at_a, at_b
         d2 *= both  # zero unless both markers are observed
         np.sqrt(d2, out=blk[1, 1:, :a.size])
         for i in range(3):
