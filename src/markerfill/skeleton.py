@@ -564,7 +564,7 @@ def _trial_stats(trial: Trial, training=(), pairs=None):
     sample = _sampled(pos)
     if callable(pairs):  # pairs chosen from the sample (inference's candidates)
         pairs = pairs(sample)
-    mean, std, count = _stats_of(sample, pairs=pairs, budget=pos.size // 32)
+    mean, std, count = _stats_of(sample, pairs=pairs, budget=pos.size // 8)
     lacking = count < MIN_COMMON_FRAMES
     if pairs is not None:
         lacking &= pairs | pairs.T | np.eye(len(labels), dtype=bool)
