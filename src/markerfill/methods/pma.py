@@ -181,7 +181,11 @@ class PMA(FillMethod):
                 out.info = {"pma": "; ".join(notes)}
             return out
 
-        _, std, _ = distance_stats(x)  # (m, m) mm, NaN where never seen together
+        # (m, m) mm, NaN where never seen together; only the rows of the markers filled are read,
+        # so only their pairs are measured (the same bits as every pair's statistics)
+        wanted = np.zeros((m, m), dtype=bool)
+        wanted[todo, :] = True
+        _, std, _ = distance_stats(x, pairs=wanted)
         std = np.where(np.isfinite(std), std, np.inf)
         std[~usable, :] = np.inf
         std[:, ~usable] = np.inf
