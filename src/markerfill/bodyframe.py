@@ -264,7 +264,21 @@ def _unit0(v: np.ndarray) -> np.ndarray:
     return v
 
 
-def plane_frames(coords: np.ndarray, template: np.ndarray, out: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+def template_axes(template: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The in-plane coordinates and axes of templates (M, 3 points, 3 coordinates) mm, as
+    :func:`plane_frames` uses them: (tx, ty) (3 points, M, 1) and the axes [b1; b2; bn] (M, 3, 3).
+    Each template's values depend on it alone (the same bits whatever M)."""
+    tc = template - template.mean(axis=-2, keepdims=True)
+    tu = tc[:, 1] - tc[:, 0]
+    bn = _unit0(_cross0(tu.T, (tc[:, 2] - tc[:, 0]).T)).T
+    b1 = tu / np.sqrt(np.einsum("mi,mi->m", tu, tu))[:, None]
+    b2 = _cross(bn, b1)
+    tx, ty = np.einsum("mki,mi->km", tc, b1)[..., None], np.einsum("mki,mi->km", tc, b2)[..., None]  # (3, M, 1)
+    return tx, ty, np.stack([b1, b2, bn], axis=1)  # (M, row, 3)
+
+
+def plane_frames(coords: np.ndarray, template: np.ndarray | None, out: np.ndarray | None = None,
+                 axes: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None) -> tuple[np.ndarray, np.ndarray]:
     """:func:`plane_rotations` of many triangles given coordinate by coordinate, with their centroids.
 
     ``coords`` (3 points, 3 coordinates, M, F) mm: M sets of F triangles (overwritten: centred
@@ -273,7 +287,9 @@ def plane_frames(coords: np.ndarray, template: np.ndarray, out: np.ndarray | Non
     those of :func:`plane_rotations` up to rounding (NaN where a triangle is degenerate).  Why a
     second form: every operation runs on whole contiguous (M, F) planes and few temporaries
     are alive at once; it is the hot path of lwpca's local frames (issue 15: per-gap cost and
-    the peak memory of short trials).
+    the peak memory of short trials).  ``axes``: :func:`template_axes` of the templates, where
+    the caller fits several groups of sets against one array of templates (``template`` is then
+    not read).
     """
     n_m, n_f = coords.shape[2:]
     c = (coords[0] + coords[1] + coords[2]) / 3.0  # (3, M, F)
@@ -285,13 +301,7 @@ def plane_frames(coords: np.ndarray, template: np.ndarray, out: np.ndarray | Non
     del v
     e1 = _unit0(u)
     e2 = _cross0(n, e1)
-    # the template's in-plane axes and coordinates (small: (M, 3) each)
-    tc = template - template.mean(axis=-2, keepdims=True)
-    tu = tc[:, 1] - tc[:, 0]
-    bn = _unit0(_cross0(tu.T, (tc[:, 2] - tc[:, 0]).T)).T
-    b1 = tu / np.sqrt(np.einsum("mi,mi->m", tu, tu))[:, None]
-    b2 = _cross(bn, b1)
-    tx, ty = np.einsum("mki,mi->km", tc, b1)[..., None], np.einsum("mki,mi->km", tc, b2)[..., None]  # (3, M, 1)
+    tx, ty, onto = template_axes(template) if axes is None else axes
     # the points' in-plane coordinates (3 points, M, F) and the best in-plane angle (cos, sin)
     px = pc[:, 0] * e1[0] + pc[:, 1] * e1[1] + pc[:, 2] * e1[2]
     cs, sn = (px * tx).sum(axis=0), (px * ty).sum(axis=0)
@@ -310,7 +320,6 @@ def plane_frames(coords: np.ndarray, template: np.ndarray, out: np.ndarray | Non
     col1 += cs * e2
     del e1, e2, u
     # ... then onto the template's axes: R = [col0 col1 n] @ [b1; b2; bn], column by column
-    onto = np.stack([b1, b2, bn], axis=1)  # (M, row, 3)
     if out is None:
         out = np.empty((n_m, n_f, 3, 3))
     for j in range(3):

@@ -8,7 +8,7 @@ import itertools
 
 import numpy as np
 
-from ...bodyframe import plane_frames, rotations_onto
+from ...bodyframe import plane_frames, rotations_onto, template_axes
 
 
 #: members' arrays (members x rows x 3 markers) larger than this many float64 are worked on one
@@ -25,8 +25,15 @@ def _rigid_order(x: np.ndarray, ref: np.ndarray, j: int) -> np.ndarray:
     varies over the training rows ``x`` (F, n, 3), most rigid first: j's own segment first."""
     idx = np.flatnonzero(ref & (np.arange(ref.size) != j))
     step = max(1, x.shape[0] // 400)
-    v = x[::step, idx] - x[::step, j: j + 1]
-    dist = np.sqrt(np.add.reduce(v * v, axis=2))  # np.linalg.norm's own arithmetic, one copy fewer
+    xs = x[::step]
+    # (x² + y²) + z² coordinate by coordinate: the bits of a sum over a last axis of three (and of
+    # np.linalg.norm), without the (rows, markers, 3) differences and their slow short-axis reduce
+    dist = None
+    for a in range(3):
+        v = xs[:, idx, a] - xs[:, j, a][:, None]
+        v *= v
+        dist = v if dist is None else dist + v
+    np.sqrt(dist, out=dist)
     return idx[np.argsort(dist.std(axis=0), kind="stable")]
 
 
@@ -213,6 +220,8 @@ def _piece_frames(x, test, nt, jp, colsu, p, info, both=None, lazy=False, budget
             one_by_one = n_m * both.size > limit
             by_member = n_m * n_all * 9 > limit  # (the frames' own arrays: their triangles)
             n_x = x.shape[0]
+            with np.errstate(invalid="ignore", divide="ignore"):
+                tx, ty, onto = template_axes(x[0, idx])  # every member's template once (each its own bits)
 
             def fit(k0, k1):
                 """(centroids (m, N + T, 1, 3), rotations (m, N + T, 3, 3)) of members k0:k1."""
@@ -223,7 +232,8 @@ def _piece_frames(x, test, nt, jp, colsu, p, info, both=None, lazy=False, budget
                 for a0, a1 in [(k, k + 1) for k in range(k0, k1)] if by_member else [(k0, k1)]:
                     coords = np.ascontiguousarray(both[:, idx[a0:a1]].transpose(2, 3, 1, 0))  # (3, 3, m, N + T)
                     with np.errstate(invalid="ignore", divide="ignore"):
-                        cc, _ = plane_frames(coords, x[0, idx[a0:a1]], out=rot[a0 - k0: a1 - k0])
+                        cc, _ = plane_frames(coords, None, out=rot[a0 - k0: a1 - k0],
+                                             axes=(tx[:, a0:a1], ty[:, a0:a1], onto[a0:a1]))
                     c[a0 - k0: a1 - k0, :, 0] = cc.transpose(1, 2, 0)
                     del coords, cc
                 # a rotation's entries are bounded: one sum per member is finite iff all of them are

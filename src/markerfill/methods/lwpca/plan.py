@@ -160,6 +160,9 @@ class _StackedRows:
         self._whole = None
         n_rows = sum(a.shape[0] for a in self._parts)
         self.shape = (n_rows,) + window.shape[1:]
+        #: float64 values of the trial's positions (of the stack's, without them): what a
+        #: piece's temporaries are bounded against (issue 15: memory)
+        self.trial_values = pos.size if pos is not None else n_rows * int(np.prod(window.shape[1:]))
         if lazy:
             self._train = np.concatenate(train).reshape(-1, window.shape[1] * 3) if train else None
             self._n_train = sum(a.shape[0] for a in train)
