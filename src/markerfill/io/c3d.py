@@ -38,7 +38,7 @@ from typing import NamedTuple
 
 import numpy as np
 
-from ..trial import MM_PER_UNIT, Trial, unique_labels
+from ..trial import MM_PER_UNIT, Trial, missing_mask, unique_labels
 from . import c3d_parse
 
 __all__ = ["read", "read_points", "read_back", "ReadBack", "write", "source_bytes", "EXTRAS_KEY", "KINDS_KEY", "READ_KEY"]
@@ -334,6 +334,18 @@ class Points(NamedTuple):
     residuals: np.ndarray | None  # (frames, points), NaN where missing; None unless asked
 
 
+def _float64_xyz(words: np.ndarray) -> np.ndarray:
+    """(frames, points, 3) float64 of the first three of ``words`` (frames, points, 4) float32:
+    x and y as one complex64 -> complex128 cast and z alone, two long strided loops (a plain
+    ``astype`` of ``words[..., :3]`` loops over 3 numbers at a time, twice as slow); the same
+    values (each float32 widened exactly)."""
+    pos = np.empty(words.shape[:-1] + (3,))
+    complex_type = np.dtype(words.dtype.byteorder + "c8")  # two float32 of the file's byte order
+    np.copyto(pos[..., :2].view(np.complex128)[..., 0], words[..., :2].view(complex_type)[..., 0])
+    np.copyto(pos[..., 2], words[..., 2])
+    return pos
+
+
 class _Layout:
     """Where the 3D point words of a C3D are (as :func:`c3d_parse.parse` found them), and their encoding."""
 
@@ -382,26 +394,43 @@ class _Layout:
         words = self.words(raw)
         if self.dec:
             words = c3d_parse.dec_bits_to_ieee(words)  # float32, as IEEE numbers
-        pos = words[..., :3].astype(np.float64)
-        if not self.is_float:
-            pos *= self.scale
         word = words[..., 3]
-        missing = ~(word >= 0)
-        for k in range(3):
-            missing |= np.isnan(pos[..., k])
+        missing = np.greater_equal(word, 0)
+        np.logical_not(missing, out=missing)  # negative, or a NaN word
+        if self.is_float:
+            pos = _float64_xyz(words)
+            missing |= missing_mask(pos)
+        else:  # int16 words times a finite POINT:SCALE: never NaN
+            pos = words[..., :3].astype(np.float64)
+            pos *= self.scale
         zero_coded = 0
         if zero_is_missing is not None:
-            zeros = (pos[..., 0] == 0.0) & (pos[..., 1] == 0.0) & (pos[..., 2] == 0.0)
-            zeros &= zero_is_missing[None, :] & ~missing
-            zero_coded = int(zeros.sum())
-            missing |= zeros
+            zeros = pos[..., 0] == 0.0  # rare: y and z are looked at where x is 0 only
+            zeros &= zero_is_missing[None, :]
+            np.greater(zeros, missing, out=zeros)  # and not missing already
+            if zeros.any():
+                at = np.flatnonzero(zeros)
+                yz = pos.reshape(-1, 3)[at, 1:]
+                zeros.reshape(-1)[at[(yz[:, 0] != 0.0) | (yz[:, 1] != 0.0)]] = False
+                zero_coded = int(np.count_nonzero(zeros))
+                missing |= zeros
         res = None
         if residuals:
-            res_byte = np.clip(np.where(missing, 0, word), 0, 0x7FFF).astype(np.int64) & 0xFF
+            # the residual byte of an observed word (0..0x7FFF, truncated as an integer cast);
+            # a missing sample's word gives NaN below, whatever it holds
+            if self.is_float:
+                byte = np.fmax(word, np.float32(0))  # a NaN word (missing) -> 0
+                np.fmin(byte, np.float32(0x7FFF), out=byte)
+                byte = byte.astype(np.int16)
+            else:
+                byte = np.maximum(word, 0)
+            byte &= 0xFF
             with np.errstate(invalid="ignore", over="ignore"):  # POINT:SCALE may be inf in a corrupt file
-                res = res_byte * abs(self.scale)
-            res[missing] = np.nan
-        pos[missing] = np.nan
+                res = byte * abs(self.scale)
+        at = np.flatnonzero(missing)  # few: indexing them beats a boolean mask over every sample
+        if res is not None:
+            res.reshape(-1)[at] = np.nan
+        pos.reshape(-1, 3)[at] = np.nan
         return Points(pos, missing, zero_coded, res)
 
     def limit(self) -> tuple[float, float, str]:
