@@ -6,7 +6,10 @@ missing samples filled; observed samples moved, made missing and residuals chang
 the file's range and exact zeros; fills and changes together; fills read with
 ``zero_is_missing=False``; every label renamed (the ezc3d rebuild); no original bytes (a fresh
 file).  Each tree runs in its own process (``PYTHONPATH``); a case differs when the bytes
-written, the warnings or ``readback_mismatch``'s verdict differ.
+written, the warnings or ``readback_mismatch``'s verdict differ.  The files written for the
+fills (changes 1 and 4) are then changed on disk 6 ways (one step of 50 stored numbers, 20
+coordinates moved, observed samples flagged or zero-coded, missing ones given a value, the file
+cut short), and the read-back's verdict on each is compared too.
 
     python benchmarks/c3d_write_compare.py OLD/src src
 """
@@ -26,7 +29,7 @@ CASES = r'''
 import sys, pickle, warnings, hashlib, tempfile, os
 from pathlib import Path
 import numpy as np
-from markerfill.io import c3d, _registry
+from markerfill.io import c3d, c3d_parse, _registry
 out = {}
 d = tempfile.mkdtemp()
 for f in sys.argv[1:]:
@@ -68,6 +71,48 @@ for f in sys.argv[1:]:
             out[(f, variant)] = (hashlib.sha256(data).hexdigest(), verdict, [str(x.message) for x in w])
         except Exception as e:
             out[(f, variant)] = ("error", type(e).__name__, str(e))
+            continue
+        if variant not in (1, 4):
+            continue
+        # the file on disk changed after the write: the read-back's verdict on each corruption
+        for bad in range(6):
+            try:
+                info = c3d_parse.parse(data)
+                buf = bytearray(data)
+                words = c3d._Layout(info).words(buf)
+                seen = np.argwhere(~g.missing)
+                gone = np.argwhere(g.missing)
+                pick = lambda a, n: a[np.random.default_rng(bad).permutation(len(a))[:n]]
+                if bad == 0:  # one step of the stored number (an ulp of a float32, an int16 unit)
+                    at = pick(seen, 50)
+                    ints = words.view(words.dtype.str[0] + ("i4" if words.dtype.itemsize == 4 else "i2"))
+                    ints[at[:, 0], at[:, 1], 0] += 1
+                elif bad == 1:  # a coordinate moved by 25 steps of the storage (or 0.5 of a float's unit)
+                    at = pick(seen, 20)
+                    step = 0.5 if info.is_float else 25
+                    if info.is_dec and info.is_float:
+                        words[at[:, 0], at[:, 1], 1] ^= 0x10  # a fraction bit of the DEC word
+                    else:
+                        words[at[:, 0], at[:, 1], 1] += words.dtype.type(step)
+                elif bad == 2:  # observed samples flagged missing (residual word -1)
+                    at = pick(seen, 10)
+                    words[at[:, 0], at[:, 1], 3] = words.dtype.type(-1) if not (info.is_dec and info.is_float) else 0xFFFFFFFF
+                elif bad == 3:  # observed samples zero-coded
+                    at = pick(seen, 10)
+                    words[at[:, 0], at[:, 1], :3] = 0
+                elif bad == 4:  # samples missing in the trial given a value
+                    at = pick(gone, 10)
+                    words[at[:, 0], at[:, 1], :] = words.dtype.type(1) if not (info.is_dec and info.is_float) else 0x4080
+                else:  # cut short
+                    buf = buf[: len(buf) * 2 // 3]
+                q = Path(d) / "bad.c3d"
+                q.write_bytes(bytes(buf))
+                with warnings.catch_warnings(record=True) as w:
+                    warnings.simplefilter("always")
+                    verdict = _registry.readback_mismatch(c3d, g, q)
+                out[(f, variant, "bad", bad)] = (hashlib.sha256(bytes(buf)).hexdigest(), verdict, [str(x.message) for x in w])
+            except Exception as e:
+                out[(f, variant, "bad", bad)] = ("error", type(e).__name__, str(e))
 sys.stdout.buffer.write(pickle.dumps(out))
 '''
 

@@ -280,13 +280,14 @@ def readback_mismatch(module, trial: Trial, path: Path) -> str:
     parse: float32 within 2**-23, int16 words within half a ``POINT:SCALE`` step, a sample beyond
     the range written as missing), else ``read_points(path)``, else the full reader is used.
     A sample observed as exactly (0, 0, 0) may read back missing (zero-coded gaps)."""
-    low, high, atol, rtol = -np.inf, np.inf, 0.0, 0.0
+    low, high, atol, rtol, got_missing = -np.inf, np.inf, 0.0, 0.0, None
     try:
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")  # what the reader notes was said when the input was read
             if hasattr(module, "read_back"):
                 back = module.read_back(path)
                 got, low, high, atol, rtol = back.positions, back.low, back.high, back.atol, back.rtol
+                got_missing = getattr(back, "missing", None)
             elif hasattr(module, "read_points"):
                 got = module.read_points(path)
             else:
@@ -294,47 +295,54 @@ def readback_mismatch(module, trial: Trial, path: Path) -> str:
         got = np.asarray(got, dtype=np.float64)
     except Exception as exc:  # noqa: BLE001 - anything the reader says is the reason
         return f"it cannot be read: {_one_line(exc)}"
-    return samples_mismatch(trial, got, low, high, atol, rtol)
+    return samples_mismatch(trial, got, low, high, atol, rtol, got_missing)
 
 
 def samples_mismatch(trial: Trial, got: np.ndarray, low: float = -np.inf, high: float = np.inf,
-                     atol: float = 0.0, rtol: float = 0.0) -> str:
+                     atol: float = 0.0, rtol: float = 0.0, got_missing: np.ndarray | None = None) -> str:
     """Why positions ``got`` (read back, in the trial's unit) do not hold ``trial``'s samples, or
     "" when they do: :func:`readback_mismatch`'s rule (a sample beyond ``low``..``high`` was
-    written as missing; observed values within ``rtol`` relative + ``atol``, else bit for bit)."""
+    written as missing; observed values within ``rtol`` relative + ``atol``, else bit for bit).
+
+    ``got_missing``: ``missing_mask(got)`` when the reader has it already (the C3D decoder's
+    mask, which is that of the NaNs it wrote into ``got``).  Full passes only for what every
+    sample needs (the range, the two missing masks, one equality test per coordinate); the
+    zero-coded exception and the tolerance are looked at only where the masks or the values
+    differ (the same verdict as testing every sample: an equal value is within any tolerance)."""
     want = np.asarray(trial.positions, dtype=np.float64)
     if got.shape != want.shape:
         return f"shape {got.shape} read back, {want.shape} written"
     if want.size == 0:
         return ""
-    # 2-D passes per coordinate (no (frames, markers, 3) temporaries but the differences)
     with np.errstate(invalid="ignore"):
         # a sample beyond the range the format holds was written as missing
         top, bottom = np.fmax.reduce(want, axis=None), np.fmin.reduce(want, axis=None)  # NaN skipped
         beyond = None
         if bottom < low or top > high:
             beyond = ((want < low) | (want > high)).any(axis=2)
-    want_missing, got_missing = missing_mask(want), missing_mask(got)
+    want_missing = missing_mask(want)
+    if got_missing is None:
+        got_missing = missing_mask(got)
     if beyond is not None:
         want_missing |= beyond
-    zero = ~want_missing & (want[..., 0] == 0.0) & (want[..., 1] == 0.0) & (want[..., 2] == 0.0)
-    bad_missing = (want_missing != got_missing) & ~(zero & got_missing)
-    if bad_missing.any():
-        return f"{int(bad_missing.sum())} samples missing or present where they should not be"
-    both = ~want_missing & ~got_missing
-    with np.errstate(invalid="ignore"):  # NaN where a sample is missing: not compared
-        if rtol or atol:
-            # float32 of a float64 lies within half an ulp; int16 words within half a step:
-            # |want - got| > rtol |want| + atol (1 + 1e-6), in place
-            diff = np.subtract(want, got)
-            np.abs(diff, out=diff)
-            tol = np.abs(want)
-            tol *= rtol
-            tol += atol * (1 + 1e-6)
-            off = diff > tol
-        else:
-            off = want != got
-    n_off = int(np.count_nonzero(off & both[..., None]))
+    differ = np.flatnonzero(want_missing != got_missing)
+    if differ.size:
+        # only a sample observed as exactly (0, 0, 0) may read back missing (a zero-coded gap)
+        zero = ~want_missing.reshape(-1)[differ] & (want.reshape(-1, 3)[differ] == 0.0).all(axis=1)
+        n_bad = int(np.count_nonzero(~(zero & got_missing.reshape(-1)[differ])))
+        if n_bad:
+            return f"{n_bad} samples missing or present where they should not be"
+    both = ~want_missing
+    both &= ~got_missing
+    unequal = np.flatnonzero(want != got)  # NaN != NaN: missing samples too, dropped next
+    unequal = unequal[both.reshape(-1)[unequal // 3]]
+    n_off = unequal.size
+    if n_off and (rtol or atol):
+        # float32 of a float64 lies within half an ulp; int16 words within half a step:
+        # |want - got| > rtol |want| + atol (1 + 1e-6)
+        w, g = want.reshape(-1)[unequal], got.reshape(-1)[unequal]
+        with np.errstate(invalid="ignore"):
+            n_off = int(np.count_nonzero(np.abs(w - g) > np.abs(w) * rtol + atol * (1 + 1e-6)))
     if n_off:
         return f"{n_off} of {3 * int(np.count_nonzero(both))} coordinates changed"
     return ""

@@ -106,7 +106,7 @@ def read_points(path: Path, *, zero_is_missing: bool = True) -> np.ndarray:
     The same decoder and missing rule as :func:`read`, without labels, units or warnings.
     """
     raw = Path(path).read_bytes()
-    return _points(raw, _parse(raw), zero_is_missing)
+    return _points(raw, _parse(raw), zero_is_missing).positions
 
 
 class ReadBack(NamedTuple):
@@ -119,6 +119,7 @@ class ReadBack(NamedTuple):
     high: float
     atol: float  # half an int16 step (0 for float storage)
     rtol: float  # float32 rounding
+    missing: np.ndarray | None = None  # (frames, points): the decoder's mask, where positions are NaN
 
 
 def read_back(path: Path) -> ReadBack:
@@ -131,12 +132,13 @@ def _read_back(raw: bytes, info=None) -> ReadBack:
     low, high, _ = _Layout(info).limit()
     step = abs(float(info.scale))
     half_step = 0.0 if info.is_float or not np.isfinite(step) else step / 2.0
-    return ReadBack(_points(raw, info, True), low, high, half_step, 2.0 ** -23)
+    points = _points(raw, info, True)
+    return ReadBack(points.positions, low, high, half_step, 2.0 ** -23, points.missing)
 
 
-def _points(raw: bytes, info, zero_is_missing: bool) -> np.ndarray:
+def _points(raw: bytes, info, zero_is_missing: bool) -> "Points":
     markers = _marker_columns(raw, info, c3d_parse.labels(raw, info)[: info.n_points]) if zero_is_missing else None
-    return _Layout(info).decode(raw, zero_is_missing=markers).positions
+    return _Layout(info).decode(raw, zero_is_missing=markers)
 
 
 def _marker_columns(raw: bytes, info, labels: list[str]) -> np.ndarray:
