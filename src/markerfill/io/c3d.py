@@ -420,13 +420,7 @@ class _Layout:
         if residuals:
             # the residual byte of an observed word (0..0x7FFF, truncated as an integer cast);
             # a missing sample's word gives NaN below, whatever it holds
-            if self.is_float:
-                byte = np.fmax(word, np.float32(0))  # a NaN word (missing) -> 0
-                np.fmin(byte, np.float32(0x7FFF), out=byte)
-                byte = byte.astype(np.int16)
-            else:
-                byte = np.maximum(word, 0)
-            byte &= 0xFF
+            byte = _residual_byte(word, self.is_float)
             with np.errstate(invalid="ignore", over="ignore"):  # POINT:SCALE may be inf in a corrupt file
                 res = byte * abs(self.scale)
         at = np.flatnonzero(missing)  # few: indexing them beats a boolean mask over every sample
@@ -445,11 +439,19 @@ class _Layout:
         step = abs(self.scale)
         return -32768.49 * step, 32767.49 * step, "integer"
 
-    def patch(self, raw: bytes, trial: Trial, *, keep_masks: bool) -> bytes:
-        """``raw`` with the point words of changed samples re-encoded per the C3D spec.
+    def patch(self, raw: bytes, trial: Trial, *, keep_masks: bool) -> bytearray:
+        """``raw`` with the point words of changed samples re-encoded per the C3D spec (a new
+        buffer; ``raw`` is not changed).
 
         ``keep_masks``: keep the camera masks of observed samples (False when ``raw`` was
         written by ezc3d, whose fourth word does not follow the spec).
+
+        A sample keeps its words when it is observed before and after with the same numbers and
+        residual, or missing before and after (a zero-coded (0, 0, 0) gap stays as the file wrote
+        it, and reads back missing by the same rule); every other sample is re-encoded.  Full
+        2-D passes only for what every sample needs (is it observed now, its stored numbers and
+        residual the same); what a re-encoded or missing sample needs besides (was it observed,
+        a zero-coded gap, its camera mask) is looked at for those samples only.
         """
         out = bytearray(raw)
         words = self.words(out)
@@ -457,28 +459,23 @@ class _Layout:
         # compared as they are, no float64 copy of the block
         stored = c3d_parse.dec_bits_to_ieee(words) if self.dec else words
         word = stored[..., 3]
-        old_obs = word >= 0
-        if self.is_float:
-            for k in range(3):
-                old_obs &= ~np.isnan(stored[..., k])
-        if keep_masks:
-            as_int = np.clip(np.where(old_obs, word, 0), 0, 0x7FFF).astype(np.int64)  # a sane word is 15 bits
-            old_res, old_mask = as_int & 0xFF, (as_int >> 8) & 0x7F
-        else:
-            old_mask = np.zeros(old_obs.shape, np.int64)
-            old_res = np.full(old_obs.shape, -1, np.int64)  # force every observed word to be re-encoded
+        shape = word.shape
 
-        obs = ~trial.missing
+        missing = missing_mask(trial.positions)
         quantum = abs(self.scale)
-        res = trial.residuals if trial.residuals is not None else np.zeros(trial.positions.shape[:2])
-        new_res = np.rint(np.nan_to_num(res, nan=0.0) / quantum)
-        np.clip(new_res, 0, 255, out=new_res)
-        new_res = new_res.astype(np.int64)
+        if trial.residuals is None:
+            new_res = np.zeros(shape, np.int16)
+        else:
+            r = np.nan_to_num(trial.residuals, nan=0.0)  # a copy, worked on in place
+            np.divide(r, quantum, out=r)
+            np.rint(r, out=r)
+            np.clip(r, 0, 255, out=r)
+            new_res = r.astype(np.int16)
         pos = trial.positions  # NaN where missing: no sample compared or written there
         lo, hi, what = self.limit()
         over = None
         if pos.size and (np.fmin.reduce(pos, axis=None) < lo or np.fmax.reduce(pos, axis=None) > hi):
-            over = obs & ((pos < lo) | (pos > hi)).any(axis=2)  # rare: only then the per-sample test
+            over = ~missing & ((pos < lo) | (pos > hi)).any(axis=2)  # rare: only then the per-sample test
         if over is not None and over.any() and not keep_masks:
             # a fresh file (from another format or a rebuilt one): the samples out of range are the
             # trial's own values (no fill passes the hard guard of 1 km), which this file cannot hold
@@ -489,29 +486,73 @@ class _Layout:
             # wrap, become inf or fail the whole save
             warnings.warn(f"{over.sum()} sample(s) lie beyond this C3D's {what} range ({lo:.6g}..{hi:.6g}): "
                           "written as missing", stacklevel=3)
-            obs = obs & ~over
+            missing = missing | over
             pos = np.where(over[..., None], np.nan, pos)
         with np.errstate(invalid="ignore"):
             new_xyz = pos.astype(np.float32) if self.is_float else np.rint(pos / self.scale)
-        # kept: observed before and after with the same words, or missing before and after (a
-        # zero-coded (0, 0, 0) gap stays as the file wrote it, and reads back missing by the same
-        # rule); 2-D passes per coordinate, no (frames, points, 3) temporaries
-        same = obs & old_obs & (new_res == old_res)
-        # (a model output's (0, 0, 0) is a value, not a gap: made missing, it is re-encoded)
-        zero = (np.broadcast_to(_marker_columns(raw, self.info, c3d_parse.labels(raw, self.info)), obs.shape).copy()
-                if keep_masks else np.zeros_like(obs))
-        for k in range(3):
-            same &= new_xyz[..., k] == stored[..., k]
+
+        if keep_masks:
+            # kept observed: the same numbers (NaN equals nothing: observed before and after)
+            # and a non-negative word holding the same residual
+            same = new_xyz[..., 0] == stored[..., 0]
+            same &= new_xyz[..., 1] == stored[..., 1]
+            same &= new_xyz[..., 2] == stored[..., 2]
+            same &= word >= 0
+            same &= _residual_byte(word, self.is_float) == new_res
+            change = np.logical_not(same, out=same).reshape(-1)
+        else:
+            change = np.ones(shape[0] * shape[1], bool)  # every observed word re-encoded the spec way
+        # a sample missing now is re-encoded only if the file had it observed (and not as a
+        # marker's zero-coded (0, 0, 0))
+        gone = np.flatnonzero(missing)
+        if gone.size:
+            was = self._observed(stored, gone)
             if keep_masks:
-                zero &= stored[..., k] == 0
-        change = ~(same | (~obs & (~old_obs | zero)))
-        if change.any():
-            ch_obs = obs[change]
-            new_word = np.where(ch_obs, (np.where(old_obs[change], old_mask[change], 0) << 8) | new_res[change], -1)
-            xyz = np.where(ch_obs[:, None], new_xyz[change].astype(np.float64), 0.0)
+                was &= ~self._zero_coded(raw, stored, gone)
+            change[gone] = was
+        at = np.flatnonzero(change)
+        if at.size:
+            fi, pi = np.divmod(at, shape[1])
+            ch_obs = ~missing.reshape(-1)[at]
+            mask = np.zeros(at.size, np.int64)
+            if keep_masks:
+                was = self._observed(stored, at)
+                as_int = np.clip(np.where(was, word[fi, pi], 0), 0, 0x7FFF).astype(np.int64)  # a sane word is 15 bits
+                mask = np.where(was, (as_int >> 8) & 0x7F, 0)
+            new_word = np.where(ch_obs, (mask << 8) | new_res.reshape(-1)[at], -1)
+            xyz = np.where(ch_obs[:, None], new_xyz.reshape(-1, 3)[at].astype(np.float64), 0.0)
             fresh = np.concatenate([xyz, new_word.astype(np.float64)[:, None]], axis=1)
-            words[change] = self._encode(fresh)
-        return bytes(out)
+            words[fi, pi] = self._encode(fresh)
+        return out
+
+    def _observed(self, stored: np.ndarray, at: np.ndarray) -> np.ndarray:
+        """Boolean per flat sample index ``at``: observed in the file (word >= 0, no NaN number)."""
+        fi, pi = np.divmod(at, stored.shape[1])
+        sample = stored[fi, pi]  # (n, 4)
+        seen = sample[:, 3] >= 0
+        if self.is_float:
+            seen &= ~np.isnan(sample[:, :3]).any(axis=1)
+        return seen
+
+    def _zero_coded(self, raw: bytes, stored: np.ndarray, at: np.ndarray) -> np.ndarray:
+        """Boolean per flat sample index ``at``: a marker's (0, 0, 0) in the file (a zero-coded gap;
+        a model output's (0, 0, 0) is a value)."""
+        fi, pi = np.divmod(at, stored.shape[1])
+        markers = _marker_columns(raw, self.info, c3d_parse.labels(raw, self.info))
+        return markers[pi] & (stored[fi, pi, :3] == 0).all(axis=1)
+
+
+def _residual_byte(word: np.ndarray, is_float: bool) -> np.ndarray:
+    """The residual byte (low 8 bits of the word, 0..0x7FFF, truncated as an integer cast) of
+    each fourth ``word``; meaningful where the word is non-negative, 0 where it is NaN."""
+    if is_float:
+        byte = np.fmax(word, np.float32(0))
+        np.fmin(byte, np.float32(0x7FFF), out=byte)
+        byte = byte.astype(np.int16)
+    else:
+        byte = np.maximum(word, 0)
+    byte &= 0xFF
+    return byte
 
 
 def _write_ezc3d(trial: Trial, path: Path, base) -> None:
@@ -554,8 +595,8 @@ def _write_ezc3d(trial: Trial, path: Path, base) -> None:
     written = path.read_bytes()
     info = c3d_parse.parse(written)
     layout = _Layout(info)
-    patched = bytearray(layout.patch(written, trial, keep_masks=False))
+    patched = layout.patch(written, trial, keep_masks=False)
     # ezc3d leaves the header's scale at -1 whatever POINT:SCALE says; readers check they agree
     if not info.is_dec:
         patched[12:16] = np.array([layout.scale], dtype=info.endian + "f4").tobytes()
-    path.write_bytes(bytes(patched))
+    path.write_bytes(patched)
