@@ -1,11 +1,12 @@
 """The C3D writer of two source trees on the same changes: output bytes, warnings and read-back verdicts.
 
 For every C3D under $MARKERFILL_DATA and $MARKERFILL_CONFORMANCE (defaults ../shared/data,
-../shared/conformance), read it and write 8 kinds of change through ``io.c3d.write``: none;
+../shared/conformance), read it and write 10 kinds of change through ``io.c3d.write``: none;
 missing samples filled; observed samples moved, made missing and residuals changed; values beyond
 the file's range and exact zeros; fills and changes together; fills read with
 ``zero_is_missing=False``; every label renamed (the ezc3d rebuild); no original bytes (a fresh
-file).  Each tree runs in its own process (``PYTHONPATH``); a case differs when the bytes
+file); values beyond float32, negative zeros and infinite, huge, negative or NaN residuals; no
+residuals at all.  Each tree runs in its own process (``PYTHONPATH``); a case differs when the bytes
 written, the warnings or ``readback_mismatch``'s verdict differ.  The files written for the
 fills (changes 1 and 4) are then changed on disk 6 ways (one step of 50 stored numbers, 20
 coordinates moved, observed samples flagged or zero-coded, missing ones given a value, the file
@@ -33,7 +34,7 @@ from markerfill.io import c3d, c3d_parse, _registry
 out = {}
 d = tempfile.mkdtemp()
 for f in sys.argv[1:]:
-    for variant in range(8):
+    for variant in range(10):
         try:
             with warnings.catch_warnings(record=True) as w:
                 warnings.simplefilter("always")
@@ -60,6 +61,20 @@ for f in sys.argv[1:]:
                     g.positions[idx[3:6, 0], idx[3:6, 1]] = 0.0
                 if variant == 6:
                     g.labels = [x + "_x" for x in g.labels]
+                if variant == 8:  # beyond float32, negative zeros, infinite and huge residuals
+                    idx = np.argwhere(~miss)[::173]
+                    g.positions[idx[:3, 0], idx[:3, 1]] = 1e39
+                    g.positions[idx[3:6, 0], idx[3:6, 1], 0] = -0.0
+                    g.positions[idx[6:9, 0], idx[6:9, 1]] = 3.4028234e38
+                    if g.residuals is not None:
+                        for i, v in enumerate((np.inf, -np.inf, 1e300, -2.0, 0.4999, np.nan)):
+                            g.residuals[idx[9 + 3 * i: 12 + 3 * i, 0], idx[9 + 3 * i: 12 + 3 * i, 1]] = v
+                if variant == 9:  # no residuals, samples filled and moved
+                    g.residuals = None
+                    idx = np.argwhere(miss)[:200]
+                    g.positions[idx[:, 0], idx[:, 1]] = 2.25
+                    idx = np.argwhere(~miss)[::89]
+                    g.positions[idx[:, 0], idx[:, 1]] -= 0.125
                 if variant == 7:
                     g.extras = {}
                     idx = np.argwhere(miss)[:300]

@@ -463,14 +463,7 @@ class _Layout:
 
         missing = missing_mask(trial.positions)
         quantum = abs(self.scale)
-        if trial.residuals is None:
-            new_res = np.zeros(shape, np.int16)
-        else:
-            r = np.nan_to_num(trial.residuals, nan=0.0)  # a copy, worked on in place
-            np.divide(r, quantum, out=r)
-            np.rint(r, out=r)
-            np.clip(r, 0, 255, out=r)
-            new_res = r.astype(np.int16)
+        new_res = _residual_steps(trial.residuals, quantum, shape)
         pos = trial.positions  # NaN where missing: no sample compared or written there
         lo, hi, what = self.limit()
         over = None
@@ -488,15 +481,26 @@ class _Layout:
                           "written as missing", stacklevel=3)
             missing = missing | over
             pos = np.where(over[..., None], np.nan, pos)
-        with np.errstate(invalid="ignore"):
-            new_xyz = pos.astype(np.float32) if self.is_float else np.rint(pos / self.scale)
-
+        if keep_masks and self.is_float:
+            # each sample as float32 numbers beside its stored fourth word, compared with the
+            # stored words 4 at a time (one contiguous pass, not 3 strided ones): all 4 equal =
+            # the same numbers (NaN equals nothing: observed before and after), a word not NaN
+            record = np.empty(shape + (4,), np.float32)
+            _to_float32(pos, record[..., :3])
+            record[..., 3] = word
+            equal = record == stored
+            same = equal.view(np.uint32)[..., 0] == 0x01010101  # (frames, points): 4 true bytes
+            new_xyz = record[..., :3]
+        else:
+            with np.errstate(invalid="ignore"):
+                new_xyz = pos.astype(np.float32) if self.is_float else np.rint(pos / self.scale)
         if keep_masks:
             # kept observed: the same numbers (NaN equals nothing: observed before and after)
             # and a non-negative word holding the same residual
-            same = new_xyz[..., 0] == stored[..., 0]
-            same &= new_xyz[..., 1] == stored[..., 1]
-            same &= new_xyz[..., 2] == stored[..., 2]
+            if not self.is_float:
+                same = new_xyz[..., 0] == stored[..., 0]
+                same &= new_xyz[..., 1] == stored[..., 1]
+                same &= new_xyz[..., 2] == stored[..., 2]
             same &= word >= 0
             same &= _residual_byte(word, self.is_float) == new_res
             change = np.logical_not(same, out=same).reshape(-1)
@@ -520,7 +524,7 @@ class _Layout:
                 as_int = np.clip(np.where(was, word[fi, pi], 0), 0, 0x7FFF).astype(np.int64)  # a sane word is 15 bits
                 mask = np.where(was, (as_int >> 8) & 0x7F, 0)
             new_word = np.where(ch_obs, (mask << 8) | new_res.reshape(-1)[at], -1)
-            xyz = np.where(ch_obs[:, None], new_xyz.reshape(-1, 3)[at].astype(np.float64), 0.0)
+            xyz = np.where(ch_obs[:, None], new_xyz[fi, pi].astype(np.float64), 0.0)
             fresh = np.concatenate([xyz, new_word.astype(np.float64)[:, None]], axis=1)
             words[fi, pi] = self._encode(fresh)
         return out
@@ -540,6 +544,40 @@ class _Layout:
         fi, pi = np.divmod(at, stored.shape[1])
         markers = _marker_columns(raw, self.info, c3d_parse.labels(raw, self.info))
         return markers[pi] & (stored[fi, pi, :3] == 0).all(axis=1)
+
+
+def _residual_steps(residuals: np.ndarray | None, quantum: float, shape: tuple) -> np.ndarray:
+    """int16 (frames, points): ``residuals`` in steps of ``quantum`` (|POINT:SCALE|) rounded and
+    clipped to 0..255 as a C3D's residual byte holds them; NaN (missing) and no residuals = 0.
+
+    The values (and warnings) of ``clip(rint(nan_to_num(residuals, nan=0) / quantum), 0, 255)``:
+    without infinite residuals, NaN / quantum stays NaN and ``fmax`` makes it 0, so no
+    ``nan_to_num`` copy is needed (with them, its inf -> largest float comes first, as there)."""
+    if residuals is None:
+        return np.zeros(shape, np.int16)
+    if residuals.size and np.isfinite(np.fmax.reduce(residuals, axis=None)) and np.isfinite(
+            np.fmin.reduce(residuals, axis=None)):
+        r = np.divide(residuals, quantum)
+        np.rint(r, out=r)
+        np.fmax(r, 0.0, out=r)  # NaN -> 0
+        np.fmin(r, 255.0, out=r)
+    else:  # infinite residuals, or all NaN
+        r = np.nan_to_num(residuals, nan=0.0)
+        np.divide(r, quantum, out=r)
+        np.rint(r, out=r)
+        np.clip(r, 0, 255, out=r)
+    return r.astype(np.int16)
+
+
+def _to_float32(pos: np.ndarray, out: np.ndarray) -> None:
+    """``pos`` (..., 3) float64 rounded to float32 into ``out`` (..., 3), a strided view: x and y
+    as one complex128 -> complex64 cast where ``pos``'s rows are contiguous, z alone (the values
+    of ``pos.astype(np.float32)``)."""
+    if pos.dtype == np.float64 and pos.strides[-1] == 8 and out.strides[-1] == 4:
+        np.copyto(out[..., :2].view(np.complex64)[..., 0], pos[..., :2].view(np.complex128)[..., 0])
+        np.copyto(out[..., 2], pos[..., 2], casting="same_kind")
+    else:
+        np.copyto(out, pos, casting="same_kind")
 
 
 def _residual_byte(word: np.ndarray, is_float: bool) -> np.ndarray:
