@@ -42,6 +42,9 @@ PROCESSORS = {84: "Intel", 85: "DEC", 86: "SGI/MIPS"}
 #: before anything is allocated, whatever its size on disk claims
 MAX_FRAMES_TIMES_POINTS = 400_000_000
 
+#: the printable ASCII bytes (parameter and group names are made of them)
+_PRINTABLE = bytes(range(32, 127))
+
 _MODEL_GROUPS = ("ANGLES", "FORCES", "MOMENTS", "POWERS", "SCALARS", "REACTIONS")
 
 
@@ -77,7 +80,11 @@ class Param:
 
     @property
     def count(self) -> int:
-        return int(np.prod(self.dims)) if self.dims else 1
+        n = 1
+        for d in self.dims:
+            n *= d
+        # past int64 (a corrupt section's absurd dimensions): numpy's wrapped product, as always
+        return n if n < 2 ** 63 else int(np.prod(self.dims))
 
 
 @dataclass
@@ -130,6 +137,7 @@ class _Reader:
         self.raw = raw
         self.processor = processor
         self.endian = ">" if processor == 86 else "<"
+        self.byteorder = "big" if processor == 86 else "little"
 
     def ints(self, dtype: str, offset: int, count: int = 1) -> np.ndarray:
         size = np.dtype(dtype).itemsize * count
@@ -185,13 +193,13 @@ def _parameters(r: _Reader, start: int, notes: list[str]) -> dict[str, dict[str,
             notes.append("the parameter section runs past the end of the file: reading stopped there")
             break
         name_bytes = raw[pos + 2 : name_end]
-        if not all(32 <= b < 127 for b in name_bytes) or not name_bytes.strip():
+        if name_bytes.translate(None, _PRINTABLE) or not name_bytes.strip():
             # names are printable ASCII: past the real section's end (sgi_int's last offset
             # points into the padding) what follows is not an entry
             notes.append("the parameter section ends without its terminating zero: reading stopped there")
             break
         name = name_bytes.decode("ascii").strip().upper()
-        offset = int(r.ints("i2", name_end)[0])
+        offset = int.from_bytes(raw[name_end: name_end + 2], r.byteorder, signed=True)  # in the file: checked above
         body = name_end + 2
         if gid < 0:
             groups.setdefault(-gid, name)
@@ -199,7 +207,7 @@ def _parameters(r: _Reader, start: int, notes: list[str]) -> dict[str, dict[str,
             try:
                 ptype = raw[body] if raw[body] < 128 else raw[body] - 256
                 ndim = raw[body + 1]
-                dims = tuple(int(d) for d in raw[body + 2 : body + 2 + ndim])
+                dims = tuple(raw[body + 2 : body + 2 + ndim])
                 param = Param(int(ptype), dims, body + 2 + ndim)
                 if ptype in (-1, 1, 2, 4) and len(dims) == ndim and param.offset + param.count * abs(ptype) <= end:
                     loose.append((gid, name, param))
@@ -256,6 +264,12 @@ def strings(raw: bytes, p: Param | None) -> list[str]:
     return [t.decode("latin-1").replace("\x00", " ").strip() for t in texts]
 
 
+def _close(a: float, b: float, rtol: float) -> bool:
+    """``np.isclose(a, b, rtol=rtol)`` for two finite numbers (its default atol 1e-8), without
+    numpy's array machinery."""
+    return abs(a - b) <= 1e-8 + rtol * abs(b)
+
+
 def parse(raw: bytes) -> C3DInfo:
     """Decode the header and parameters of a C3D file and locate its point block.
 
@@ -291,7 +305,7 @@ def parse(raw: bytes) -> C3DInfo:
         if not np.isfinite(h_scale) or h_scale == 0:
             raise ValueError("corrupt C3D: neither POINT:SCALE nor the header give a usable scale")
         scale = h_scale
-    elif np.isfinite(h_scale) and not np.isclose(scale, h_scale, rtol=1e-6):
+    elif np.isfinite(h_scale) and not _close(scale, h_scale, 1e-6):
         if (scale < 0) != (h_scale < 0):
             notes.append(
                 f"header scale {h_scale:g} and POINT:SCALE {scale:g} disagree on integer/float storage: "
@@ -304,7 +318,7 @@ def parse(raw: bytes) -> C3DInfo:
     rate = _value(r, point.get("RATE"))
     if rate is None or not np.isfinite(rate) or rate <= 0:
         rate = h_rate
-    elif np.isfinite(h_rate) and h_rate > 0 and not np.isclose(rate, h_rate, rtol=1e-4):
+    elif np.isfinite(h_rate) and h_rate > 0 and not _close(rate, h_rate, 1e-4):
         notes.append(f"header rate {h_rate:g} Hz, POINT:RATE {rate:g} Hz: POINT:RATE is used")
     if not np.isfinite(rate) or rate <= 0:
         raise ValueError(f"corrupt C3D: frame rate {rate!r} (neither POINT:RATE nor the header give one)")
