@@ -156,8 +156,12 @@ def new_temp_path(folder: Path, name: str) -> Path:
 
 
 def _discard(tmp: Path) -> None:
-    """Remove a temporary file's folder and whatever is left in it."""
-    shutil.rmtree(tmp.parent, ignore_errors=True)
+    """Remove a temporary file's folder and whatever is left in it (one ``rmdir`` when the
+    rename has emptied it, the usual case)."""
+    try:
+        os.rmdir(tmp.parent)
+    except OSError:
+        shutil.rmtree(tmp.parent, ignore_errors=True)
 
 
 def atomic_write_text(path: str | os.PathLike, text: str) -> Path:
@@ -197,6 +201,8 @@ def clean_stale_temps(folder: str | os.PathLike, *, max_age_s: float = STALE_AGE
         return removed
     now = time.time()
     for entry in entries:
+        if not entry.name.startswith(TEMP_PREFIX):  # most names: no regex (an output folder of a big batch)
+            continue
         m = _TEMP_NAME.match(entry.name)
         if not m:
             continue
