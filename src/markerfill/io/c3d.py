@@ -481,28 +481,20 @@ class _Layout:
                           "written as missing", stacklevel=3)
             missing = missing | over
             pos = np.where(over[..., None], np.nan, pos)
+        new_xyz = None  # the numbers to write, float32 or int16 steps: for the samples re-encoded only
         if keep_masks and self.is_float:
-            # each sample as float32 numbers beside its stored fourth word, compared with the
-            # stored words 4 at a time (one contiguous pass, not 3 strided ones): all 4 equal =
-            # the same numbers (NaN equals nothing: observed before and after), a word not NaN
-            record = np.empty(shape + (4,), np.float32)
-            _to_float32(pos, record[..., :3])
-            record[..., 3] = word
-            equal = record == stored
-            same = equal.view(np.uint32)[..., 0] == 0x01010101  # (frames, points): 4 true bytes
-            new_xyz = record[..., :3]
-        else:
-            with np.errstate(invalid="ignore"):
-                new_xyz = pos.astype(np.float32) if self.is_float else np.rint(pos / self.scale)
-        if keep_masks:
+            same = _same_float_samples(pos, stored, new_res)
+        elif keep_masks:
             # kept observed: the same numbers (NaN equals nothing: observed before and after)
             # and a non-negative word holding the same residual
-            if not self.is_float:
-                same = new_xyz[..., 0] == stored[..., 0]
-                same &= new_xyz[..., 1] == stored[..., 1]
-                same &= new_xyz[..., 2] == stored[..., 2]
+            with np.errstate(invalid="ignore"):
+                new_xyz = np.rint(pos / self.scale)
+            same = new_xyz[..., 0] == stored[..., 0]
+            same &= new_xyz[..., 1] == stored[..., 1]
+            same &= new_xyz[..., 2] == stored[..., 2]
             same &= word >= 0
             same &= _residual_byte(word, self.is_float) == new_res
+        if keep_masks:
             change = np.logical_not(same, out=same).reshape(-1)
         else:
             change = np.ones(shape[0] * shape[1], bool)  # every observed word re-encoded the spec way
@@ -524,7 +516,12 @@ class _Layout:
                 as_int = np.clip(np.where(was, word[fi, pi], 0), 0, 0x7FFF).astype(np.int64)  # a sane word is 15 bits
                 mask = np.where(was, (as_int >> 8) & 0x7F, 0)
             new_word = np.where(ch_obs, (mask << 8) | new_res.reshape(-1)[at], -1)
-            xyz = np.where(ch_obs[:, None], new_xyz[fi, pi].astype(np.float64), 0.0)
+            if new_xyz is not None:
+                xyz = new_xyz[fi, pi]
+            else:
+                with np.errstate(invalid="ignore"):
+                    xyz = pos[fi, pi].astype(np.float32) if self.is_float else np.rint(pos[fi, pi] / self.scale)
+            xyz = np.where(ch_obs[:, None], xyz.astype(np.float64), 0.0)
             fresh = np.concatenate([xyz, new_word.astype(np.float64)[:, None]], axis=1)
             words[fi, pi] = self._encode(fresh)
         return out
@@ -567,6 +564,34 @@ def _residual_steps(residuals: np.ndarray | None, quantum: float, shape: tuple) 
         np.rint(r, out=r)
         np.clip(r, 0, 255, out=r)
     return r.astype(np.int16)
+
+
+#: frames per block of :func:`_same_float_samples` (its temporaries stay small, reused, in cache)
+_SAME_ROWS = 1024
+
+
+def _same_float_samples(pos: np.ndarray, stored: np.ndarray, new_res: np.ndarray) -> np.ndarray:
+    """Boolean (frames, points): the samples of a float file whose words a patch keeps, i.e. the
+    float32 of ``pos`` (frames, points, 3) equals the stored numbers (NaN equals nothing:
+    observed before and after), the stored fourth word is >= 0 and holds the residual byte
+    ``new_res``.
+
+    Per block of :data:`_SAME_ROWS` frames, each sample as float32 numbers beside its stored
+    fourth word is compared with the stored words 4 at a time (one contiguous pass, not 3
+    strided ones): 4 true bytes = one uint32 0x01010101."""
+    frames, points = stored.shape[:2]
+    same = np.empty((frames, points), bool)
+    record = np.empty((min(_SAME_ROWS, frames), points, 4), np.float32)
+    for start in range(0, frames, _SAME_ROWS):
+        stop = min(start + _SAME_ROWS, frames)
+        rec, block, out = record[: stop - start], stored[start:stop], same[start:stop]
+        _to_float32(pos[start:stop], rec[..., :3])
+        rec[..., 3] = block[..., 3]
+        np.equal(np.equal(rec, block).view(np.uint32)[..., 0], 0x01010101, out=out)
+        word = block[..., 3]
+        out &= word >= 0
+        out &= _residual_byte(word, True) == new_res[start:stop]
+    return same
 
 
 def _to_float32(pos: np.ndarray, out: np.ndarray) -> None:
