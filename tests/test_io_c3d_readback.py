@@ -261,3 +261,24 @@ def test_missing_mask_is_isnan_any(shape):
 def test_parameter_counts_are_numpys_products():
     for dims in [(), (0,), (3, 255), (255,) * 7, (255,) * 9, (2, 0, 255, 255, 255, 255, 255, 255, 255, 255)]:
         assert c3d_parse.Param(2, dims, 0).count == (int(np.prod(dims)) if dims else 1)
+
+
+@pytest.mark.parametrize("frames_a_block", [1, 7, 1000])
+def test_the_read_back_by_blocks_gives_the_whole_files_verdict(tmp_path, monkeypatch, written, frames_a_block):
+    trial, filled = written
+    out = markerfill.save(filled, tmp_path / "o.c3d")
+    raw = bytearray(out.read_bytes())
+    words = c3d._Layout(c3d_parse.parse(bytes(raw))).words(raw)
+    moved, flagged = _observed_at(filled, 6, seed=7), _observed_at(filled, 3, seed=8)
+    words[moved[:, 0], moved[:, 1], 0] += np.float32(1.0)
+    words[flagged[:, 0], flagged[:, 1], 3] = -1.0
+    monkeypatch.setattr(c3d, "READ_BACK_SAMPLES", frames_a_block * trial.n_markers)
+    for data, expected in [(bytes(raw), "3 samples missing or present where they should not be"),
+                           (out.read_bytes(), "")]:
+        (tmp_path / "bad.c3d").write_bytes(data)
+        back = c3d.read_back(tmp_path / "bad.c3d")
+        whole = _registry.samples_mismatch(filled, back.positions, back.low, back.high, back.atol, back.rtol)
+        assert _registry.readback_mismatch(c3d, filled, tmp_path / "bad.c3d") == whole == expected
+    words[flagged[:, 0], flagged[:, 1], 3] = 0.0  # only the moved numbers left
+    (tmp_path / "bad.c3d").write_bytes(bytes(raw))
+    assert _registry.readback_mismatch(c3d, filled, tmp_path / "bad.c3d").startswith("6 of ")

@@ -282,15 +282,19 @@ def readback_mismatch(module, trial: Trial, path: Path) -> str:
 
     Reads ``path`` back and compares with ``trial.positions``: same shape, the same samples
     missing (NaN), observed values bit for bit.  A format module may offer
-    ``read_back(path)`` (C3D: positions, the range its words hold and its tolerances, from one
-    parse: float32 within 2**-23, int16 words within half a ``POINT:SCALE`` step, a sample beyond
-    the range written as missing), else ``read_points(path)``, else the full reader is used.
-    A sample observed as exactly (0, 0, 0) may read back missing (zero-coded gaps)."""
+    ``read_back_blocks(path)`` (C3D: the file read and parsed once, its point block then decoded
+    block by block of frames, compared as it goes, never held whole), or ``read_back(path)``
+    (positions, the range its words hold and its tolerances, from one parse: float32 within
+    2**-23, int16 words within half a ``POINT:SCALE`` step, a sample beyond the range written as
+    missing), else ``read_points(path)``, else the full reader is used.  A sample observed as
+    exactly (0, 0, 0) may read back missing (zero-coded gaps)."""
     low, high, atol, rtol, got_missing = -np.inf, np.inf, 0.0, 0.0, None
     try:
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")  # what the reader notes was said when the input was read
-            if hasattr(module, "read_back"):
+            if hasattr(module, "read_back_blocks"):
+                back = module.read_back_blocks(path)
+            elif hasattr(module, "read_back"):
                 back = module.read_back(path)
                 got, low, high, atol, rtol = back.positions, back.low, back.high, back.atol, back.rtol
                 got_missing = getattr(back, "missing", None)
@@ -298,10 +302,39 @@ def readback_mismatch(module, trial: Trial, path: Path) -> str:
                 got = module.read_points(path)
             else:
                 got = module.read(path).positions
-        got = np.asarray(got, dtype=np.float64)
+        if not hasattr(module, "read_back_blocks"):
+            got = np.asarray(got, dtype=np.float64)
     except Exception as exc:  # noqa: BLE001 - anything the reader says is the reason
         return f"it cannot be read: {_one_line(exc)}"
+    if hasattr(module, "read_back_blocks"):
+        return _blocks_mismatch(trial, back)
     return samples_mismatch(trial, got, low, high, atol, rtol, got_missing)
+
+
+def _blocks_mismatch(trial: Trial, back) -> str:
+    """:func:`samples_mismatch` of a read-back decoded block by block: ``back.shape`` (the
+    positions' shape in the file), ``back.block_frames``, ``back.block(start, stop)`` ->
+    (positions, missing) of frames ``start:stop`` from the file, and its range and tolerances.
+    The counts of every block add up to the whole file's verdict (each sample's test is its own)."""
+    want = np.asarray(trial.positions, dtype=np.float64)
+    if tuple(back.shape) != want.shape:
+        return f"shape {tuple(back.shape)} read back, {want.shape} written"
+    if want.size == 0:
+        return ""
+    n_bad = n_off = n_both = 0
+    for start in range(0, want.shape[0], back.block_frames):
+        stop = min(start + back.block_frames, want.shape[0])
+        try:
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore")
+                got, got_missing = back.block(start, stop)
+            got = np.asarray(got, dtype=np.float64)
+        except Exception as exc:  # noqa: BLE001 - anything the reader says is the reason
+            return f"it cannot be read: {_one_line(exc)}"
+        bad, off, both = _mismatch_counts(want[start:stop], got, back.low, back.high, back.atol, back.rtol,
+                                          got_missing, values=not n_bad)
+        n_bad, n_off, n_both = n_bad + bad, n_off + off, n_both + both
+    return _verdict(n_bad, n_off, n_both)
 
 
 def samples_mismatch(trial: Trial, got: np.ndarray, low: float = -np.inf, high: float = np.inf,
@@ -311,15 +344,33 @@ def samples_mismatch(trial: Trial, got: np.ndarray, low: float = -np.inf, high: 
     written as missing; observed values within ``rtol`` relative + ``atol``, else bit for bit).
 
     ``got_missing``: ``missing_mask(got)`` when the reader has it already (the C3D decoder's
-    mask, which is that of the NaNs it wrote into ``got``).  Full passes only for what every
-    sample needs (the range, the two missing masks, one equality test per coordinate); the
-    zero-coded exception and the tolerance are looked at only where the masks or the values
-    differ (the same verdict as testing every sample: an equal value is within any tolerance)."""
+    mask, which is that of the NaNs it wrote into ``got``)."""
     want = np.asarray(trial.positions, dtype=np.float64)
     if got.shape != want.shape:
         return f"shape {got.shape} read back, {want.shape} written"
     if want.size == 0:
         return ""
+    return _verdict(*_mismatch_counts(want, got, low, high, atol, rtol, got_missing))
+
+
+def _verdict(n_bad: int, n_off: int, n_both: int) -> str:
+    if n_bad:
+        return f"{n_bad} samples missing or present where they should not be"
+    if n_off:
+        return f"{n_off} of {3 * n_both} coordinates changed"
+    return ""
+
+
+def _mismatch_counts(want: np.ndarray, got: np.ndarray, low: float, high: float, atol: float, rtol: float,
+                     got_missing: np.ndarray | None, values: bool = True) -> tuple[int, int, int]:
+    """(samples missing or present where they should not be, coordinates changed, samples
+    observed in both) of ``got`` against ``want`` (same shape); the coordinates are counted only
+    where no sample's missing state is wrong (and ``values``).
+
+    Full passes only for what every sample needs (the range, the two missing masks, one equality
+    test per coordinate); the zero-coded exception and the tolerance are looked at only where the
+    masks or the values differ (the same counts as testing every sample: an equal value is
+    within any tolerance)."""
     with np.errstate(invalid="ignore"):
         # a sample beyond the range the format holds was written as missing
         top, bottom = np.fmax.reduce(want, axis=None), np.fmin.reduce(want, axis=None)  # NaN skipped
@@ -337,7 +388,9 @@ def samples_mismatch(trial: Trial, got: np.ndarray, low: float = -np.inf, high: 
         zero = ~want_missing.reshape(-1)[differ] & (want.reshape(-1, 3)[differ] == 0.0).all(axis=1)
         n_bad = int(np.count_nonzero(~(zero & got_missing.reshape(-1)[differ])))
         if n_bad:
-            return f"{n_bad} samples missing or present where they should not be"
+            return n_bad, 0, 0
+    if not values:
+        return 0, 0, 0
     both = ~want_missing
     both &= ~got_missing
     unequal = np.flatnonzero(want != got)  # NaN != NaN: missing samples too, dropped next
@@ -349,9 +402,7 @@ def samples_mismatch(trial: Trial, got: np.ndarray, low: float = -np.inf, high: 
         w, g = want.reshape(-1)[unequal], got.reshape(-1)[unequal]
         with np.errstate(invalid="ignore"):
             n_off = int(np.count_nonzero(np.abs(w - g) > np.abs(w) * rtol + atol * (1 + 1e-6)))
-    if n_off:
-        return f"{n_off} of {3 * int(np.count_nonzero(both))} coordinates changed"
-    return ""
+    return 0, int(n_off), int(np.count_nonzero(both))
 
 
 def _check_options(module, path: Path, options: dict) -> None:

@@ -41,7 +41,7 @@ import numpy as np
 from ..trial import MM_PER_UNIT, Trial, missing_mask, unique_labels
 from . import c3d_parse
 
-__all__ = ["read", "read_points", "read_back", "ReadBack", "write", "source_bytes", "EXTRAS_KEY", "KINDS_KEY", "READ_KEY"]
+__all__ = ["read", "read_points", "read_back", "ReadBack", "read_back_blocks", "ReadBackBlocks", "write", "source_bytes", "EXTRAS_KEY", "KINDS_KEY", "READ_KEY"]
 
 #: key of ``trial.extras`` holding the original file's bytes
 EXTRAS_KEY = "c3d"
@@ -129,11 +129,51 @@ def read_back(path: Path) -> ReadBack:
 
 def _read_back(raw: bytes, info=None) -> ReadBack:
     info = info if info is not None else _parse(raw)
-    low, high, _ = _Layout(info).limit()
-    step = abs(float(info.scale))
-    half_step = 0.0 if info.is_float or not np.isfinite(step) else step / 2.0
+    low, high, half_step = _tolerances(info)
     points = _points(raw, info, True)
     return ReadBack(points.positions, low, high, half_step, 2.0 ** -23, points.missing)
+
+
+def _tolerances(info) -> tuple[float, float, float]:
+    """The range the point words hold and half an int16 step (0 for float storage)."""
+    low, high, _ = _Layout(info).limit()
+    step = abs(float(info.scale))
+    return low, high, 0.0 if info.is_float or not np.isfinite(step) else step / 2.0
+
+
+#: samples per block of :func:`read_back_blocks` (1.5 MB of float64 positions)
+READ_BACK_SAMPLES = 65536
+
+
+class ReadBackBlocks(NamedTuple):
+    """:func:`read_back`'s answer by blocks of frames: the file read and parsed once, its point
+    block decoded ``block_frames`` frames at a time by ``block(start, stop)`` -> (positions,
+    missing) of those frames, by :func:`read_points`' rule (the read-back's compares each block
+    as it comes: no whole-trial positions array beside the trial during a save)."""
+
+    shape: tuple
+    low: float
+    high: float
+    atol: float
+    rtol: float
+    block_frames: int
+    block: object
+
+
+def read_back_blocks(path: Path) -> ReadBackBlocks:
+    """What :func:`markerfill.io.save`'s read-back needs of a written C3D, by blocks of frames."""
+    raw = Path(path).read_bytes()
+    info = _parse(raw)
+    low, high, half_step = _tolerances(info)
+    layout = _Layout(info)
+    markers = _marker_columns(raw, info, c3d_parse.labels(raw, info)[: info.n_points])
+
+    def block(start: int, stop: int) -> tuple[np.ndarray, np.ndarray]:
+        points = layout.decode(raw, zero_is_missing=markers, frames=(start, stop))
+        return points.positions, points.missing
+
+    rows = max(1, READ_BACK_SAMPLES // max(info.n_points, 1))
+    return ReadBackBlocks((info.n_frames, info.n_points, 3), low, high, half_step, 2.0 ** -23, rows, block)
 
 
 def _points(raw: bytes, info, zero_is_missing: bool) -> "Points":
@@ -381,7 +421,8 @@ class _Layout:
             return c3d_parse.ieee_to_dec_bits(values)
         return values.astype(self.dtype)
 
-    def decode(self, raw: bytes, *, zero_is_missing: np.ndarray | None, residuals: bool = False) -> "Points":
+    def decode(self, raw: bytes, *, zero_is_missing: np.ndarray | None, residuals: bool = False,
+               frames: tuple[int, int] | None = None) -> "Points":
         """The point block in one pass over its words: positions (frames, points, 3) in the file's
         unit with NaN at missing, the missing mask, the count of samples read as missing because
         they were exactly (0, 0, 0), and (``residuals=True``) residuals in the file's unit, NaN
@@ -391,9 +432,12 @@ class _Layout:
         flag).  ``zero_is_missing``: boolean (points,) of the columns where an exact (0, 0, 0)
         is a gap (the markers), or None for none.  A (0, 0, 0) whose residual already flags it
         missing is a flagged gap, not counted.  Only the words of the points are converted
-        (2-D passes, no (frames, points, 4) float64 copy).
+        (2-D passes, no (frames, points, 4) float64 copy).  ``frames``: (start, stop) to decode
+        those frames only (each sample's decoding is its own: the rows of the whole decode).
         """
         words = self.words(raw)
+        if frames is not None:
+            words = words[frames[0]: frames[1]]
         if self.dec:
             words = c3d_parse.dec_bits_to_ieee(words)  # float32, as IEEE numbers
         word = words[..., 3]
