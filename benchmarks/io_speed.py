@@ -8,6 +8,12 @@ frames (seeded) filled by pchip, and the best of ``--repeats`` wall times (ms) o
 ``markerfill`` imports from (``PYTHONPATH``); run it on two trees in turn to compare:
 
     PYTHONPATH=OLD/src python benchmarks/io_speed.py; PYTHONPATH=src python benchmarks/io_speed.py
+
+``--batch DIR``: instead, what a batch worker spends on C3D per trial: ``batch.fill_one`` (load,
+fill with ``--method``, save) on every trial under DIR, one BLAS thread, in process, with the CPU
+time (``time.thread_time``, ms) of its ``load`` and ``save`` calls; the best of ``--repeats``
+rounds per trial, averaged over the trials (e.g. the 14 R-gapped copies that
+``benchmarks/batch_throughput.py`` makes: ``make_gappy_copies(data_dir(), DIR, 2, 0, ".c3d")``).
 """
 
 from __future__ import annotations
@@ -38,13 +44,60 @@ def best_ms(fn, repeats: int) -> float:
     return round(1e3 * min(walls), 2)
 
 
+def batch_ms(folder: Path, method: str, repeats: int) -> dict:
+    """Mean over the trials of ``folder`` of the best CPU ms of load, save and the whole task."""
+    import threadpoolctl
+
+    import markerfill.io as io
+    from markerfill import batch
+
+    spent: dict[str, float] = {}
+
+    def timed(name, fn):
+        def wrapper(*args, **kwargs):
+            start = time.thread_time()
+            try:
+                return fn(*args, **kwargs)
+            finally:
+                spent[name] = spent.get(name, 0.0) + time.thread_time() - start
+        return wrapper
+
+    io.load, io.save = timed("load", io.load), timed("save", io.save)  # what fill_one imports
+    with tempfile.TemporaryDirectory() as out:
+        plan = batch.plan_batch([folder], Path(out), method=method, force=True)
+        jobs = list(getattr(plan, "jobs", plan))
+        best: dict[str, dict[str, float]] = {}
+        with threadpoolctl.threadpool_limits(1):
+            for job in jobs:  # warm: imports, caches
+                batch.fill_one(job)
+            for _ in range(repeats):
+                for job in jobs:
+                    spent.clear()
+                    result = batch.fill_one(job)
+                    if result.status != "ok":
+                        raise SystemExit(f"{job.input}: {result.reason}")
+                    mine = best.setdefault(str(job.input), {})
+                    for name, value in (("load", spent["load"]), ("save", spent["save"]),
+                                        ("task", result.cpu_seconds)):
+                        mine[name] = min(mine.get(name, np.inf), value)
+    mean = {name: round(1e3 * float(np.mean([b[name] for b in best.values()])), 2) for name in ("load", "save", "task")}
+    mean["load+save"] = round(mean["load"] + mean["save"], 2)
+    return {"trials": len(best), "method": method, "cpu_ms_per_trial": mean}
+
+
 def main() -> None:
     data = Path(os.environ.get("MARKERFILL_DATA", ROOT.parent / "shared" / "data"))
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("path", nargs="?", default=str(data / "cmu" / "135_02.c3d"), help="a C3D file")
     p.add_argument("--repeats", type=int, default=15)
+    p.add_argument("--batch", metavar="DIR", help="per-trial CPU of load and save in batch.fill_one on DIR's trials")
+    p.add_argument("--method", default="lwpca", help="fill method of --batch (default lwpca)")
     args = p.parse_args()
     warnings.simplefilter("ignore")
+    if args.batch:
+        print(json.dumps({"tree": str(Path(markerfill.__file__).parent), "folder": args.batch,
+                          **batch_ms(Path(args.batch), args.method, min(args.repeats, 5))}))
+        return
     trial = markerfill.load(args.path)
     gappy = trial.copy()
     rng = np.random.default_rng(0)
