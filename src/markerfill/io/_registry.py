@@ -156,8 +156,12 @@ def new_temp_path(folder: Path, name: str) -> Path:
 
 
 def _discard(tmp: Path) -> None:
-    """Remove a temporary file's folder and whatever is left in it."""
-    shutil.rmtree(tmp.parent, ignore_errors=True)
+    """Remove a temporary file's folder and whatever is left in it (one ``rmdir`` when the
+    rename has emptied it, the usual case)."""
+    try:
+        os.rmdir(tmp.parent)
+    except OSError:
+        shutil.rmtree(tmp.parent, ignore_errors=True)
 
 
 def atomic_write_text(path: str | os.PathLike, text: str) -> Path:
@@ -197,6 +201,8 @@ def clean_stale_temps(folder: str | os.PathLike, *, max_age_s: float = STALE_AGE
         return removed
     now = time.time()
     for entry in entries:
+        if not entry.name.startswith(TEMP_PREFIX):  # most names: no regex (an output folder of a big batch)
+            continue
         m = _TEMP_NAME.match(entry.name)
         if not m:
             continue
@@ -276,68 +282,127 @@ def readback_mismatch(module, trial: Trial, path: Path) -> str:
 
     Reads ``path`` back and compares with ``trial.positions``: same shape, the same samples
     missing (NaN), observed values bit for bit.  A format module may offer
-    ``read_back(path)`` (C3D: positions, the range its words hold and its tolerances, from one
-    parse: float32 within 2**-23, int16 words within half a ``POINT:SCALE`` step, a sample beyond
-    the range written as missing), else ``read_points(path)``, else the full reader is used.
-    A sample observed as exactly (0, 0, 0) may read back missing (zero-coded gaps)."""
-    low, high, atol, rtol = -np.inf, np.inf, 0.0, 0.0
+    ``read_back_blocks(path)`` (C3D: the file read and parsed once, its point block then decoded
+    block by block of frames, compared as it goes, never held whole), or ``read_back(path)``
+    (positions, the range its words hold and its tolerances, from one parse: float32 within
+    2**-23, int16 words within half a ``POINT:SCALE`` step, a sample beyond the range written as
+    missing), else ``read_points(path)``, else the full reader is used.  A sample observed as
+    exactly (0, 0, 0) may read back missing (zero-coded gaps)."""
+    low, high, atol, rtol, got_missing = -np.inf, np.inf, 0.0, 0.0, None
     try:
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")  # what the reader notes was said when the input was read
-            if hasattr(module, "read_back"):
+            if hasattr(module, "read_back_blocks"):
+                back = module.read_back_blocks(path)
+            elif hasattr(module, "read_back"):
                 back = module.read_back(path)
                 got, low, high, atol, rtol = back.positions, back.low, back.high, back.atol, back.rtol
+                got_missing = getattr(back, "missing", None)
             elif hasattr(module, "read_points"):
                 got = module.read_points(path)
             else:
                 got = module.read(path).positions
-        got = np.asarray(got, dtype=np.float64)
+        if not hasattr(module, "read_back_blocks"):
+            got = np.asarray(got, dtype=np.float64)
     except Exception as exc:  # noqa: BLE001 - anything the reader says is the reason
         return f"it cannot be read: {_one_line(exc)}"
-    return samples_mismatch(trial, got, low, high, atol, rtol)
+    if hasattr(module, "read_back_blocks"):
+        return _blocks_mismatch(trial, back)
+    return samples_mismatch(trial, got, low, high, atol, rtol, got_missing)
+
+
+def _blocks_mismatch(trial: Trial, back) -> str:
+    """:func:`samples_mismatch` of a read-back decoded block by block: ``back.shape`` (the
+    positions' shape in the file), ``back.block_frames``, ``back.block(start, stop)`` ->
+    (positions, missing) of frames ``start:stop`` from the file, and its range and tolerances.
+    The counts of every block add up to the whole file's verdict (each sample's test is its own)."""
+    want = np.asarray(trial.positions, dtype=np.float64)
+    if tuple(back.shape) != want.shape:
+        return f"shape {tuple(back.shape)} read back, {want.shape} written"
+    if want.size == 0:
+        return ""
+    n_bad = n_off = n_both = 0
+    for start in range(0, want.shape[0], back.block_frames):
+        stop = min(start + back.block_frames, want.shape[0])
+        try:
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore")
+                got, got_missing = back.block(start, stop)
+            got = np.asarray(got, dtype=np.float64)
+        except Exception as exc:  # noqa: BLE001 - anything the reader says is the reason
+            return f"it cannot be read: {_one_line(exc)}"
+        bad, off, both = _mismatch_counts(want[start:stop], got, back.low, back.high, back.atol, back.rtol,
+                                          got_missing, values=not n_bad)
+        n_bad, n_off, n_both = n_bad + bad, n_off + off, n_both + both
+    return _verdict(n_bad, n_off, n_both)
 
 
 def samples_mismatch(trial: Trial, got: np.ndarray, low: float = -np.inf, high: float = np.inf,
-                     atol: float = 0.0, rtol: float = 0.0) -> str:
+                     atol: float = 0.0, rtol: float = 0.0, got_missing: np.ndarray | None = None) -> str:
     """Why positions ``got`` (read back, in the trial's unit) do not hold ``trial``'s samples, or
     "" when they do: :func:`readback_mismatch`'s rule (a sample beyond ``low``..``high`` was
-    written as missing; observed values within ``rtol`` relative + ``atol``, else bit for bit)."""
+    written as missing; observed values within ``rtol`` relative + ``atol``, else bit for bit).
+
+    ``got_missing``: ``missing_mask(got)`` when the reader has it already (the C3D decoder's
+    mask, which is that of the NaNs it wrote into ``got``)."""
     want = np.asarray(trial.positions, dtype=np.float64)
     if got.shape != want.shape:
         return f"shape {got.shape} read back, {want.shape} written"
     if want.size == 0:
         return ""
-    # 2-D passes per coordinate (no (frames, markers, 3) temporaries but the differences)
+    return _verdict(*_mismatch_counts(want, got, low, high, atol, rtol, got_missing))
+
+
+def _verdict(n_bad: int, n_off: int, n_both: int) -> str:
+    if n_bad:
+        return f"{n_bad} samples missing or present where they should not be"
+    if n_off:
+        return f"{n_off} of {3 * n_both} coordinates changed"
+    return ""
+
+
+def _mismatch_counts(want: np.ndarray, got: np.ndarray, low: float, high: float, atol: float, rtol: float,
+                     got_missing: np.ndarray | None, values: bool = True) -> tuple[int, int, int]:
+    """(samples missing or present where they should not be, coordinates changed, samples
+    observed in both) of ``got`` against ``want`` (same shape); the coordinates are counted only
+    where no sample's missing state is wrong (and ``values``).
+
+    Full passes only for what every sample needs (the range, the two missing masks, one equality
+    test per coordinate); the zero-coded exception and the tolerance are looked at only where the
+    masks or the values differ (the same counts as testing every sample: an equal value is
+    within any tolerance)."""
     with np.errstate(invalid="ignore"):
         # a sample beyond the range the format holds was written as missing
         top, bottom = np.fmax.reduce(want, axis=None), np.fmin.reduce(want, axis=None)  # NaN skipped
         beyond = None
         if bottom < low or top > high:
             beyond = ((want < low) | (want > high)).any(axis=2)
-    want_missing, got_missing = missing_mask(want), missing_mask(got)
+    want_missing = missing_mask(want)
+    if got_missing is None:
+        got_missing = missing_mask(got)
     if beyond is not None:
         want_missing |= beyond
-    zero = ~want_missing & (want[..., 0] == 0.0) & (want[..., 1] == 0.0) & (want[..., 2] == 0.0)
-    bad_missing = (want_missing != got_missing) & ~(zero & got_missing)
-    if bad_missing.any():
-        return f"{int(bad_missing.sum())} samples missing or present where they should not be"
-    both = ~want_missing & ~got_missing
-    with np.errstate(invalid="ignore"):  # NaN where a sample is missing: not compared
-        if rtol or atol:
-            # float32 of a float64 lies within half an ulp; int16 words within half a step:
-            # |want - got| > rtol |want| + atol (1 + 1e-6), in place
-            diff = np.subtract(want, got)
-            np.abs(diff, out=diff)
-            tol = np.abs(want)
-            tol *= rtol
-            tol += atol * (1 + 1e-6)
-            off = diff > tol
-        else:
-            off = want != got
-    n_off = int(np.count_nonzero(off & both[..., None]))
-    if n_off:
-        return f"{n_off} of {3 * int(np.count_nonzero(both))} coordinates changed"
-    return ""
+    differ = np.flatnonzero(want_missing != got_missing)
+    if differ.size:
+        # only a sample observed as exactly (0, 0, 0) may read back missing (a zero-coded gap)
+        zero = ~want_missing.reshape(-1)[differ] & (want.reshape(-1, 3)[differ] == 0.0).all(axis=1)
+        n_bad = int(np.count_nonzero(~(zero & got_missing.reshape(-1)[differ])))
+        if n_bad:
+            return n_bad, 0, 0
+    if not values:
+        return 0, 0, 0
+    both = ~want_missing
+    both &= ~got_missing
+    unequal = np.flatnonzero(want != got)  # NaN != NaN: missing samples too, dropped next
+    unequal = unequal[both.reshape(-1)[unequal // 3]]
+    n_off = unequal.size
+    if n_off and (rtol or atol):
+        # float32 of a float64 lies within half an ulp; int16 words within half a step:
+        # |want - got| > rtol |want| + atol (1 + 1e-6)
+        w, g = want.reshape(-1)[unequal], got.reshape(-1)[unequal]
+        with np.errstate(invalid="ignore"):
+            n_off = int(np.count_nonzero(np.abs(w - g) > np.abs(w) * rtol + atol * (1 + 1e-6)))
+    return 0, int(n_off), int(np.count_nonzero(both))
 
 
 def _check_options(module, path: Path, options: dict) -> None:

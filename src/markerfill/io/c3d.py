@@ -38,10 +38,10 @@ from typing import NamedTuple
 
 import numpy as np
 
-from ..trial import MM_PER_UNIT, Trial, unique_labels
+from ..trial import MM_PER_UNIT, Trial, missing_mask, unique_labels
 from . import c3d_parse
 
-__all__ = ["read", "read_points", "read_back", "ReadBack", "write", "source_bytes", "EXTRAS_KEY", "KINDS_KEY", "READ_KEY"]
+__all__ = ["read", "read_points", "read_back", "ReadBack", "read_back_blocks", "ReadBackBlocks", "write", "source_bytes", "EXTRAS_KEY", "KINDS_KEY", "READ_KEY"]
 
 #: key of ``trial.extras`` holding the original file's bytes
 EXTRAS_KEY = "c3d"
@@ -106,7 +106,7 @@ def read_points(path: Path, *, zero_is_missing: bool = True) -> np.ndarray:
     The same decoder and missing rule as :func:`read`, without labels, units or warnings.
     """
     raw = Path(path).read_bytes()
-    return _points(raw, _parse(raw), zero_is_missing)
+    return _points(raw, _parse(raw), zero_is_missing).positions
 
 
 class ReadBack(NamedTuple):
@@ -119,6 +119,7 @@ class ReadBack(NamedTuple):
     high: float
     atol: float  # half an int16 step (0 for float storage)
     rtol: float  # float32 rounding
+    missing: np.ndarray | None = None  # (frames, points): the decoder's mask, where positions are NaN
 
 
 def read_back(path: Path) -> ReadBack:
@@ -128,15 +129,56 @@ def read_back(path: Path) -> ReadBack:
 
 def _read_back(raw: bytes, info=None) -> ReadBack:
     info = info if info is not None else _parse(raw)
+    low, high, half_step = _tolerances(info)
+    points = _points(raw, info, True)
+    return ReadBack(points.positions, low, high, half_step, 2.0 ** -23, points.missing)
+
+
+def _tolerances(info) -> tuple[float, float, float]:
+    """The range the point words hold and half an int16 step (0 for float storage)."""
     low, high, _ = _Layout(info).limit()
     step = abs(float(info.scale))
-    half_step = 0.0 if info.is_float or not np.isfinite(step) else step / 2.0
-    return ReadBack(_points(raw, info, True), low, high, half_step, 2.0 ** -23)
+    return low, high, 0.0 if info.is_float or not np.isfinite(step) else step / 2.0
 
 
-def _points(raw: bytes, info, zero_is_missing: bool) -> np.ndarray:
+#: samples per block of :func:`read_back_blocks` (1.5 MB of float64 positions)
+READ_BACK_SAMPLES = 65536
+
+
+class ReadBackBlocks(NamedTuple):
+    """:func:`read_back`'s answer by blocks of frames: the file read and parsed once, its point
+    block decoded ``block_frames`` frames at a time by ``block(start, stop)`` -> (positions,
+    missing) of those frames, by :func:`read_points`' rule (the read-back's compares each block
+    as it comes: no whole-trial positions array beside the trial during a save)."""
+
+    shape: tuple
+    low: float
+    high: float
+    atol: float
+    rtol: float
+    block_frames: int
+    block: object
+
+
+def read_back_blocks(path: Path) -> ReadBackBlocks:
+    """What :func:`markerfill.io.save`'s read-back needs of a written C3D, by blocks of frames."""
+    raw = Path(path).read_bytes()
+    info = _parse(raw)
+    low, high, half_step = _tolerances(info)
+    layout = _Layout(info)
+    markers = _marker_columns(raw, info, c3d_parse.labels(raw, info)[: info.n_points])
+
+    def block(start: int, stop: int) -> tuple[np.ndarray, np.ndarray]:
+        points = layout.decode(raw, zero_is_missing=markers, frames=(start, stop))
+        return points.positions, points.missing
+
+    rows = max(1, READ_BACK_SAMPLES // max(info.n_points, 1))
+    return ReadBackBlocks((info.n_frames, info.n_points, 3), low, high, half_step, 2.0 ** -23, rows, block)
+
+
+def _points(raw: bytes, info, zero_is_missing: bool) -> "Points":
     markers = _marker_columns(raw, info, c3d_parse.labels(raw, info)[: info.n_points]) if zero_is_missing else None
-    return _Layout(info).decode(raw, zero_is_missing=markers).positions
+    return _Layout(info).decode(raw, zero_is_missing=markers)
 
 
 def _marker_columns(raw: bytes, info, labels: list[str]) -> np.ndarray:
@@ -334,6 +376,18 @@ class Points(NamedTuple):
     residuals: np.ndarray | None  # (frames, points), NaN where missing; None unless asked
 
 
+def _float64_xyz(words: np.ndarray) -> np.ndarray:
+    """(frames, points, 3) float64 of the first three of ``words`` (frames, points, 4) float32:
+    x and y as one complex64 -> complex128 cast and z alone, two long strided loops (a plain
+    ``astype`` of ``words[..., :3]`` loops over 3 numbers at a time, twice as slow); the same
+    values (each float32 widened exactly)."""
+    pos = np.empty(words.shape[:-1] + (3,))
+    complex_type = np.dtype(words.dtype.byteorder + "c8")  # two float32 of the file's byte order
+    np.copyto(pos[..., :2].view(np.complex128)[..., 0], words[..., :2].view(complex_type)[..., 0])
+    np.copyto(pos[..., 2], words[..., 2])
+    return pos
+
+
 class _Layout:
     """Where the 3D point words of a C3D are (as :func:`c3d_parse.parse` found them), and their encoding."""
 
@@ -367,7 +421,8 @@ class _Layout:
             return c3d_parse.ieee_to_dec_bits(values)
         return values.astype(self.dtype)
 
-    def decode(self, raw: bytes, *, zero_is_missing: np.ndarray | None, residuals: bool = False) -> "Points":
+    def decode(self, raw: bytes, *, zero_is_missing: np.ndarray | None, residuals: bool = False,
+               frames: tuple[int, int] | None = None) -> "Points":
         """The point block in one pass over its words: positions (frames, points, 3) in the file's
         unit with NaN at missing, the missing mask, the count of samples read as missing because
         they were exactly (0, 0, 0), and (``residuals=True``) residuals in the file's unit, NaN
@@ -377,31 +432,45 @@ class _Layout:
         flag).  ``zero_is_missing``: boolean (points,) of the columns where an exact (0, 0, 0)
         is a gap (the markers), or None for none.  A (0, 0, 0) whose residual already flags it
         missing is a flagged gap, not counted.  Only the words of the points are converted
-        (2-D passes, no (frames, points, 4) float64 copy).
+        (2-D passes, no (frames, points, 4) float64 copy).  ``frames``: (start, stop) to decode
+        those frames only (each sample's decoding is its own: the rows of the whole decode).
         """
         words = self.words(raw)
+        if frames is not None:
+            words = words[frames[0]: frames[1]]
         if self.dec:
             words = c3d_parse.dec_bits_to_ieee(words)  # float32, as IEEE numbers
-        pos = words[..., :3].astype(np.float64)
-        if not self.is_float:
-            pos *= self.scale
         word = words[..., 3]
-        missing = ~(word >= 0)
-        for k in range(3):
-            missing |= np.isnan(pos[..., k])
+        missing = np.greater_equal(word, 0)
+        np.logical_not(missing, out=missing)  # negative, or a NaN word
+        if self.is_float:
+            pos = _float64_xyz(words)
+            missing |= missing_mask(pos)
+        else:  # int16 words times a finite POINT:SCALE: never NaN
+            pos = words[..., :3].astype(np.float64)
+            pos *= self.scale
         zero_coded = 0
         if zero_is_missing is not None:
-            zeros = (pos[..., 0] == 0.0) & (pos[..., 1] == 0.0) & (pos[..., 2] == 0.0)
-            zeros &= zero_is_missing[None, :] & ~missing
-            zero_coded = int(zeros.sum())
-            missing |= zeros
+            zeros = pos[..., 0] == 0.0  # rare: y and z are looked at where x is 0 only
+            zeros &= zero_is_missing[None, :]
+            np.greater(zeros, missing, out=zeros)  # and not missing already
+            if zeros.any():
+                at = np.flatnonzero(zeros)
+                yz = pos.reshape(-1, 3)[at, 1:]
+                zeros.reshape(-1)[at[(yz[:, 0] != 0.0) | (yz[:, 1] != 0.0)]] = False
+                zero_coded = int(np.count_nonzero(zeros))
+                missing |= zeros
         res = None
         if residuals:
-            res_byte = np.clip(np.where(missing, 0, word), 0, 0x7FFF).astype(np.int64) & 0xFF
+            # the residual byte of an observed word (0..0x7FFF, truncated as an integer cast);
+            # a missing sample's word gives NaN below, whatever it holds
+            byte = _residual_byte(word, self.is_float)
             with np.errstate(invalid="ignore", over="ignore"):  # POINT:SCALE may be inf in a corrupt file
-                res = res_byte * abs(self.scale)
-            res[missing] = np.nan
-        pos[missing] = np.nan
+                res = byte * abs(self.scale)
+        at = np.flatnonzero(missing)  # few: indexing them beats a boolean mask over every sample
+        if res is not None:
+            res.reshape(-1)[at] = np.nan
+        pos.reshape(-1, 3)[at] = np.nan
         return Points(pos, missing, zero_coded, res)
 
     def limit(self) -> tuple[float, float, str]:
@@ -414,11 +483,19 @@ class _Layout:
         step = abs(self.scale)
         return -32768.49 * step, 32767.49 * step, "integer"
 
-    def patch(self, raw: bytes, trial: Trial, *, keep_masks: bool) -> bytes:
-        """``raw`` with the point words of changed samples re-encoded per the C3D spec.
+    def patch(self, raw: bytes, trial: Trial, *, keep_masks: bool) -> bytearray:
+        """``raw`` with the point words of changed samples re-encoded per the C3D spec (a new
+        buffer; ``raw`` is not changed).
 
         ``keep_masks``: keep the camera masks of observed samples (False when ``raw`` was
         written by ezc3d, whose fourth word does not follow the spec).
+
+        A sample keeps its words when it is observed before and after with the same numbers and
+        residual, or missing before and after (a zero-coded (0, 0, 0) gap stays as the file wrote
+        it, and reads back missing by the same rule); every other sample is re-encoded.  Full
+        2-D passes only for what every sample needs (is it observed now, its stored numbers and
+        residual the same); what a re-encoded or missing sample needs besides (was it observed,
+        a zero-coded gap, its camera mask) is looked at for those samples only.
         """
         out = bytearray(raw)
         words = self.words(out)
@@ -426,28 +503,16 @@ class _Layout:
         # compared as they are, no float64 copy of the block
         stored = c3d_parse.dec_bits_to_ieee(words) if self.dec else words
         word = stored[..., 3]
-        old_obs = word >= 0
-        if self.is_float:
-            for k in range(3):
-                old_obs &= ~np.isnan(stored[..., k])
-        if keep_masks:
-            as_int = np.clip(np.where(old_obs, word, 0), 0, 0x7FFF).astype(np.int64)  # a sane word is 15 bits
-            old_res, old_mask = as_int & 0xFF, (as_int >> 8) & 0x7F
-        else:
-            old_mask = np.zeros(old_obs.shape, np.int64)
-            old_res = np.full(old_obs.shape, -1, np.int64)  # force every observed word to be re-encoded
+        shape = word.shape
 
-        obs = ~trial.missing
+        missing = missing_mask(trial.positions)
         quantum = abs(self.scale)
-        res = trial.residuals if trial.residuals is not None else np.zeros(trial.positions.shape[:2])
-        new_res = np.rint(np.nan_to_num(res, nan=0.0) / quantum)
-        np.clip(new_res, 0, 255, out=new_res)
-        new_res = new_res.astype(np.int64)
+        new_res = _residual_steps(trial.residuals, quantum, shape)
         pos = trial.positions  # NaN where missing: no sample compared or written there
         lo, hi, what = self.limit()
         over = None
         if pos.size and (np.fmin.reduce(pos, axis=None) < lo or np.fmax.reduce(pos, axis=None) > hi):
-            over = obs & ((pos < lo) | (pos > hi)).any(axis=2)  # rare: only then the per-sample test
+            over = ~missing & ((pos < lo) | (pos > hi)).any(axis=2)  # rare: only then the per-sample test
         if over is not None and over.any() and not keep_masks:
             # a fresh file (from another format or a rebuilt one): the samples out of range are the
             # trial's own values (no fill passes the hard guard of 1 km), which this file cannot hold
@@ -458,29 +523,143 @@ class _Layout:
             # wrap, become inf or fail the whole save
             warnings.warn(f"{over.sum()} sample(s) lie beyond this C3D's {what} range ({lo:.6g}..{hi:.6g}): "
                           "written as missing", stacklevel=3)
-            obs = obs & ~over
+            missing = missing | over
             pos = np.where(over[..., None], np.nan, pos)
-        with np.errstate(invalid="ignore"):
-            new_xyz = pos.astype(np.float32) if self.is_float else np.rint(pos / self.scale)
-        # kept: observed before and after with the same words, or missing before and after (a
-        # zero-coded (0, 0, 0) gap stays as the file wrote it, and reads back missing by the same
-        # rule); 2-D passes per coordinate, no (frames, points, 3) temporaries
-        same = obs & old_obs & (new_res == old_res)
-        # (a model output's (0, 0, 0) is a value, not a gap: made missing, it is re-encoded)
-        zero = (np.broadcast_to(_marker_columns(raw, self.info, c3d_parse.labels(raw, self.info)), obs.shape).copy()
-                if keep_masks else np.zeros_like(obs))
-        for k in range(3):
-            same &= new_xyz[..., k] == stored[..., k]
+        new_xyz = None  # the numbers to write, float32 or int16 steps: for the samples re-encoded only
+        if keep_masks and self.is_float:
+            same = _same_float_samples(pos, stored, new_res)
+        elif keep_masks:
+            # kept observed: the same numbers (NaN equals nothing: observed before and after)
+            # and a non-negative word holding the same residual
+            with np.errstate(invalid="ignore"):
+                new_xyz = np.rint(pos / self.scale)
+            same = new_xyz[..., 0] == stored[..., 0]
+            same &= new_xyz[..., 1] == stored[..., 1]
+            same &= new_xyz[..., 2] == stored[..., 2]
+            same &= word >= 0
+            same &= _residual_byte(word, self.is_float) == new_res
+        if keep_masks:
+            change = np.logical_not(same, out=same).reshape(-1)
+        else:
+            change = np.ones(shape[0] * shape[1], bool)  # every observed word re-encoded the spec way
+        # a sample missing now is re-encoded only if the file had it observed (and not as a
+        # marker's zero-coded (0, 0, 0))
+        gone = np.flatnonzero(missing)
+        if gone.size:
+            was = self._observed(stored, gone)
             if keep_masks:
-                zero &= stored[..., k] == 0
-        change = ~(same | (~obs & (~old_obs | zero)))
-        if change.any():
-            ch_obs = obs[change]
-            new_word = np.where(ch_obs, (np.where(old_obs[change], old_mask[change], 0) << 8) | new_res[change], -1)
-            xyz = np.where(ch_obs[:, None], new_xyz[change].astype(np.float64), 0.0)
+                was &= ~self._zero_coded(raw, stored, gone)
+            change[gone] = was
+        at = np.flatnonzero(change)
+        if at.size:
+            fi, pi = np.divmod(at, shape[1])
+            ch_obs = ~missing.reshape(-1)[at]
+            mask = np.zeros(at.size, np.int64)
+            if keep_masks:
+                was = self._observed(stored, at)
+                as_int = np.clip(np.where(was, word[fi, pi], 0), 0, 0x7FFF).astype(np.int64)  # a sane word is 15 bits
+                mask = np.where(was, (as_int >> 8) & 0x7F, 0)
+            new_word = np.where(ch_obs, (mask << 8) | new_res.reshape(-1)[at], -1)
+            if new_xyz is not None:
+                xyz = new_xyz[fi, pi]
+            else:
+                with np.errstate(invalid="ignore"):
+                    xyz = pos[fi, pi].astype(np.float32) if self.is_float else np.rint(pos[fi, pi] / self.scale)
+            xyz = np.where(ch_obs[:, None], xyz.astype(np.float64), 0.0)
             fresh = np.concatenate([xyz, new_word.astype(np.float64)[:, None]], axis=1)
-            words[change] = self._encode(fresh)
-        return bytes(out)
+            words[fi, pi] = self._encode(fresh)
+        return out
+
+    def _observed(self, stored: np.ndarray, at: np.ndarray) -> np.ndarray:
+        """Boolean per flat sample index ``at``: observed in the file (word >= 0, no NaN number)."""
+        fi, pi = np.divmod(at, stored.shape[1])
+        sample = stored[fi, pi]  # (n, 4)
+        seen = sample[:, 3] >= 0
+        if self.is_float:
+            seen &= ~np.isnan(sample[:, :3]).any(axis=1)
+        return seen
+
+    def _zero_coded(self, raw: bytes, stored: np.ndarray, at: np.ndarray) -> np.ndarray:
+        """Boolean per flat sample index ``at``: a marker's (0, 0, 0) in the file (a zero-coded gap;
+        a model output's (0, 0, 0) is a value)."""
+        fi, pi = np.divmod(at, stored.shape[1])
+        markers = _marker_columns(raw, self.info, c3d_parse.labels(raw, self.info))
+        return markers[pi] & (stored[fi, pi, :3] == 0).all(axis=1)
+
+
+def _residual_steps(residuals: np.ndarray | None, quantum: float, shape: tuple) -> np.ndarray:
+    """int16 (frames, points): ``residuals`` in steps of ``quantum`` (|POINT:SCALE|) rounded and
+    clipped to 0..255 as a C3D's residual byte holds them; NaN (missing) and no residuals = 0.
+
+    The values (and warnings) of ``clip(rint(nan_to_num(residuals, nan=0) / quantum), 0, 255)``:
+    without infinite residuals, NaN / quantum stays NaN and ``fmax`` makes it 0, so no
+    ``nan_to_num`` copy is needed (with them, its inf -> largest float comes first, as there)."""
+    if residuals is None:
+        return np.zeros(shape, np.int16)
+    if residuals.size and np.isfinite(np.fmax.reduce(residuals, axis=None)) and np.isfinite(
+            np.fmin.reduce(residuals, axis=None)):
+        r = np.divide(residuals, quantum)
+        np.rint(r, out=r)
+        np.fmax(r, 0.0, out=r)  # NaN -> 0
+        np.fmin(r, 255.0, out=r)
+    else:  # infinite residuals, or all NaN
+        r = np.nan_to_num(residuals, nan=0.0)
+        np.divide(r, quantum, out=r)
+        np.rint(r, out=r)
+        np.clip(r, 0, 255, out=r)
+    return r.astype(np.int16)
+
+
+#: frames per block of :func:`_same_float_samples` (its temporaries stay small, reused, in cache)
+_SAME_ROWS = 1024
+
+
+def _same_float_samples(pos: np.ndarray, stored: np.ndarray, new_res: np.ndarray) -> np.ndarray:
+    """Boolean (frames, points): the samples of a float file whose words a patch keeps, i.e. the
+    float32 of ``pos`` (frames, points, 3) equals the stored numbers (NaN equals nothing:
+    observed before and after), the stored fourth word is >= 0 and holds the residual byte
+    ``new_res``.
+
+    Per block of :data:`_SAME_ROWS` frames, each sample as float32 numbers beside its stored
+    fourth word is compared with the stored words 4 at a time (one contiguous pass, not 3
+    strided ones): 4 true bytes = one uint32 0x01010101."""
+    frames, points = stored.shape[:2]
+    same = np.empty((frames, points), bool)
+    record = np.empty((min(_SAME_ROWS, frames), points, 4), np.float32)
+    for start in range(0, frames, _SAME_ROWS):
+        stop = min(start + _SAME_ROWS, frames)
+        rec, block, out = record[: stop - start], stored[start:stop], same[start:stop]
+        _to_float32(pos[start:stop], rec[..., :3])
+        rec[..., 3] = block[..., 3]
+        np.equal(np.equal(rec, block).view(np.uint32)[..., 0], 0x01010101, out=out)
+        word = block[..., 3]
+        out &= word >= 0
+        out &= _residual_byte(word, True) == new_res[start:stop]
+    return same
+
+
+def _to_float32(pos: np.ndarray, out: np.ndarray) -> None:
+    """``pos`` (..., 3) float64 rounded to float32 into ``out`` (..., 3), a strided view: x and y
+    as one complex128 -> complex64 cast where ``pos``'s rows are contiguous, z alone (the values
+    of ``pos.astype(np.float32)``)."""
+    if pos.dtype == np.float64 and pos.strides[-1] == 8 and out.strides[-1] == 4:
+        np.copyto(out[..., :2].view(np.complex64)[..., 0], pos[..., :2].view(np.complex128)[..., 0])
+        np.copyto(out[..., 2], pos[..., 2], casting="same_kind")
+    else:
+        np.copyto(out, pos, casting="same_kind")
+
+
+def _residual_byte(word: np.ndarray, is_float: bool) -> np.ndarray:
+    """The residual byte (low 8 bits of the word, 0..0x7FFF, truncated as an integer cast) of
+    each fourth ``word``; meaningful where the word is non-negative, 0 where it is NaN."""
+    if is_float:
+        byte = np.fmax(word, np.float32(0))
+        np.fmin(byte, np.float32(0x7FFF), out=byte)
+        byte = byte.astype(np.int16)
+    else:
+        byte = np.maximum(word, 0)
+    byte &= 0xFF
+    return byte
 
 
 def _write_ezc3d(trial: Trial, path: Path, base) -> None:
@@ -523,8 +702,8 @@ def _write_ezc3d(trial: Trial, path: Path, base) -> None:
     written = path.read_bytes()
     info = c3d_parse.parse(written)
     layout = _Layout(info)
-    patched = bytearray(layout.patch(written, trial, keep_masks=False))
+    patched = layout.patch(written, trial, keep_masks=False)
     # ezc3d leaves the header's scale at -1 whatever POINT:SCALE says; readers check they agree
     if not info.is_dec:
         patched[12:16] = np.array([layout.scale], dtype=info.endian + "f4").tobytes()
-    path.write_bytes(bytes(patched))
+    path.write_bytes(patched)
