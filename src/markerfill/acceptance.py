@@ -678,12 +678,12 @@ def rigid_fill(pos: np.ndarray, ctx: np.ndarray, j: int, a: int, b: int, count: 
         return None
     if j not in cache:  # the spread of j's distance to every marker, over the frames both are seen
         both = obs[:, j][:, None] & obs
-        d = distances_to(pos, j)  # (np.linalg.norm's bits without its (frames, markers, 3) temporaries)
-        np.copyto(d, np.nan, where=~both)  # (in place: no second (frames, markers) array)
         n_common = both.sum(axis=0)
-        d[:, n_common < 10] = 0.0
+        d = distances_to(pos, j)  # (np.linalg.norm's bits without its (frames, markers, 3) temporaries)
         with np.errstate(all="ignore"):
-            cache[j] = (np.where(n_common >= 10, np.nanstd(d, axis=0), np.inf), n_common)
+            cache[j] = (np.where(n_common >= 10, _spread_in_place(d, np.logical_not(both, out=both), n_common),
+                                 np.inf), n_common)
+        del d, both  # (before the rotations below: a tiny trial's peak memory, issue 15)
     spread, n_common = cache[j][0][cand], cache[j][1][cand]
     # a distance seen steady over fewer frames than the piece spans says little of it (a foot
     # "rigid" with the other leg over 13 frames carried it through a stance at 40 mm per frame)
@@ -701,7 +701,7 @@ def rigid_fill(pos: np.ndarray, ctx: np.ndarray, j: int, a: int, b: int, count: 
         else:
             first = pos[common[0]][chosen]
             template = first - first.mean(axis=0)
-            pts = pos[common][:, chosen]
+            pts = _rows_of(pos, common, chosen)
             c = pts.mean(axis=1, keepdims=True)
             rot = rotations_onto(pts - c, template)
             cache[key] = (template, np.matmul(pos[common, j][:, None, :] - c, rot)[:, 0].mean(axis=0))
@@ -710,7 +710,7 @@ def rigid_fill(pos: np.ndarray, ctx: np.ndarray, j: int, a: int, b: int, count: 
     template, local = cache[key]
 
     def frames(rows):
-        pts = pos[rows][:, chosen]
+        pts = _rows_of(pos, rows, chosen)
         c = pts.mean(axis=1, keepdims=True)
         return c, rotations_onto(pts - c, template)
 
@@ -727,6 +727,33 @@ def rigid_fill(pos: np.ndarray, ctx: np.ndarray, j: int, a: int, b: int, count: 
             offs.append(None)
     vals = linear_ramp(vals, offs[0], offs[1])
     return vals if np.isfinite(vals).all() else None
+
+
+def _rows_of(pos: np.ndarray, rows: np.ndarray, cols: np.ndarray) -> np.ndarray:
+    """``pos[rows][:, cols]`` (rows, cols, 3), its values and its memory layout (numpy lays that
+    gather out column by column: the rounding of what is computed from it depends on the
+    layout), without the (rows, markers, 3) gather in between (a tiny trial's peak memory)."""
+    buf = np.empty((len(cols), len(rows), pos.shape[2]), dtype=pos.dtype)
+    for k, c in enumerate(cols):
+        np.take(pos[:, c], rows, axis=0, out=buf[k])
+    return buf.transpose(1, 0, 2)
+
+
+def _spread_in_place(d: np.ndarray, apart: np.ndarray, count: np.ndarray) -> np.ndarray:
+    """(columns,) the standard deviation of each column of ``d`` (rows, columns) over its rows
+    where ``apart`` is False (``count`` of them per column), worked out in ``d`` itself (its
+    values are lost): the bits of ``np.nanstd`` of ``d`` with NaN where ``apart``, for every
+    column with ``count`` >= 1 (the same sums, divisions and square root, in numpy's order),
+    without its copy of ``d`` (a tiny trial's peak memory, issue 15).  NaN where ``count`` is 0."""
+    np.copyto(d, 0.0, where=apart)
+    mean = d.sum(axis=0, keepdims=True)
+    np.true_divide(mean, count[None, :], out=mean)
+    np.subtract(d, mean, out=d)
+    np.copyto(d, 0.0, where=apart)
+    np.multiply(d, d, out=d)
+    var = d.sum(axis=0)
+    np.true_divide(var, count, out=var)
+    return np.sqrt(var, out=var)
 
 
 def interpolate_piece(ctx: np.ndarray, j: int, a: int, b: int, support: int = 10) -> np.ndarray | None:

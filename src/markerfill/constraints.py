@@ -199,9 +199,18 @@ def distances_to(positions: np.ndarray, marker: int) -> np.ndarray:
     """(frames, markers) mm: every marker's distance to ``marker`` at each frame of ``positions``
     (frames, markers, 3), NaN where either is missing; the bits of
     ``np.linalg.norm(positions - positions[:, marker: marker + 1], axis=2)`` without its three
-    (frames, markers, 3) temporaries (:func:`_distances`)."""
-    d, _ = _distances(lambda a, buf: np.subtract(positions[:, :, a], positions[:, marker, a][:, None], out=buf),
-                      positions.shape[:2])
+    (frames, markers, 3) temporaries (:func:`_distances`), block of frames by block
+    (:func:`_frame_blocks`): its scratch array and numpy's buffers for the broadcast
+    subtraction (the operand's size up to 64 KiB, a third of a tiny trial's positions) stay a
+    fraction of the trial."""
+    n_frames, n_markers = positions.shape[:2]
+    d = np.empty((n_frames, n_markers))
+    tmp = None
+    for b0, b1 in _frame_blocks(n_frames, n_markers):
+        block = positions[b0: b1]
+        tmp = np.empty((b1 - b0, n_markers)) if tmp is None or tmp.shape[0] < b1 - b0 else tmp
+        _distances(lambda a, buf: np.subtract(block[:, :, a], block[:, marker, a][:, None], out=buf), None,
+                   out=d[b0: b1], tmp=tmp[: b1 - b0])
     return d
 
 
