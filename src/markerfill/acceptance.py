@@ -40,7 +40,7 @@ from typing import Sequence
 import numpy as np
 
 from .constraints import (STEP_FACTOR, GroundedRanges, apply_constraints, check_edge_steps, check_grounded, check_piece,
-                          distances_to, hard_guard, linear_ramp,
+                          column_counts, distances_to, hard_guard, linear_ramp,
                           observed_ranges, split_gap, unobserved_runs)
 from .gaps import Gap, runs
 
@@ -194,7 +194,7 @@ def accept(trial_mm, values: np.ndarray, gaps: Sequence[Gap], method, training=(
         kept[id(piece)] = ctx[rows, g.marker].copy()
         ctx[rows, g.marker] = pos[rows, g.marker]
     if failed:
-        split = _fallbacks(trial_mm, ctx, failed, method, training, ranges, checks, grounded, conf, kept)
+        split = _fallbacks(trial_mm, ctx, failed, method, training, ranges, checks, grounded, conf, kept, missing=miss)
         for g in {g for g, piece, _ in failed if id(piece) in split}:  # repaired pieces: their parts
             out.pieces[g] = [q for p in out.pieces[g] for q in split.get(id(p), [p])]
         if checks and conf is not None:  # the re-run's fills of short pieces, as the first fill's
@@ -452,7 +452,7 @@ def _check(ctx, g: Gap, a: int, b: int, ranges, grounded, span: int | None = Non
 
 
 def _fallbacks(trial_mm, ctx, failed, method, training, ranges, checks, grounded=None, conf=None,
-               kept: dict | None = None) -> dict[int, list[Piece]]:
+               kept: dict | None = None, missing: np.ndarray | None = None) -> dict[int, list[Piece]]:
     """Re-solve the failed pieces in ``ctx`` (written in place where a fallback passes).
 
     First, where the method's own fill (``kept``: id(piece) -> its values) fails on a few short
@@ -472,8 +472,8 @@ def _fallbacks(trial_mm, ctx, failed, method, training, ranges, checks, grounded
             if parts is not None:
                 split[id(piece)] = parts
         failed = [f for f in failed if id(f[1]) not in split]
-    fewer, fewer_conf = (_fewer_predictors(trial_mm, [(g, p) for g, p, _ in failed], method, training, ctx=ctx)
-                         if failed else (None, None))
+    fewer, fewer_conf = (_fewer_predictors(trial_mm, [(g, p) for g, p, _ in failed], method, training, ctx=ctx,
+                                           missing=missing) if failed else (None, None))
     for g, piece, reason in failed:
         j, a, b = g.marker, piece.first, piece.last
         tried = [f"{method.name}: {reason}"]
@@ -584,8 +584,8 @@ def _repair_locally(ctx, pos, g: Gap, piece: Piece, reason: str, fill: np.ndarra
     return parts
 
 
-def _fewer_predictors(trial_mm, pieces, method, training, ctx: np.ndarray | None = None
-                      ) -> tuple["_PieceValues | None", "_PieceValues | None"]:
+def _fewer_predictors(trial_mm, pieces, method, training, ctx: np.ndarray | None = None,
+                      missing: np.ndarray | None = None) -> tuple["_PieceValues | None", "_PieceValues | None"]:
     """The method re-run on the failed pieces with only well-observed markers as predictors
     (observed in :data:`WELL_OBSERVED` of the frames; the pieces' own markers kept): (its values
     (length, 3) mm, its estimated errors (length,) mm or None), read per piece as
@@ -597,9 +597,10 @@ def _fewer_predictors(trial_mm, pieces, method, training, ctx: np.ndarray | None
     ``ctx`` itself, turned for the re-run into the trial with the other markers missing (the
     samples at the trial's missing entries kept aside meanwhile, put back after); the same
     values and layout as the copy it replaces, so the same fill.  A method with ``fill_pieces``
-    (lwpca, pca-r2) returns the pieces' fill alone, without trial-sized results."""
+    (lwpca, pca-r2) returns the pieces' fill alone, without trial-sized results.  ``missing``:
+    ``trial_mm.missing``, when the caller has it."""
     pos = trial_mm.positions
-    miss = trial_mm.missing
+    miss = trial_mm.missing if missing is None else missing  # (the caller's mask, read only: memory)
     seen = (~miss).mean(axis=0)
     drop = (seen < WELL_OBSERVED) & trial_mm.fillable
     for g, _ in pieces:
@@ -678,7 +679,7 @@ def rigid_fill(pos: np.ndarray, ctx: np.ndarray, j: int, a: int, b: int, count: 
         return None
     if j not in cache:  # the spread of j's distance to every marker, over the frames both are seen
         both = obs[:, j][:, None] & obs
-        n_common = both.sum(axis=0)
+        n_common = column_counts(both)
         d = distances_to(pos, j)  # (np.linalg.norm's bits without its (frames, markers, 3) temporaries)
         with np.errstate(all="ignore"):
             cache[j] = (np.where(n_common >= 10, _spread_in_place(d, np.logical_not(both, out=both), n_common),

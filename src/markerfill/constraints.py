@@ -195,6 +195,17 @@ def _distances(diff, shape, out: np.ndarray | None = None, tmp: np.ndarray | Non
     return np.sqrt(out, out=out), tmp
 
 
+def column_counts(mask: np.ndarray) -> np.ndarray:
+    """(columns,) intp: the True entries of each column of a (rows, columns) bool ``mask``, the
+    values of ``np.count_nonzero(mask, axis=0)``.  On a mask of up to 2**17 entries, column by
+    column: numpy's axis count casts the mask to integers through a buffer of its size (up to
+    64 KiB, a third of a tiny trial's positions; issue 15, memory)."""
+    if mask.size > 1 << 17:
+        return np.count_nonzero(mask, axis=0)
+    return np.fromiter((np.count_nonzero(mask[:, c]) for c in range(mask.shape[1])), dtype=np.intp,
+                       count=mask.shape[1])
+
+
 def distances_to(positions: np.ndarray, marker: int) -> np.ndarray:
     """(frames, markers) mm: every marker's distance to ``marker`` at each frame of ``positions``
     (frames, markers, 3), NaN where either is missing; the bits of
@@ -483,31 +494,41 @@ class GroundedRanges:
             both = self.obs[rows]
             both[:, marker] = False
             n = self.pos.shape[1]
-            d, tmp = np.empty((rows.size, n)), np.empty((rows.size, n))
             per = max(16, min(_BLOCK_SAMPLES, rows.size * n // 8) // max(n, 1))  # (as _frame_blocks)
+            # d the only (rows, markers) float array: the distances' scratch array a block, the
+            # deviations worked out in d itself once its range is taken (issue 15: memory)
+            d, tmp = np.empty((rows.size, n)), np.empty((min(per, rows.size), n))
             for r0 in range(0, rows.size, per):
                 # a block of whole rows taken at once (a few times faster than a gather per
                 # coordinate, rows[:, None], cols, a), a bounded one: no copy of the trial's size
                 at = np.take(self.pos, rows[r0: r0 + per], axis=0)
                 _distances(lambda a, buf: np.subtract(at[:, :, a], at[:, marker, a][:, None], out=buf), None,
-                           out=d[r0: r0 + per], tmp=tmp[r0: r0 + per])
-            apart = ~both
+                           out=d[r0: r0 + per], tmp=tmp[: at.shape[0]])
+            del tmp
+            count = column_counts(both)
+            # the smallest over the frames both are seen (a minimum is exact: any order, the same value)
+            lo = np.min(d, axis=0, initial=np.inf, where=both)  # (a marker never seen: no rows)
+            apart = np.logical_not(both, out=both)  # (in place: both is not needed after)
             np.copyto(d, 0.0, where=apart)
-            count = np.count_nonzero(both, axis=0)
-            mean = d.sum(axis=0) / np.maximum(count, 1)
-            np.subtract(d, mean, out=tmp)
-            np.copyto(tmp, 0.0, where=apart)
-            np.multiply(tmp, tmp, out=tmp)
-            spread = np.sqrt(tmp.sum(axis=0) / np.maximum(count, 1))
-            spread = np.where(count >= 2, spread, np.inf)
             # the largest: distances are >= 0 and 0 where the pair is not seen, so the zeros change
             # no largest of a pair seen at least once (-inf where never, as a masked maximum gives)
             hi = np.where(count > 0, d.max(axis=0, initial=-np.inf), -np.inf)
-            np.copyto(tmp, d)
-            np.copyto(tmp, np.inf, where=apart)
-            lo = tmp.min(axis=0, initial=np.inf)  # (a marker never seen: no rows)
-            self._cache[marker] = (spread, lo, hi, count)
-        return self._cache[marker]
+            mean = d.sum(axis=0) / np.maximum(count, 1)
+            for r0 in range(0, rows.size, per):  # (by blocks: numpy buffers a broadcast operand whole)
+                np.subtract(d[r0: r0 + per], mean, out=d[r0: r0 + per])
+            np.copyto(d, 0.0, where=apart)
+            np.multiply(d, d, out=d)
+            spread = np.sqrt(d.sum(axis=0) / np.maximum(count, 1))
+            spread = np.where(count >= 2, spread, np.inf)
+            # kept as two arrays, (spread, lo, hi) and (frames together, the stable order of the
+            # spreads) as int32 (counts and marker indices): a tiny trial's per-marker tables
+            # weigh as much as its positions, their array headers included (issue 15: memory)
+            ints = np.empty((2, n), dtype=np.int32)
+            ints[0] = count
+            ints[1] = np.argsort(spread, kind="stable")
+            self._cache[marker] = (np.stack([spread, lo, hi]), ints)
+        (spread, lo, hi), (count, _) = self._cache[marker]
+        return spread, lo, hi, count
 
     def ranked(self, marker: int, min_common: int | None = None) -> np.ndarray:
         """The markers whose spread against ``marker`` is finite (:meth:`of`), least spread first
@@ -515,10 +536,7 @@ class GroundedRanges:
         spreads are sorted once and kept; a ``min_common`` only filters that order (the pairs it
         keeps have the same spreads, so the same stable order)."""
         spread, _, _, count = self._of(marker)
-        key = ("order", marker)
-        if key not in self._cache:
-            self._cache[key] = np.argsort(spread, kind="stable")
-        order = self._cache[key]
+        order = self._cache[marker][1][1]
         need = GROUNDED_MIN_COMMON if min_common is None else min_common
         return order[(count[order] >= need) & np.isfinite(spread[order])]
 

@@ -30,6 +30,7 @@ from typing import Sequence
 
 import numpy as np
 
+from ..constraints import column_counts
 from ..gaps import Gap
 from ..trial import Trial
 from .base import FillMethod, Filled, Interval, Options, register
@@ -194,10 +195,12 @@ class PCAR2(FillMethod):
         m0s -= mean_n
         m0s *= scale
         m0s[:, :3] = 0.0
-        r0 = r.copy()
-        r0[:, :3] = 0.0
-        _, s, vt = np.linalg.svd(r, full_matrices=False)
-        _, s0, vt0 = np.linalg.svd(r0, full_matrices=False)
+        s, vt = np.linalg.svd(r, full_matrices=False)[1:]  # (U dropped at once: memory)
+        r0 = r  # (R with the gappy marker's columns zeroed, in place: no copy of R, which on a
+        r0[:, :3] = 0.0  # short trial is as large as N itself; issue 15, memory)
+        del r
+        s0, vt0 = np.linalg.svd(r0, full_matrices=False)[1:]
+        del r0
         k = max(_rank(s, self.energy), _rank(s0, self.energy), 1)
         v, v0 = vt[:k].T, vt0[:k].T
         # scores on N0's components, mapped to N's components by T = V0' V (rows are frames:
@@ -218,7 +221,9 @@ def _block(pos: np.ndarray, origin: np.ndarray | None, rows: np.ndarray, cols: n
     """(rows, 3 * cols) positions of ``cols`` at ``rows`` minus the moving origin: one copy."""
     out = pos[rows[:, None], cols[None, :]]  # (rows, cols, 3)
     if origin is not None:
-        out -= origin[rows][:, None, :]
+        at = origin[rows]
+        for k in range(cols.size):  # (column by column: a broadcast subtraction has numpy buffer
+            np.subtract(out[:, k], at, out=out[:, k])  # the operand, up to 64 KiB: memory)
     return out.reshape(rows.size, -1)
 
 
@@ -230,17 +235,23 @@ def _mean_distances(pos: np.ndarray, missing: np.ndarray, j: int) -> np.ndarray:
     for start in range(0, pos.shape[0], 4 * _BLOCK):
         p = pos[start : start + 4 * _BLOCK]
         d2 = np.zeros(p.shape[:2])
-        diff = np.empty(p.shape[:2])
-        for k in range(3):  # (in place: two (frames, markers) arrays, the same values)
-            np.subtract(p[:, :, k], p[:, j : j + 1, k], out=diff)
-            np.multiply(diff, diff, out=diff)
-            d2 += diff
+        # the squared differences in eighths of the block (the same values, in place): the scratch
+        # array and numpy's buffer for the broadcast subtraction a fraction of a short trial
+        sub = max(16, -(-p.shape[0] // 8))
+        diff = np.empty((min(sub, p.shape[0]), p.shape[1]))
+        for s0 in range(0, p.shape[0], sub):
+            q, acc = p[s0: s0 + sub], d2[s0: s0 + sub]
+            buf = diff[: q.shape[0]]
+            for k in range(3):
+                np.subtract(q[:, :, k], q[:, j : j + 1, k], out=buf)
+                np.multiply(buf, buf, out=buf)
+                acc += buf
         del diff
         valid = ~missing[start : start + 4 * _BLOCK]
         valid &= valid[:, j : j + 1].copy()
         np.copyto(d2, 0.0, where=~valid)
         total += np.sqrt(d2, out=d2).sum(axis=0)
-        count += valid.sum(axis=0)
+        count += column_counts(valid)
     out = np.full(pos.shape[1], np.inf)
     np.divide(total, count, out=out, where=count > 0)
     return out
