@@ -187,6 +187,7 @@ def accept(trial_mm, values: np.ndarray, gaps: Sequence[Gap], method, training=(
             elif checks and conf is not None:
                 _prefer_interpolation(ctx, pos, conf, g, piece, trial_mm.rate, ranges, grounded, interp_cache)
         out.pieces[g] = pieces
+    ok = refused = written = bad = None  # (their masks, views included, freed before the fallbacks' arrays: memory)
     # failed fills are no context for the others' fallbacks; kept for a repair of their failing frames
     kept = {}
     for g, piece, _ in failed:

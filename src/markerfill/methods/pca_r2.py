@@ -150,19 +150,19 @@ class PCAR2(FillMethod):
             w = np.exp(-(d[cols] ** 2) / (2.0 * self.width**2))
             w[0] = self.own_weight
             fill_rows = np.flatnonzero(rows)
-            est = self._reconstruct(pos, origin, train, cols, _block(pos, origin, fill_rows, cols), np.repeat(w, 3))
+            est = self._reconstruct(pos, origin, train, cols, fill_rows, np.repeat(w, 3))
             write(j, fill_rows, est if origin is None else est + origin[fill_rows])
         if left:
             return {"pca-r2": f"{left} samples left missing: no predictor marker present (or < 2 training frames)"}
         return None
 
-    def _reconstruct(self, pos, origin, train: np.ndarray, cols: np.ndarray, target: np.ndarray,
+    def _reconstruct(self, pos, origin, train: np.ndarray, cols: np.ndarray, fill_rows: np.ndarray,
                      w: np.ndarray) -> np.ndarray:
         """Positions (rows, 3) of the gappy marker ``cols[0]`` for the target rows.
 
         The training matrix N is the rows ``train`` of the markers ``cols`` (3 columns each, gappy
         marker first, minus the moving origin), read in blocks of :data:`_BLOCK` rows: never held
-        whole.  ``target``: rows to fill (their first three columns are ignored); ``w``: per-column
+        whole.  ``fill_rows``: the rows to fill (read once R is known: memory); ``w``: per-column
         weights.
         """
         blocks = [train[i : i + _BLOCK] for i in range(0, train.size, _BLOCK)]
@@ -191,7 +191,7 @@ class PCAR2(FillMethod):
             ns *= scale
             r = np.linalg.qr(ns if r is None else np.concatenate([r, ns]), mode="r")
             del ns
-        m0s = target  # (the caller's copy, worked on in place)
+        m0s = _block(pos, origin, fill_rows, cols)  # (the rows to fill; their first three columns are zeroed)
         m0s -= mean_n
         m0s *= scale
         m0s[:, :3] = 0.0

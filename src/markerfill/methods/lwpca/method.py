@@ -204,16 +204,11 @@ class LWPCA(FillMethod):
             return Filled.empty(trial)
         # the skeleton's statistics first, before this fill's arrays exist (its peak memory)
         dist = marker_distances(trial, training)
-        if store is None:
-            out = Filled.empty(trial)
-            confidence = np.full((n_frames, n_markers), np.nan)
-        else:  # (the fill goes to the store, window by window)
-            out, confidence = Filled(np.empty((0, n_markers, 3))), None
         target = np.zeros((n_frames, n_markers), dtype=bool)
         for g in gaps:
             target[g.first: g.stop, g.marker] = True
         if not target.any():
-            return out
+            return Filled.empty(trial) if store is None else Filled(np.empty((0, n_markers, 3)))
         fillable = trial.fillable
         if not fillable.all():
             pos = pos.copy()
@@ -222,7 +217,9 @@ class LWPCA(FillMethod):
         # whole frames (no labelled marker observed): the frame regressor, first
         miss = trial.missing | ~fillable[None, :]
         whole = miss[:, fillable].all(axis=1) if fillable.any() else np.zeros(n_frames, bool)
-        if whole.any() and not whole.all():
+        del miss
+        some_whole = bool(whole.any() and not whole.all())
+        if some_whole:
             if pos is trial.positions:
                 pos = pos.copy()
             frame_runs = [(int(a), int(b)) for a, b in runs(whole)]
@@ -230,6 +227,13 @@ class LWPCA(FillMethod):
             # missing there): filled whole frames become predictors for the rest
             _fill_whole_frames(trial, frame_runs, training, info, out=pos)
             pos[whole[:, None] & np.isnan(pos).any(axis=2)] = np.nan  # (a partial sample: none)
+        # the fill's own arrays, once the regressor's are gone (a tiny trial's peak memory)
+        if store is None:
+            out = Filled.empty(trial)
+            confidence = np.full((n_frames, n_markers), np.nan)
+        else:  # (the fill goes to the store, window by window)
+            out, confidence = Filled(np.empty((0, n_markers, 3))), None
+        if some_whole:
             wt = target & whole[:, None]
             if store is None:
                 out.positions[wt] = pos[wt]
