@@ -89,7 +89,7 @@ def short_piece(rate: float) -> int:
     return max(10, int(round(0.1 * rate)))
 
 
-@dataclass
+@dataclass(slots=True)  # (no per-piece dict: a tiny trial's pieces weigh on its peak memory)
 class Piece:
     """One checked stretch of a gap: rows first..last, the model that filled it (None = left),
     and why the method's own fill was replaced or the piece left."""

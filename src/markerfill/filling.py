@@ -346,7 +346,9 @@ def fill(
     report = FillReport(meth.name, meth.get_params(), first_frame=trial.first_frame)
     if chose is not None:
         report.notes.append(chose)
-    gaps = find_gaps(trial)
+    found = find_gaps(trial)
+    gaps, missing_throughout = found.gaps, found.missing_throughout
+    del found  # (its (frames, markers) mask is not read here: freed before the fill, memory)
     chosen = _select_markers(trial, markers)
     n = trial.n_frames
 
@@ -453,7 +455,7 @@ def fill(
                     outcome.flags.append(f"estimated error up to {outcome.expected_error_max:.0f} mm "
                                          f"(above the {ERROR_BOUND_MM:.0f} mm bound)")
         report.outcomes.append(outcome)
-    for label in gaps.missing_throughout:
+    for label in missing_throughout:
         if not target[:, trial.index(label)].any():
             report.notes.append(f"marker {strip_prefix(label)} is missing throughout: left missing")
     return out, report

@@ -247,11 +247,16 @@ def distance_stats(positions: np.ndarray, *, chunk: int | None = None, pairs: np
         np.sqrt(d2, out=blk[1, 1:, :a.size])
         for i in range(3):
             sums[i] = blk[i].sum(axis=0)
+    if n_frames:  # the last block's arrays, before the (markers, markers) ones (a tiny trial's peak memory)
+        del blk, p, o, seen, d2, both, diff
     pairs, total, total_sq = sums[0, :a.size], sums[1, :a.size], sums[2, :a.size]
     count = np.rint(_symmetric(pairs, a, b, n_markers)).astype(np.int64)
     np.fill_diagonal(count, seen_count)
     lacking = count < MIN_COMMON_FRAMES
-    n = np.where(lacking, 1, count)
+    # the divisor as float64 (the value numpy's division by the int64 count converts it to, without
+    # a conversion buffer of the table's size per division)
+    n = count.astype(np.float64)
+    n[lacking] = 1.0
     # (markers, markers) arrays worked in place, a few alive at once: on a short trial with many
     # markers they weigh as much as its positions (issue 15: memory); the same operations
     mean = _symmetric(total, a, b, n_markers)
