@@ -146,3 +146,112 @@ def test_lwpca_peak_with_whole_frame_gaps(whole_frames):
         warnings.simplefilter("ignore")
         _, peak = _peak(markerfill.fill, whole_frames, "lwpca")
     assert peak < 4.5 * whole_frames.positions.nbytes
+
+
+# -- the tiny c3d-org trials (77-580 KB of positions): arrays that do not scale with the frames
+TINY = ["c3d-org/sample09/PlugInC3D.c3d", "c3d-org/sample10/TYPE-2.C3D", "c3d-org/sample02/pc_real.c3d"]
+
+
+def _tiny(relative: str):
+    from conftest import conformance_file
+
+    return speed.make_case("file", str(conformance_file(relative)))[0]
+
+
+@pytest.mark.parametrize("relative", TINY)
+@pytest.mark.parametrize("method", ["pca-r2", "pchip"])
+def test_tiny_trial_fill_peak(relative, method):
+    """pca-r2 and pchip <= 3x on the c3d-org trials, the output included (pca-r2 was 3.3-3.7x on
+    TYPE-2 and pc_real: the rigid fallback's nanstd copy, its gathers, R copied for the second
+    SVD, per-marker tables with int64 counts and orders, numpy's buffers for broadcast operands)."""
+    trial = _tiny(relative)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        _, peak = _peak(markerfill.fill, trial, method)
+    assert peak < 3.0 * trial.positions.nbytes
+
+
+@pytest.mark.parametrize("relative, bound", [(TINY[0], 3.5), (TINY[1], 4.2), (TINY[2], 4.2)])
+def test_tiny_trial_lwpca_peak(relative, bound):
+    """lwpca on the c3d-org trials: 3.3x, 4.0x, 4.0x (was 3.6x, 4.1x, 4.4x).  The 3x target is
+    not met on TYPE-2 and pc_real: a piece of a trial this short trains on nearly every row of
+    it, and its working set in lwpca's solver (its members' local rows, the test rows' copies)
+    is about 2x the trial's positions on top of the output and its confidence (docs/speed.md,
+    "Tiny trials' peak memory")."""
+    trial = _tiny(relative)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        _, peak = _peak(markerfill.fill, trial, "lwpca")
+    assert peak < bound * trial.positions.nbytes
+
+
+def test_masked_spread_is_nanstd():
+    """The rigid fallback's spreads worked out in place: the bits of np.nanstd over the rows
+    where both markers are seen, for every column seen at least once."""
+    rng = np.random.default_rng(3)
+    for n_rows, n_cols in [(7, 1), (33, 2), (199, 13), (2000, 41)]:
+        d = rng.normal(size=(n_rows, n_cols)) * 10.0 ** rng.uniform(-2, 3, size=n_cols)
+        seen = rng.random((n_rows, n_cols)) < rng.uniform(0.05, 1.0, size=n_cols)
+        count = seen.sum(axis=0)
+        with warnings.catch_warnings(), np.errstate(all="ignore"):
+            warnings.simplefilter("ignore")
+            want = np.nanstd(np.where(seen, d, np.nan), axis=0)
+            got = acceptance._spread_in_place(d.copy(), ~seen, count)
+        assert got[count > 0].tobytes() == want[count > 0].tobytes()
+
+
+def test_rows_of_is_the_double_gather():
+    """``_rows_of(pos, rows, cols)``: the values and the memory layout of ``pos[rows][:, cols]``
+    (what the rotations computed from it round by), without the (rows, markers, 3) gather."""
+    rng = np.random.default_rng(4)
+    pos = rng.normal(size=(300, 86, 3))
+    for rows in (np.arange(300), np.array([299]), np.flatnonzero(rng.random(300) < 0.4)):
+        cols = rng.choice(86, size=3, replace=False)
+        want = pos[rows][:, cols]
+        got = acceptance._rows_of(pos, rows, cols)
+        assert got.shape == want.shape and got.strides == want.strides and got.tobytes() == want.tobytes()
+
+
+def test_column_counts_and_blocked_distances(short):
+    pos = short.positions
+    mask = short.missing
+    assert np.array_equal(constraints.column_counts(mask), np.count_nonzero(mask, axis=0))
+    big = np.zeros((4000, 41), bool)  # above 2**17 entries: numpy's own count
+    big[::3, 5] = True
+    assert np.array_equal(constraints.column_counts(big), np.count_nonzero(big, axis=0))
+    tiny = pos[:40]  # blocks of 16 frames: the same bits as the norm
+    assert constraints.distances_to(tiny, 2).tobytes() == np.linalg.norm(tiny - tiny[:, 2:3], axis=2).tobytes()
+
+
+def _grounded_reference(pos, obs, marker):
+    """GroundedRanges' statistics of one marker as they were computed before its tables were
+    made compact (two (rows, markers) arrays, numpy's own counts and masked copies)."""
+    rows = np.flatnonzero(obs[:, marker])
+    both = obs[rows]
+    both[:, marker] = False
+    at = pos[rows]
+    d = np.linalg.norm(at - at[:, marker: marker + 1], axis=2)
+    apart = ~both
+    np.copyto(d, 0.0, where=apart)
+    count = np.count_nonzero(both, axis=0)
+    mean = d.sum(axis=0) / np.maximum(count, 1)
+    tmp = d - mean
+    np.copyto(tmp, 0.0, where=apart)
+    tmp *= tmp
+    spread = np.where(count >= 2, np.sqrt(tmp.sum(axis=0) / np.maximum(count, 1)), np.inf)
+    hi = np.where(count > 0, d.max(axis=0, initial=-np.inf), -np.inf)
+    lo = np.where(apart, np.inf, d).min(axis=0, initial=np.inf)
+    return spread, lo, hi, count, np.argsort(spread, kind="stable")
+
+
+def test_grounded_ranges_compact_tables_keep_their_bits(short):
+    gappy = speed.make_case("session", 800)[0].select_frames(0, 3000)
+    for trial in (short, gappy):
+        grounded = constraints.GroundedRanges(trial.positions, trial.fillable)
+        for m in range(0, trial.n_markers, 3):
+            spread, lo, hi, count, order = _grounded_reference(trial.positions, grounded.obs, m)
+            got = grounded._of(m)
+            for a, b in zip(got[:3], (spread, lo, hi)):
+                assert a.tobytes() == b.tobytes()
+            assert np.array_equal(got[3], count)
+            assert np.array_equal(grounded.ranked(m, 1), order[(count[order] >= 1) & np.isfinite(spread[order])])

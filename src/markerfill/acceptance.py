@@ -666,8 +666,6 @@ def rigid_fill(pos: np.ndarray, ctx: np.ndarray, j: int, a: int, b: int, count: 
     point, an ankle power, is no position).  ``cache``: a dict kept over the pieces of one trial
     (same ``pos`` and ``usable``), where the observed mask and each marker's distance spreads
     are kept instead of recomputed over every frame per piece.  (rows, 3) mm or None."""
-    from .bodyframe import rotations_onto  # noqa: PLC0415 (scipy.cluster: slow to import)
-
     cache = {} if cache is None else cache
     if "obs" not in cache:
         obs = ~np.isnan(pos).any(axis=2)
@@ -703,22 +701,20 @@ def rigid_fill(pos: np.ndarray, ctx: np.ndarray, j: int, a: int, b: int, count: 
         else:
             first = pos[common[0]][chosen]
             template = first - first.mean(axis=0)
-            pts = _rows_of(pos, common, chosen)
-            c = pts.mean(axis=1, keepdims=True)
-            rot = rotations_onto(pts - c, template)
-            cache[key] = (template, np.matmul(pos[common, j][:, None, :] - c, rot)[:, 0].mean(axis=0))
+            own = np.empty((common.size, 3))  # j in the neighbours' frame at each common frame
+            for r0, r1, c, rot in _frames_by_blocks(pos, common, chosen, template):
+                own[r0: r1] = np.matmul(pos[common[r0: r1], j][:, None, :] - c, rot)[:, 0]
+            cache[key] = (template, own.mean(axis=0))
+            del own
     if cache[key] is None:
         return None
     template, local = cache[key]
 
-    def frames(rows):
-        pts = _rows_of(pos, rows, chosen)
-        c = pts.mean(axis=1, keepdims=True)
-        return c, rotations_onto(pts - c, template)
-
     def carried(rows):
-        cc, rr = frames(rows)
-        return np.matmul(np.broadcast_to(local, (rows.size, 1, 3)), rr.transpose(0, 2, 1))[:, 0] + cc[:, 0]
+        out = np.empty((rows.size, 3))
+        for r0, r1, cc, rr in _frames_by_blocks(pos, rows, chosen, template):
+            out[r0: r1] = np.matmul(np.broadcast_to(local, (r1 - r0, 1, 3)), rr.transpose(0, 2, 1))[:, 0] + cc[:, 0]
+        return out
 
     vals = carried(np.arange(a, b + 1))
     offs = []
@@ -729,6 +725,20 @@ def rigid_fill(pos: np.ndarray, ctx: np.ndarray, j: int, a: int, b: int, count: 
             offs.append(None)
     vals = linear_ramp(vals, offs[0], offs[1])
     return vals if np.isfinite(vals).all() else None
+
+
+def _frames_by_blocks(pos: np.ndarray, rows: np.ndarray, chosen: np.ndarray, template: np.ndarray):
+    """(r0, r1, centroids (r1 - r0, 1, 3), rotations (r1 - r0, 3, 3)) of the ``chosen`` markers'
+    frame onto ``template`` at ``rows[r0: r1]``, in eighths of the rows (at least 16): frame by
+    frame the values computed for all rows at once, without the rotations' temporaries of every
+    row (a tiny trial's peak memory, issue 15)."""
+    from .bodyframe import rotations_onto  # noqa: PLC0415 (scipy.cluster: slow to import)
+
+    step = max(16, -(-rows.size // 8))
+    for r0 in range(0, rows.size, step):
+        pts = _rows_of(pos, rows[r0: r0 + step], chosen)
+        c = pts.mean(axis=1, keepdims=True)
+        yield r0, min(r0 + step, rows.size), c, rotations_onto(pts - c, template)
 
 
 def _rows_of(pos: np.ndarray, rows: np.ndarray, cols: np.ndarray) -> np.ndarray:

@@ -3,6 +3,7 @@ window through the paper's solver or the refined one."""
 
 from __future__ import annotations
 
+import bisect
 import math
 from typing import Sequence
 
@@ -217,6 +218,12 @@ class LWPCA(FillMethod):
         # whole frames (no labelled marker observed): the frame regressor, first
         miss = trial.missing | ~fillable[None, :]
         whole = miss[:, fillable].all(axis=1) if fillable.any() else np.zeros(n_frames, bool)
+        # the refined solver's fill goes to buffers of the runs of missing samples that hold the
+        # gaps, the output and its confidence (1.33x the positions) made once the pieces are
+        # done, or the store filled from them: a tiny trial's pieces train on nearly all of it,
+        # and a window on it is all of it (issue 15: memory); the same values
+        by_gap = p.alpha == "own" and p.pattern == "span"
+        layout = _GapRows.layout(gaps, miss) if by_gap else None
         del miss
         some_whole = bool(whole.any() and not whole.all())
         if some_whole:
@@ -228,17 +235,21 @@ class LWPCA(FillMethod):
             _fill_whole_frames(trial, frame_runs, training, info, out=pos)
             pos[whole[:, None] & np.isnan(pos).any(axis=2)] = np.nan  # (a partial sample: none)
         # the fill's own arrays, once the regressor's are gone (a tiny trial's peak memory)
-        if store is None:
+        if by_gap:
+            out, confidence = (None, None) if store is None else (Filled(np.empty((0, n_markers, 3))), None)
+            gap_pos, gap_conf = _GapRows(layout, (3,)), _GapRows(layout, ())
+        elif store is None:
             out = Filled.empty(trial)
             confidence = np.full((n_frames, n_markers), np.nan)
         else:  # (the fill goes to the store, window by window)
             out, confidence = Filled(np.empty((0, n_markers, 3))), None
+        wt = None
         if some_whole:
             wt = target & whole[:, None]
-            if store is None:
-                out.positions[wt] = pos[wt]
-            else:
+            if store is not None:
                 store.put(0, np.where(wt[:, :, None], pos, np.nan))
+            elif not by_gap:
+                out.positions[wt] = pos[wt]
             target &= ~whole[:, None]
 
         sources = [t.positions for t in training]
@@ -253,7 +264,9 @@ class LWPCA(FillMethod):
                                  p.train_step if refined else 1, _reach(p0, p1, p.sigma_t) if refined else None)
             # the fill of target rows p0:p1 (the only ones a window writes): into the fill's own
             # arrays (no window-sized copies: peak memory), or buffers of those rows for the store
-            if store is None:
+            if by_gap:
+                o_pos, o_conf = gap_pos.rows(p0, p1), gap_conf.rows(p0, p1)
+            elif store is None:
                 o_pos, o_conf = out.positions[p0:p1], confidence[p0:p1]
             else:
                 o_pos, o_conf = np.full((p1 - p0, n_markers, 3), np.nan), np.full((p1 - p0, n_markers), np.nan)
@@ -267,14 +280,98 @@ class LWPCA(FillMethod):
                 sel = tw[p0 - w0: p1 - w0] & ~np.isnan(vals).any(axis=2)
                 o_pos[sel] = vals[sel]
                 del vals, sel
-            if store is not None:
+            if store is not None and not by_gap:
                 store.put(p0, o_pos, o_conf)
             del chunks, o_pos, o_conf  # before the next window's arrays (peak memory)
+        if by_gap and store is not None:
+            gap_pos.put_into(store.gaps, store.values)
+            gap_conf.put_into(store.gaps, store.errors)
+        elif by_gap:  # the output, once the pieces' arrays are gone: the buffers written in
+            out = Filled.empty(trial)
+            gap_pos.write_into(out.positions)
+            if wt is not None:
+                out.positions[wt] = pos[wt]
+            confidence = np.full((n_frames, n_markers), np.nan)
+            gap_conf.write_into(confidence)
         info = {k: (v if isinstance(v, str) else "; ".join(sorted(set(v)))) for k, v in info.items() if not k.startswith("_")}
         out.info = info or None
         if confidence is not None and np.isfinite(confidence).any():
             out.confidence = confidence
         return out
+
+
+class _GapRows:
+    """The fill's output (tail ``(3,)``: positions) or its confidence (tail ``()``) on the runs
+    of missing samples that hold the gaps only (:meth:`layout`), one buffer per run, NaN until
+    written: what the refined solver writes, through :meth:`rows`, as it writes the trial-sized
+    arrays they stand for (every stretch it writes lies in one such run; issue 15: memory)."""
+
+    def __init__(self, layout: list[tuple[int, int, int]], tail: tuple):
+        self._by: dict[int, list[tuple[int, int, np.ndarray]]] = {}
+        for m, first, stop in layout:
+            self._by.setdefault(m, []).append((first, stop, np.full((stop - first, *tail), np.nan)))
+        self._firsts = {m: [f for f, _, _ in v] for m, v in self._by.items()}
+
+    @staticmethod
+    def layout(gaps: Sequence[Gap], miss: np.ndarray) -> list[tuple[int, int, int]]:
+        """(marker, first, stop) of every run of ``miss`` (frames, markers: the trial's missing
+        samples and its unlabelled markers, a superset of what the solver sees missing) that
+        overlaps a gap, sorted."""
+        out = []
+        by: dict[int, list[tuple[int, int]]] = {}
+        for g in gaps:
+            by.setdefault(g.marker, []).append((g.first, g.stop))
+        for m in sorted(by):
+            mine = sorted(by[m])
+            firsts = [f for f, _ in mine]
+            reach = np.maximum.accumulate([e for _, e in mine]).tolist()  # the farthest stop so far
+            for a, b in runs(miss[:, m]).tolist():
+                i = bisect.bisect_right(firsts, b) - 1  # gaps starting by row b; one of them reaches a?
+                if i >= 0 and reach[i] > a:
+                    out.append((m, a, b + 1))
+        return out
+
+    def rows(self, p0: int, p1: int) -> "_GapWindow":
+        return _GapWindow(self, p0, p1)
+
+    def stretch(self, marker: int, r0: int, r1: int) -> np.ndarray:
+        """The buffer of trial rows r0..r1-1 of ``marker`` (a view), inside one run."""
+        i = bisect.bisect_right(self._firsts.get(marker, []), r0) - 1
+        first, stop, buf = self._by[marker][i] if i >= 0 else (r0, r0, None)
+        if buf is None or r1 > stop:
+            raise IndexError(f"rows {r0}-{r1 - 1} of marker {marker} are not inside one run of missing samples")
+        return buf[r0 - first: r1 - first]
+
+    def write_into(self, out: np.ndarray) -> None:
+        """Every run's buffer into ``out`` (frames, markers, ...), freed as it goes."""
+        for m, parts in self._by.items():
+            while parts:
+                first, stop, buf = parts.pop()
+                out[first: stop, m] = buf
+                del buf
+
+    def put_into(self, gaps: Sequence[Gap], arrays: Sequence[np.ndarray]) -> None:
+        """The written samples of the runs into each gap's array (length, ...), as
+        :meth:`_PieceStore.put` copies a window's: only where written (not NaN)."""
+        for g, v in zip(gaps, arrays):
+            for first, stop, buf in self._by.get(g.marker, []):
+                a, b = max(g.first, first), min(g.stop, stop)
+                if a < b:
+                    src = buf[a - first: b - first]
+                    np.copyto(v[a - g.first: b - g.first], src, where=~np.isnan(src))
+
+
+class _GapWindow:
+    """Rows p0:p1 of a :class:`_GapRows`, written as ``window[a: b, j][sel] = values`` like the
+    (p1 - p0, markers, ...) rows of the array they stand for."""
+
+    def __init__(self, rows: _GapRows, p0: int, p1: int):
+        self._rows, self._p0 = rows, p0
+        self.shape = (p1 - p0,)
+
+    def __getitem__(self, key) -> np.ndarray:
+        span, j = key
+        return self._rows.stretch(int(j), self._p0 + span.start, self._p0 + span.stop)
 
 
 class _PieceStore:
