@@ -171,12 +171,13 @@ def test_tiny_trial_fill_peak(relative, method):
     assert peak < 3.0 * trial.positions.nbytes
 
 
-@pytest.mark.parametrize("relative, bound", [(TINY[0], 3.5), (TINY[1], 4.2), (TINY[2], 4.2)])
+@pytest.mark.parametrize("relative, bound", [(TINY[0], 3.0), (TINY[1], 3.3), (TINY[2], 4.1)])
 def test_tiny_trial_lwpca_peak(relative, bound):
-    """lwpca on the c3d-org trials: 3.3x, 4.0x, 4.0x (was 3.6x, 4.1x, 4.4x).  The 3x target is
-    not met on TYPE-2 and pc_real: a piece of a trial this short trains on nearly every row of
-    it, and its working set in lwpca's solver (its members' local rows, the test rows' copies)
-    is about 2x the trial's positions on top of the output and its confidence (docs/speed.md,
+    """lwpca on the c3d-org trials: ~2.85x, ~3.14x, ~3.97x (was 3.6x, 4.1x, 4.4x).  The 3x target
+    is not met on TYPE-2 and pc_real: a piece of a trial this short trains on nearly every row
+    of it, and its working set in lwpca's solver (its members' local rows, the test rows'
+    copies) is about 1-2x the trial's positions; on pc_real it is the acceptance step's re-run
+    with fewer predictors, beside the checks' context and its confidence (docs/speed.md,
     "Tiny trials' peak memory")."""
     trial = _tiny(relative)
     with warnings.catch_warnings():
@@ -255,3 +256,54 @@ def test_grounded_ranges_compact_tables_keep_their_bits(short):
                 assert a.tobytes() == b.tobytes()
             assert np.array_equal(got[3], count)
             assert np.array_equal(grounded.ranked(m, 1), order[(count[order] >= 1) & np.isfinite(spread[order])])
+
+
+class _WholeArrays:
+    """Stands in for lwpca's ``_GapRows``: trial-sized arrays written directly, as the fill
+    wrote them before its run buffers (the reference the buffers must reproduce bit for bit)."""
+
+    shape = (0, 0)  # (frames, markers) of the trial, set by the test
+
+    def __init__(self, layout, tail):
+        self.arr = np.full((*self.shape, *tail), np.nan)
+
+    layout = staticmethod(lambda gaps, miss: None)
+
+    def rows(self, p0, p1):
+        return self.arr[p0:p1]
+
+    def write_into(self, out):
+        out[...] = self.arr
+
+    def put_into(self, gaps, arrays):
+        for g, v in zip(gaps, arrays):
+            src = self.arr[g.first: g.stop, g.marker]
+            np.copyto(v, src, where=~np.isnan(src))
+
+
+@pytest.mark.parametrize("case", ["heavy", "whole_frames", "tiny"])
+def test_lwpca_run_buffers_are_the_direct_fill(case, heavy, whole_frames, monkeypatch):
+    """lwpca's refined windows write into buffers of the runs of missing samples that hold the
+    gaps, the output made after the pieces: the same fill, confidence and pieces' values as
+    writing into trial-sized arrays throughout."""
+    from markerfill.methods.lwpca import method as lw
+
+    trial = {"heavy": heavy, "whole_frames": whole_frames}.get(case)
+    if trial is None:
+        trial = _tiny(TINY[1])
+    trial = trial.mm_view()
+    gaps = list(find_gaps(trial))
+    meth = get_method("lwpca")
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        got = meth.fill(trial, gaps)
+        got_pieces = meth.fill_pieces(trial, gaps[::3])
+        _WholeArrays.shape = trial.positions.shape[:2]
+        monkeypatch.setattr(lw, "_GapRows", _WholeArrays)
+        want = meth.fill(trial, gaps)
+        want_pieces = meth.fill_pieces(trial, gaps[::3])
+    assert got.positions.tobytes() == want.positions.tobytes()
+    assert got.confidence.tobytes() == want.confidence.tobytes()
+    assert np.isfinite(got.positions).any()
+    for a, b in zip(got_pieces[0] + got_pieces[1], want_pieces[0] + want_pieces[1]):
+        assert a.tobytes() == b.tobytes()

@@ -701,20 +701,18 @@ def rigid_fill(pos: np.ndarray, ctx: np.ndarray, j: int, a: int, b: int, count: 
         else:
             first = pos[common[0]][chosen]
             template = first - first.mean(axis=0)
-            own = np.empty((common.size, 3))  # j in the neighbours' frame at each common frame
-            for r0, r1, c, rot in _frames_by_blocks(pos, common, chosen, template):
-                own[r0: r1] = np.matmul(pos[common[r0: r1], j][:, None, :] - c, rot)[:, 0]
-            cache[key] = (template, own.mean(axis=0))
-            del own
+            # (the rotations of every common frame at once: numpy's batched kernels round a row
+            # by where it falls in the batch, so frames in blocks would not keep the bits)
+            c, rot = _frames_of(pos, common, chosen, template)
+            cache[key] = (template, np.matmul(pos[common, j][:, None, :] - c, rot)[:, 0].mean(axis=0))
+            del c, rot
     if cache[key] is None:
         return None
     template, local = cache[key]
 
     def carried(rows):
-        out = np.empty((rows.size, 3))
-        for r0, r1, cc, rr in _frames_by_blocks(pos, rows, chosen, template):
-            out[r0: r1] = np.matmul(np.broadcast_to(local, (r1 - r0, 1, 3)), rr.transpose(0, 2, 1))[:, 0] + cc[:, 0]
-        return out
+        cc, rr = _frames_of(pos, rows, chosen, template)
+        return np.matmul(np.broadcast_to(local, (rows.size, 1, 3)), rr.transpose(0, 2, 1))[:, 0] + cc[:, 0]
 
     vals = carried(np.arange(a, b + 1))
     offs = []
@@ -727,18 +725,17 @@ def rigid_fill(pos: np.ndarray, ctx: np.ndarray, j: int, a: int, b: int, count: 
     return vals if np.isfinite(vals).all() else None
 
 
-def _frames_by_blocks(pos: np.ndarray, rows: np.ndarray, chosen: np.ndarray, template: np.ndarray):
-    """(r0, r1, centroids (r1 - r0, 1, 3), rotations (r1 - r0, 3, 3)) of the ``chosen`` markers'
-    frame onto ``template`` at ``rows[r0: r1]``, in eighths of the rows (at least 16): frame by
-    frame the values computed for all rows at once, without the rotations' temporaries of every
-    row (a tiny trial's peak memory, issue 15)."""
+def _frames_of(pos: np.ndarray, rows: np.ndarray, chosen: np.ndarray, template: np.ndarray):
+    """(centroids (rows, 1, 3), rotations (rows, 3, 3)) of the ``chosen`` markers' frame onto
+    ``template`` at ``rows``: their positions gathered without a (rows, markers, 3) copy and
+    freed before the rotations' own arrays (a tiny trial's peak memory, issue 15)."""
     from .bodyframe import rotations_onto  # noqa: PLC0415 (scipy.cluster: slow to import)
 
-    step = max(16, -(-rows.size // 8))
-    for r0 in range(0, rows.size, step):
-        pts = _rows_of(pos, rows[r0: r0 + step], chosen)
-        c = pts.mean(axis=1, keepdims=True)
-        yield r0, min(r0 + step, rows.size), c, rotations_onto(pts - c, template)
+    pts = _rows_of(pos, rows, chosen)
+    c = pts.mean(axis=1, keepdims=True)
+    # in place, the values and the layout of ``pts - c`` (one row: that is C-ordered, pts is not)
+    centred = pts - c if rows.size == 1 else np.subtract(pts, c, out=pts)
+    return c, rotations_onto(centred, template)
 
 
 def _rows_of(pos: np.ndarray, rows: np.ndarray, cols: np.ndarray) -> np.ndarray:
@@ -760,7 +757,9 @@ def _spread_in_place(d: np.ndarray, apart: np.ndarray, count: np.ndarray) -> np.
     np.copyto(d, 0.0, where=apart)
     mean = d.sum(axis=0, keepdims=True)
     np.true_divide(mean, count[None, :], out=mean)
-    np.subtract(d, mean, out=d)
+    step = max(16, -(-d.shape[0] // 8))  # (by blocks of rows: numpy buffers a broadcast operand whole)
+    for r0 in range(0, d.shape[0], step):
+        np.subtract(d[r0: r0 + step], mean, out=d[r0: r0 + step])
     np.copyto(d, 0.0, where=apart)
     np.multiply(d, d, out=d)
     var = d.sum(axis=0)

@@ -256,8 +256,11 @@ class LWPCA(FillMethod):
         self_pos = pos if self.self_train else None
         seen = None  # the predictors' observed mask, once for every window (computed when first needed)
         for w0, w1, p0, p1 in _plan(target, self._flank(), self.window):
-            tw = np.zeros((w1 - w0, n_markers), dtype=bool)
-            tw[p0 - w0: p1 - w0] = target[p0:p1]
+            if target[w0:p0].any() or target[p1:w1].any():
+                tw = np.zeros((w1 - w0, n_markers), dtype=bool)
+                tw[p0 - w0: p1 - w0] = target[p0:p1]
+            else:  # (the window's target rows are all its own: target's rows, no copy; read only)
+                tw = target[w0:w1]
             needed = np.flatnonzero(tw.any(axis=0))
             refined = p.alpha == "own" and p.pattern == "span"
             chunks = _chunks_for(w1 - w0, w0, w1, sources, self_pos, needed, self.n_chunks, refined,
@@ -310,7 +313,6 @@ class _GapRows:
         self._by: dict[int, list[tuple[int, int, np.ndarray]]] = {}
         for m, first, stop in layout:
             self._by.setdefault(m, []).append((first, stop, np.full((stop - first, *tail), np.nan)))
-        self._firsts = {m: [f for f, _, _ in v] for m, v in self._by.items()}
 
     @staticmethod
     def layout(gaps: Sequence[Gap], miss: np.ndarray) -> list[tuple[int, int, int]]:
@@ -336,8 +338,9 @@ class _GapRows:
 
     def stretch(self, marker: int, r0: int, r1: int) -> np.ndarray:
         """The buffer of trial rows r0..r1-1 of ``marker`` (a view), inside one run."""
-        i = bisect.bisect_right(self._firsts.get(marker, []), r0) - 1
-        first, stop, buf = self._by[marker][i] if i >= 0 else (r0, r0, None)
+        parts = self._by.get(marker, [])
+        i = bisect.bisect_right(parts, r0, key=lambda part: part[0]) - 1
+        first, stop, buf = parts[i] if i >= 0 else (r0, r0, None)
         if buf is None or r1 > stop:
             raise IndexError(f"rows {r0}-{r1 - 1} of marker {marker} are not inside one run of missing samples")
         return buf[r0 - first: r1 - first]
