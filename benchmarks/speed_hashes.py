@@ -8,7 +8,8 @@
 Trials: real ones where $MARKERFILL_DATA / $MARKERFILL_CONFORMANCE have them (cmu/135_02 with
 8 scenario-R-like gaps, gait/Eb015pr and c3d-org sample09/PlugInC3D with their own gaps) and
 synthetic ones (a 26-marker 3 000-frame session with 200 gaps; 82 markers, 8 gaps; with ``--heavy``
-also ``bench.speed``'s 512-gap 20 000-frame trial and 800-gap session).  ``--save``
+also ``bench.speed``'s 512-gap 20 000-frame trial and 800-gap session; ``--files`` adds trial
+files with their own gaps).  ``--save``
 keeps the fills, and ``--against`` that file prints the largest difference (mm) from them.
 ``--outcomes F.json`` also writes every gap's outcome (status, samples filled, each piece's
 rows, the model that filled it and why) and each report's notes, so that the acceptance step's
@@ -29,7 +30,7 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 
 
-def trials(heavy: bool = False):
+def trials(heavy: bool = False, files=()):
     import markerfill
     from markerfill.bench import speed
     from markerfill.synthetic import punch_gaps
@@ -51,13 +52,15 @@ def trials(heavy: bool = False):
     if heavy:
         out.append(("gaps-512", speed.make_case("gaps", 512)[0]))
         out.append(("session-800", speed.make_case("session", 800)[0]))
+    for path in files:  # (with their own gaps)
+        out.append((Path(path).name, speed.make_case("file", str(path))[0]))
     return out
 
 
-def fills(methods, heavy: bool = False):
+def fills(methods, heavy: bool = False, files=()):
     import markerfill
 
-    for name, trial in trials(heavy):
+    for name, trial in trials(heavy, files):
         for m in methods:
             with warnings.catch_warnings():
                 warnings.simplefilter("ignore")
@@ -72,13 +75,14 @@ def main(argv=None) -> int:
     ap.add_argument("--heavy", action="store_true", help="also the 512-gap trial and the 800-gap session (slow)")
     ap.add_argument("--against", metavar="NPZ", help="print the largest difference (mm) from a --save file")
     ap.add_argument("--outcomes", metavar="JSON", help="also write every gap's outcome and the notes (to diff two trees)")
+    ap.add_argument("--files", nargs="*", default=[], metavar="PATH", help="also these trial files, with their own gaps")
     args = ap.parse_args(argv)
     from threadpoolctl import threadpool_limits
 
     saved = {}
     ref = np.load(args.against) if args.against else None
     with threadpool_limits(1):  # BLAS threads change the rounding: one, as every command uses
-        results = list(fills(args.methods.split(","), args.heavy))
+        results = list(fills(args.methods.split(","), args.heavy, args.files))
     for name, m, filled, rep in results:
         pos = np.ascontiguousarray(filled.positions)
         h = hashlib.sha256(pos.tobytes()).hexdigest()[:16]

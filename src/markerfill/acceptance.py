@@ -743,8 +743,12 @@ def _rows_of(pos: np.ndarray, rows: np.ndarray, cols: np.ndarray) -> np.ndarray:
     gather out column by column: the rounding of what is computed from it depends on the
     layout), without the (rows, markers, 3) gather in between (a tiny trial's peak memory)."""
     buf = np.empty((len(cols), len(rows), pos.shape[2]), dtype=pos.dtype)
+    flat = pos.reshape(-1, pos.shape[2]) if pos.flags.c_contiguous else None  # (a view: samples in rows)
     for k, c in enumerate(cols):
-        np.take(pos[:, c], rows, axis=0, out=buf[k])
+        if flat is not None:  # (np.take of a strided column would copy the column first)
+            np.take(flat, np.asarray(rows) * pos.shape[1] + c, axis=0, out=buf[k])
+        else:
+            buf[k] = pos[rows, c]
     return buf.transpose(1, 0, 2)
 
 

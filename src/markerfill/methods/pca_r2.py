@@ -222,8 +222,11 @@ def _block(pos: np.ndarray, origin: np.ndarray | None, rows: np.ndarray, cols: n
     out = pos[rows[:, None], cols[None, :]]  # (rows, cols, 3)
     if origin is not None:
         at = origin[rows]
-        for k in range(cols.size):  # (column by column: a broadcast subtraction has numpy buffer
-            np.subtract(out[:, k], at, out=out[:, k])  # the operand, up to 64 KiB: memory)
+        if out.size >= 1 << 16:
+            out -= at[:, None, :]
+        else:  # a short trial's block column by column: numpy buffers a broadcast operand whole
+            for k in range(cols.size):  # (up to 64 KiB, a third of a tiny trial's positions)
+                np.subtract(out[:, k], at, out=out[:, k])
     return out.reshape(rows.size, -1)
 
 
