@@ -173,7 +173,7 @@ def test_tiny_trial_fill_peak(relative, method):
 
 @pytest.mark.parametrize("relative, bound", [(TINY[0], 3.0), (TINY[1], 3.3), (TINY[2], 4.1)])
 def test_tiny_trial_lwpca_peak(relative, bound):
-    """lwpca on the c3d-org trials: ~2.82x, ~3.13x, ~3.93x (was 3.6x, 4.1x, 4.4x).  The 3x target
+    """lwpca on the c3d-org trials: ~2.77x, ~3.06x, ~3.95x (was 3.6x, 4.1x, 4.4x).  The 3x target
     is not met on TYPE-2 and pc_real: a piece of a trial this short trains on nearly every row
     of it, and its working set in lwpca's solver (its members' local rows, the test rows'
     copies) is about 1-2x the trial's positions; on pc_real it is the acceptance step's re-run

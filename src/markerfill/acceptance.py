@@ -473,6 +473,7 @@ def _fallbacks(trial_mm, ctx, failed, method, training, ranges, checks, grounded
             if parts is not None:
                 split[id(piece)] = parts
         failed = [f for f in failed if id(f[1]) not in split]
+        kept.clear()  # (the caller's copies of the failed fills: read by the repairs alone; memory)
     fewer, fewer_conf = (_fewer_predictors(trial_mm, [(g, p) for g, p, _ in failed], method, training, ctx=ctx,
                                            missing=missing) if failed else (None, None))
     for g, piece, reason in failed:
