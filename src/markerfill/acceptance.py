@@ -40,7 +40,7 @@ from typing import Sequence
 import numpy as np
 
 from .constraints import (STEP_FACTOR, GroundedRanges, apply_constraints, check_edge_steps, check_grounded, check_piece,
-                          distances_to, hard_guard, linear_ramp,
+                          column_counts, distances_to, hard_guard, linear_ramp,
                           observed_ranges, split_gap, unobserved_runs)
 from .gaps import Gap, runs
 
@@ -89,7 +89,7 @@ def short_piece(rate: float) -> int:
     return max(10, int(round(0.1 * rate)))
 
 
-@dataclass
+@dataclass(slots=True)  # (no per-piece dict: a tiny trial's pieces weigh on its peak memory)
 class Piece:
     """One checked stretch of a gap: rows first..last, the model that filled it (None = left),
     and why the method's own fill was replaced or the piece left."""
@@ -187,6 +187,7 @@ def accept(trial_mm, values: np.ndarray, gaps: Sequence[Gap], method, training=(
             elif checks and conf is not None:
                 _prefer_interpolation(ctx, pos, conf, g, piece, trial_mm.rate, ranges, grounded, interp_cache)
         out.pieces[g] = pieces
+    ok = refused = written = bad = None  # (their masks, views included, freed before the fallbacks' arrays: memory)
     # failed fills are no context for the others' fallbacks; kept for a repair of their failing frames
     kept = {}
     for g, piece, _ in failed:
@@ -194,7 +195,7 @@ def accept(trial_mm, values: np.ndarray, gaps: Sequence[Gap], method, training=(
         kept[id(piece)] = ctx[rows, g.marker].copy()
         ctx[rows, g.marker] = pos[rows, g.marker]
     if failed:
-        split = _fallbacks(trial_mm, ctx, failed, method, training, ranges, checks, grounded, conf, kept)
+        split = _fallbacks(trial_mm, ctx, failed, method, training, ranges, checks, grounded, conf, kept, missing=miss)
         for g in {g for g, piece, _ in failed if id(piece) in split}:  # repaired pieces: their parts
             out.pieces[g] = [q for p in out.pieces[g] for q in split.get(id(p), [p])]
         if checks and conf is not None:  # the re-run's fills of short pieces, as the first fill's
@@ -452,7 +453,7 @@ def _check(ctx, g: Gap, a: int, b: int, ranges, grounded, span: int | None = Non
 
 
 def _fallbacks(trial_mm, ctx, failed, method, training, ranges, checks, grounded=None, conf=None,
-               kept: dict | None = None) -> dict[int, list[Piece]]:
+               kept: dict | None = None, missing: np.ndarray | None = None) -> dict[int, list[Piece]]:
     """Re-solve the failed pieces in ``ctx`` (written in place where a fallback passes).
 
     First, where the method's own fill (``kept``: id(piece) -> its values) fails on a few short
@@ -472,8 +473,9 @@ def _fallbacks(trial_mm, ctx, failed, method, training, ranges, checks, grounded
             if parts is not None:
                 split[id(piece)] = parts
         failed = [f for f in failed if id(f[1]) not in split]
-    fewer, fewer_conf = (_fewer_predictors(trial_mm, [(g, p) for g, p, _ in failed], method, training, ctx=ctx)
-                         if failed else (None, None))
+        kept.clear()  # (the caller's copies of the failed fills: read by the repairs alone; memory)
+    fewer, fewer_conf = (_fewer_predictors(trial_mm, [(g, p) for g, p, _ in failed], method, training, ctx=ctx,
+                                           missing=missing) if failed else (None, None))
     for g, piece, reason in failed:
         j, a, b = g.marker, piece.first, piece.last
         tried = [f"{method.name}: {reason}"]
@@ -584,8 +586,8 @@ def _repair_locally(ctx, pos, g: Gap, piece: Piece, reason: str, fill: np.ndarra
     return parts
 
 
-def _fewer_predictors(trial_mm, pieces, method, training, ctx: np.ndarray | None = None
-                      ) -> tuple["_PieceValues | None", "_PieceValues | None"]:
+def _fewer_predictors(trial_mm, pieces, method, training, ctx: np.ndarray | None = None,
+                      missing: np.ndarray | None = None) -> tuple["_PieceValues | None", "_PieceValues | None"]:
     """The method re-run on the failed pieces with only well-observed markers as predictors
     (observed in :data:`WELL_OBSERVED` of the frames; the pieces' own markers kept): (its values
     (length, 3) mm, its estimated errors (length,) mm or None), read per piece as
@@ -597,9 +599,10 @@ def _fewer_predictors(trial_mm, pieces, method, training, ctx: np.ndarray | None
     ``ctx`` itself, turned for the re-run into the trial with the other markers missing (the
     samples at the trial's missing entries kept aside meanwhile, put back after); the same
     values and layout as the copy it replaces, so the same fill.  A method with ``fill_pieces``
-    (lwpca, pca-r2) returns the pieces' fill alone, without trial-sized results."""
+    (lwpca, pca-r2) returns the pieces' fill alone, without trial-sized results.  ``missing``:
+    ``trial_mm.missing``, when the caller has it."""
     pos = trial_mm.positions
-    miss = trial_mm.missing
+    miss = trial_mm.missing if missing is None else missing  # (the caller's mask, read only: memory)
     seen = (~miss).mean(axis=0)
     drop = (seen < WELL_OBSERVED) & trial_mm.fillable
     for g, _ in pieces:
@@ -664,8 +667,6 @@ def rigid_fill(pos: np.ndarray, ctx: np.ndarray, j: int, a: int, b: int, count: 
     point, an ankle power, is no position).  ``cache``: a dict kept over the pieces of one trial
     (same ``pos`` and ``usable``), where the observed mask and each marker's distance spreads
     are kept instead of recomputed over every frame per piece.  (rows, 3) mm or None."""
-    from .bodyframe import rotations_onto  # noqa: PLC0415 (scipy.cluster: slow to import)
-
     cache = {} if cache is None else cache
     if "obs" not in cache:
         obs = ~np.isnan(pos).any(axis=2)
@@ -678,12 +679,12 @@ def rigid_fill(pos: np.ndarray, ctx: np.ndarray, j: int, a: int, b: int, count: 
         return None
     if j not in cache:  # the spread of j's distance to every marker, over the frames both are seen
         both = obs[:, j][:, None] & obs
+        n_common = column_counts(both)
         d = distances_to(pos, j)  # (np.linalg.norm's bits without its (frames, markers, 3) temporaries)
-        np.copyto(d, np.nan, where=~both)  # (in place: no second (frames, markers) array)
-        n_common = both.sum(axis=0)
-        d[:, n_common < 10] = 0.0
         with np.errstate(all="ignore"):
-            cache[j] = (np.where(n_common >= 10, np.nanstd(d, axis=0), np.inf), n_common)
+            cache[j] = (np.where(n_common >= 10, _spread_in_place(d, np.logical_not(both, out=both), n_common),
+                                 np.inf), n_common)
+        del d, both  # (before the rotations below: a tiny trial's peak memory, issue 15)
     spread, n_common = cache[j][0][cand], cache[j][1][cand]
     # a distance seen steady over fewer frames than the piece spans says little of it (a foot
     # "rigid" with the other leg over 13 frames carried it through a stance at 40 mm per frame)
@@ -701,21 +702,17 @@ def rigid_fill(pos: np.ndarray, ctx: np.ndarray, j: int, a: int, b: int, count: 
         else:
             first = pos[common[0]][chosen]
             template = first - first.mean(axis=0)
-            pts = pos[common][:, chosen]
-            c = pts.mean(axis=1, keepdims=True)
-            rot = rotations_onto(pts - c, template)
+            # (the rotations of every common frame at once: numpy's batched kernels round a row
+            # by where it falls in the batch, so frames in blocks would not keep the bits)
+            c, rot = _frames_of(pos, common, chosen, template)
             cache[key] = (template, np.matmul(pos[common, j][:, None, :] - c, rot)[:, 0].mean(axis=0))
+            del c, rot
     if cache[key] is None:
         return None
     template, local = cache[key]
 
-    def frames(rows):
-        pts = pos[rows][:, chosen]
-        c = pts.mean(axis=1, keepdims=True)
-        return c, rotations_onto(pts - c, template)
-
     def carried(rows):
-        cc, rr = frames(rows)
+        cc, rr = _frames_of(pos, rows, chosen, template)
         return np.matmul(np.broadcast_to(local, (rows.size, 1, 3)), rr.transpose(0, 2, 1))[:, 0] + cc[:, 0]
 
     vals = carried(np.arange(a, b + 1))
@@ -727,6 +724,52 @@ def rigid_fill(pos: np.ndarray, ctx: np.ndarray, j: int, a: int, b: int, count: 
             offs.append(None)
     vals = linear_ramp(vals, offs[0], offs[1])
     return vals if np.isfinite(vals).all() else None
+
+
+def _frames_of(pos: np.ndarray, rows: np.ndarray, chosen: np.ndarray, template: np.ndarray):
+    """(centroids (rows, 1, 3), rotations (rows, 3, 3)) of the ``chosen`` markers' frame onto
+    ``template`` at ``rows``: their positions gathered without a (rows, markers, 3) copy and
+    freed before the rotations' own arrays (a tiny trial's peak memory, issue 15)."""
+    from .bodyframe import rotations_onto  # noqa: PLC0415 (scipy.cluster: slow to import)
+
+    pts = _rows_of(pos, rows, chosen)
+    c = pts.mean(axis=1, keepdims=True)
+    # in place, the values and the layout of ``pts - c`` (one row: that is C-ordered, pts is not)
+    centred = pts - c if rows.size == 1 else np.subtract(pts, c, out=pts)
+    return c, rotations_onto(centred, template)
+
+
+def _rows_of(pos: np.ndarray, rows: np.ndarray, cols: np.ndarray) -> np.ndarray:
+    """``pos[rows][:, cols]`` (rows, cols, 3), its values and its memory layout (numpy lays that
+    gather out column by column: the rounding of what is computed from it depends on the
+    layout), without the (rows, markers, 3) gather in between (a tiny trial's peak memory)."""
+    buf = np.empty((len(cols), len(rows), pos.shape[2]), dtype=pos.dtype)
+    flat = pos.reshape(-1, pos.shape[2]) if pos.flags.c_contiguous else None  # (a view: samples in rows)
+    for k, c in enumerate(cols):
+        if flat is not None:  # (np.take of a strided column would copy the column first)
+            np.take(flat, np.asarray(rows) * pos.shape[1] + c, axis=0, out=buf[k])
+        else:
+            buf[k] = pos[rows, c]
+    return buf.transpose(1, 0, 2)
+
+
+def _spread_in_place(d: np.ndarray, apart: np.ndarray, count: np.ndarray) -> np.ndarray:
+    """(columns,) the standard deviation of each column of ``d`` (rows, columns) over its rows
+    where ``apart`` is False (``count`` of them per column), worked out in ``d`` itself (its
+    values are lost): the bits of ``np.nanstd`` of ``d`` with NaN where ``apart``, for every
+    column with ``count`` >= 1 (the same sums, divisions and square root, in numpy's order),
+    without its copy of ``d`` (a tiny trial's peak memory, issue 15).  NaN where ``count`` is 0."""
+    np.copyto(d, 0.0, where=apart)
+    mean = d.sum(axis=0, keepdims=True)
+    np.true_divide(mean, count[None, :], out=mean)
+    step = max(16, -(-d.shape[0] // 8))  # (by blocks of rows: numpy buffers a broadcast operand whole)
+    for r0 in range(0, d.shape[0], step):
+        np.subtract(d[r0: r0 + step], mean, out=d[r0: r0 + step])
+    np.copyto(d, 0.0, where=apart)
+    np.multiply(d, d, out=d)
+    var = d.sum(axis=0)
+    np.true_divide(var, count, out=var)
+    return np.sqrt(var, out=var)
 
 
 def interpolate_piece(ctx: np.ndarray, j: int, a: int, b: int, support: int = 10) -> np.ndarray | None:
