@@ -261,7 +261,7 @@ def distance_stats(positions: np.ndarray, *, chunk: int | None = None, pairs: np
         for i in range(3):
             sums[i] = blk[i].sum(axis=0)
     if n_frames:  # the last block's arrays, before the (markers, markers) ones (a tiny trial's peak memory)
-        del blk, p, o, seen, d2, both, diff
+        del blk, o, seen, d2, both
     pairs, total, total_sq = sums[0, :a.size], sums[1, :a.size], sums[2, :a.size]
     count = np.rint(_symmetric(pairs, a, b, n_markers)).astype(np.int64)
     np.fill_diagonal(count, seen_count)
