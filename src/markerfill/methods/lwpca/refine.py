@@ -256,9 +256,12 @@ def _fill_piece(m, miss, x_all, r_all, obs, n_frames_row, dist, p, j, a, b, a0, 
     tc = np.concatenate(tcs) if len(tcs) > 1 else tcs[0]
     t_edge = np.concatenate(t_edges) if len(t_edges) > 1 else t_edges[0]
     ga = np.concatenate(grams) if len(grams) > 1 else grams[0]
+    del mus, tcs, t_edges, grams  # (the parts, once joined: a tiny trial's peak, issue 15)
     ga *= sw[:, None] * sw[None, :]
     maps = _mapping(ga, ga * (keep[:, None] * keep[None, :]), ga * keep[:, None], p.energy)
-    tcw = tc * sw
+    tcw = tc  # the test rows weighted in place (the same products, no second array)
+    tcw *= sw
+    del tc
     preds = []
     resid = np.nan
     for k, (u, ut, tmat) in enumerate(maps):
