@@ -400,6 +400,29 @@ def _worker_environment() -> dict:
     return {k: os.environ.get(k) for k in batch.BLAS_THREAD_VARS}
 
 
+def _allocator_environment() -> dict:
+    return {k: os.environ.get(k) for k in batch.ALLOCATOR_VARS}
+
+
+def test_workers_get_the_allocator_settings_unless_the_user_set_them_or_declined(monkeypatch):
+    # (the environment a pool's fork server starts with; the server is started once per process,
+    # so the cases other than the default are checked on the environment given to it)
+    if any(k in os.environ for k in batch.ALLOCATOR_VARS):
+        pytest.skip("this shell sets glibc's allocator variables itself (they are then left alone)")
+    for k in batch.ALLOCATOR_VARS:
+        monkeypatch.delenv(k, raising=False)
+    assert {k: v for k, v in batch.LocalExecutor(1)._worker_env().items() if k in batch.ALLOCATOR_VARS} \
+        == batch.ALLOCATOR_VARS
+    assert not set(batch.LocalExecutor(1, allocator=False)._worker_env()) & set(batch.ALLOCATOR_VARS)
+    monkeypatch.setenv("MALLOC_TRIM_THRESHOLD_", "131072")  # the user's own setting: both left alone
+    assert not set(batch.LocalExecutor(1)._worker_env()) & set(batch.ALLOCATOR_VARS)
+    monkeypatch.delenv("MALLOC_TRIM_THRESHOLD_")
+    with batch.LocalExecutor(1) as ex:  # and a worker does run with them, the caller's environment kept
+        got = ex.submit(_allocator_environment).result()
+    assert got == batch.ALLOCATOR_VARS
+    assert _allocator_environment() == {k: None for k in batch.ALLOCATOR_VARS}
+
+
 # -- Dask -------------------------------------------------------------------------------------------
 @pytest.fixture
 def dask_client():

@@ -456,6 +456,14 @@ def _one_line_text(message) -> str:
 BLAS_THREAD_VARS = ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS",
                     "VECLIB_MAXIMUM_THREADS", "NUMEXPR_NUM_THREADS")
 
+#: glibc's allocator settings for local workers (read once, at a process's start; other C
+#: libraries ignore them): blocks up to 64 MiB come from the heap and up to 256 MiB of freed heap
+#: is kept, instead of every array above ~128 KiB being mapped, zeroed by the kernel and unmapped
+#: again.  A worker allocates and frees the same sizes trial after trial, so this saves the page
+#: faults: 8-11 % more trials per minute on the 14 shared R-gapped trials (docs/speed.md, sixth
+#: stop).  The peak memory is unchanged; a worker keeps up to that much of it between trials.
+ALLOCATOR_VARS = {"MALLOC_MMAP_THRESHOLD_": str(64 << 20), "MALLOC_TRIM_THRESHOLD_": str(256 << 20)}
+
 
 @contextlib.contextmanager
 def _environment(values: dict[str, str]):
@@ -577,15 +585,19 @@ class LocalExecutor:
         worker processes do: with one process per core, more threads only oversubscribe the
         cores; on a busy machine a multi-threaded BLAS was measured 7x slower for pca-r2).
         None leaves the environment as it is; variables the user set are never overridden.
+    allocator : give the workers :data:`ALLOCATOR_VARS` (glibc's allocator keeps the memory it
+        reuses trial after trial; default True). False, or either variable set by the user,
+        leaves the allocator's settings as they are.
     initializer, initargs : run in each worker at start (e.g. import a module that registers
         a method of one's own: workers are fresh processes, they do not inherit run-time
         registrations of the parent).
     """
 
-    def __init__(self, workers: int | None = None, *, blas_threads: int | None = 1,
+    def __init__(self, workers: int | None = None, *, blas_threads: int | None = 1, allocator: bool = True,
                  initializer: Callable | None = None, initargs: tuple = ()):
         self.workers = workers or default_workers()
         self.blas_threads = blas_threads
+        self.allocator = allocator
         self.initializer, self.initargs = initializer, tuple(initargs)
         self._pool: ProcessPoolExecutor | None = None
 
@@ -595,6 +607,8 @@ class LocalExecutor:
 
     def _worker_env(self) -> dict[str, str]:
         env = {_PARENT_VAR: str(os.getpid())}
+        if self.allocator and not any(k in os.environ for k in ALLOCATOR_VARS):
+            env.update(ALLOCATOR_VARS)
         if self.blas_threads is None:
             return env
         return {**env, **{k: str(self.blas_threads) for k in BLAS_THREAD_VARS if k not in os.environ}}
