@@ -43,6 +43,7 @@ from .constraints import (STEP_FACTOR, GroundedRanges, apply_constraints, check_
                           column_counts, distances_to, hard_guard, linear_ramp,
                           observed_ranges, split_gap, unobserved_runs)
 from .gaps import Gap, runs
+from .hermite import end_slope, inner_slope
 
 __all__ = ["Accepted", "Piece", "accept", "short_piece", "whole_frames_limit", "ERROR_BOUND_MM", "LEAVE_BOUND_MM", "MIN_PIECE",
            "WELL_OBSERVED"]
@@ -349,33 +350,16 @@ def _pchip_across(x: np.ndarray, s: np.ndarray, length: int, xl: np.ndarray, xr:
         mg = (y1 - y0) / hg
         ml = (y0 - yl) / hl
         mr = (yr - y1) / hr
-        d0 = np.where(has_l[:, None], _pchip_inner(hl, hg, ml, mg),
-                      np.where(has_r[:, None], _pchip_end(hg, hr, mg, mr), mg))
-        d1 = np.where(has_r[:, None], _pchip_inner(hg, hr, mg, mr),
-                      np.where(has_l[:, None], _pchip_end(hg, hl, mg, ml), mg))
+        d0 = np.where(has_l[:, None], inner_slope(hl, hg, ml, mg),
+                      np.where(has_r[:, None], end_slope(hg, hr, mg, mr), mg))
+        d1 = np.where(has_r[:, None], inner_slope(hg, hr, mg, mr),
+                      np.where(has_l[:, None], end_slope(hg, hl, mg, ml), mg))
         slope = (y1 - y0) / hg
         t = (d0 + d1 - 2 * slope) / hg
         c0, c1, c2, c3 = t / hg, (slope - d0) / hg - t, d0, y0
         z = np.arange(1, length + 1, dtype=float)[None, :, None]  # rows from s - 1
         z2 = z * z
         return (((0.0 + c3[:, None] * 1.0) + c2[:, None] * z) + c1[:, None] * z2) + c0[:, None] * (z2 * z)
-
-
-def _pchip_inner(h0, h1, m0, m1):
-    """PCHIP's derivative at an inner point: 0 where the slopes ``m0`` (before) and ``m1`` (after)
-    differ in sign or one is 0, else their harmonic mean weighted by the spacings ``h0``, ``h1``."""
-    flat = (np.sign(m1) != np.sign(m0)) | (m1 == 0) | (m0 == 0)
-    w1, w2 = 2 * h1 + h0, h1 + 2 * h0
-    return np.where(flat, 0.0, 1.0 / ((w1 / m0 + w2 / m1) / (w1 + w2)))
-
-
-def _pchip_end(h0, h1, m0, m1):
-    """PCHIP's derivative at an end point: the one-sided three-point estimate from the end
-    interval (spacing ``h0``, slope ``m0``) and the next (``h1``, ``m1``), kept in shape."""
-    d = ((2 * h0 + h1) * m0 - h0 * m1) / (h0 + h1)
-    off = np.sign(d) != np.sign(m0)
-    big = ~off & (np.sign(m0) != np.sign(m1)) & (np.abs(d) > 3. * np.abs(m0))
-    return np.where(off, 0.0, np.where(big, 3. * m0, d))
 
 
 def _guard_only(values: np.ndarray, gaps: Sequence[Gap], name: str) -> dict | None:

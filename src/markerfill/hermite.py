@@ -50,21 +50,25 @@ def _derivatives(hk: np.ndarray, mk: np.ndarray, y: np.ndarray) -> np.ndarray:
         d[0] = mk[0]
         d[1] = mk[0]
         return d
-    smk = np.sign(mk)
-    flat = (smk[1:] != smk[:-1]) | (mk[1:] == 0) | (mk[:-1] == 0)
-    w1 = 2 * hk[1:] + hk[:-1]
-    w2 = hk[1:] + 2 * hk[:-1]
     with np.errstate(divide="ignore", invalid="ignore"):
-        whmean = (w1 / mk[:-1] + w2 / mk[1:]) / (w1 + w2)
-        d[1:-1] = np.where(flat, 0.0, 1.0 / whmean)
-    d[0] = _edge(hk[0], hk[1], mk[0], mk[1])
-    d[-1] = _edge(hk[-1], hk[-2], mk[-1], mk[-2])
+        d[1:-1] = inner_slope(hk[:-1], hk[1:], mk[:-1], mk[1:])
+    d[0] = end_slope(hk[0], hk[1], mk[0], mk[1])
+    d[-1] = end_slope(hk[-1], hk[-2], mk[-1], mk[-2])
     return d
 
 
-def _edge(h0: np.ndarray, h1: np.ndarray, m0: np.ndarray, m1: np.ndarray) -> np.ndarray:
-    """The derivative at an end knot: the one-sided three-point estimate from the end interval
-    (spacing ``h0``, slope ``m0``) and the next (``h1``, ``m1``), kept in shape."""
+def inner_slope(h0: np.ndarray, h1: np.ndarray, m0: np.ndarray, m1: np.ndarray) -> np.ndarray:
+    """PCHIP's derivative at an inner knot: 0 where the slopes ``m0`` (before) and ``m1``
+    (after) differ in sign or one is 0, else their harmonic mean weighted by the spacings ``h0``,
+    ``h1`` (scipy's ``_find_derivatives``; the caller silences the divisions by 0 it discards)."""
+    flat = (np.sign(m1) != np.sign(m0)) | (m1 == 0) | (m0 == 0)
+    w1, w2 = 2 * h1 + h0, h1 + 2 * h0
+    return np.where(flat, 0.0, 1.0 / ((w1 / m0 + w2 / m1) / (w1 + w2)))
+
+
+def end_slope(h0: np.ndarray, h1: np.ndarray, m0: np.ndarray, m1: np.ndarray) -> np.ndarray:
+    """PCHIP's derivative at an end knot: the one-sided three-point estimate from the end interval
+    (spacing ``h0``, slope ``m0``) and the next (``h1``, ``m1``), kept in shape (scipy's ``_edge_case``)."""
     d = ((2 * h0 + h1) * m0 - h0 * m1) / (h0 + h1)
     off = np.sign(d) != np.sign(m0)
     big = ~off & (np.sign(m0) != np.sign(m1)) & (np.abs(d) > 3. * np.abs(m0))
