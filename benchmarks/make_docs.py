@@ -144,6 +144,9 @@ def _strip_title(text: str) -> str:
 
 
 def main(argv: list[str]) -> int:
+    if "-h" in argv or "--help" in argv:  # (before anything is deleted or run)
+        print(__doc__.strip())
+        return 0
     speed = "--no-speed" not in argv
     reuse = "--reuse" in argv
     args = [a for a in argv if a not in ("--no-speed", "--reuse")]
