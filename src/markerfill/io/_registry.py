@@ -288,12 +288,13 @@ def readback_mismatch(module, trial: Trial, path: Path) -> str:
     2**-23, int16 words within half a ``POINT:SCALE`` step, a sample beyond the range written as
     missing), else ``read_points(path)``, else the full reader is used.  A sample observed as
     exactly (0, 0, 0) may read back missing (zero-coded gaps)."""
+    blocks = getattr(module, "read_back_blocks", None)
     low, high, atol, rtol, got_missing = -np.inf, np.inf, 0.0, 0.0, None
     try:
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")  # what the reader notes was said when the input was read
-            if hasattr(module, "read_back_blocks"):
-                back = module.read_back_blocks(path)
+            if blocks is not None:
+                back = blocks(path)
             elif hasattr(module, "read_back"):
                 back = module.read_back(path)
                 got, low, high, atol, rtol = back.positions, back.low, back.high, back.atol, back.rtol
@@ -302,11 +303,11 @@ def readback_mismatch(module, trial: Trial, path: Path) -> str:
                 got = module.read_points(path)
             else:
                 got = module.read(path).positions
-        if not hasattr(module, "read_back_blocks"):
+        if blocks is None:
             got = np.asarray(got, dtype=np.float64)
     except Exception as exc:  # noqa: BLE001 - anything the reader says is the reason
         return f"it cannot be read: {_one_line(exc)}"
-    if hasattr(module, "read_back_blocks"):
+    if blocks is not None:
         return _blocks_mismatch(trial, back)
     return samples_mismatch(trial, got, low, high, atol, rtol, got_missing)
 

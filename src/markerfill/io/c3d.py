@@ -123,12 +123,10 @@ class ReadBack(NamedTuple):
 
 
 def read_back(path: Path) -> ReadBack:
-    """:func:`read_points`, the storage's range and its tolerances, parsing the file once."""
-    return _read_back(Path(path).read_bytes())
-
-
-def _read_back(raw: bytes, info=None) -> ReadBack:
-    info = info if info is not None else _parse(raw)
+    """:func:`read_points`, the storage's range and its tolerances, parsing the file once (the
+    whole file at once; ``save``'s read-back uses :func:`read_back_blocks`)."""
+    raw = Path(path).read_bytes()
+    info = _parse(raw)
     low, high, half_step = _tolerances(info)
     points = _points(raw, info, True)
     return ReadBack(points.positions, low, high, half_step, 2.0 ** -23, points.missing)
