@@ -314,7 +314,7 @@ def _bridge(data: np.ndarray, rows: np.ndarray, columns: np.ndarray | None = Non
             k0 = max(int(np.searchsorted(ok, rows.min(), "right")) - 2, 0) if rows.size else 0
             k1 = min(int(np.searchsorted(ok, rows.max(), "left")) + 2, ok.size) if rows.size else ok.size
             near = ok[k0: max(k1, k0 + 2)]
-            inside = pchip_at(near.astype(float), data[np.ix_(near, at)], rows)  # (scipy's PCHIP, bit for bit)
+            inside = pchip_at(near, data[np.ix_(near, at)], rows)  # (scipy's PCHIP, bit for bit)
             before, after = (rows < ok[0])[:, None], (rows > ok[-1])[:, None]
             out[:, cols] = np.where(before, data[ok[0], at], np.where(after, data[ok[-1], at], inside))
     return out

@@ -222,8 +222,8 @@ class LWPCA(FillMethod):
         # gaps, the output and its confidence (1.33x the positions) made once the pieces are
         # done, or the store filled from them: a tiny trial's pieces train on nearly all of it,
         # and a window on it is all of it (issue 15: memory); the same values
-        by_gap = p.alpha == "own" and p.pattern == "span"
-        layout = _GapRows.layout(gaps, miss) if by_gap else None
+        refined = p.alpha == "own" and p.pattern == "span"  # the refined solver (._solve_own)
+        layout = _GapRows.layout(gaps, miss) if refined else None
         del miss
         some_whole = bool(whole.any() and not whole.all())
         if some_whole:
@@ -235,7 +235,7 @@ class LWPCA(FillMethod):
             _fill_whole_frames(trial, frame_runs, training, info, out=pos)
             pos[whole[:, None] & np.isnan(pos).any(axis=2)] = np.nan  # (a partial sample: none)
         # the fill's own arrays, once the regressor's are gone (a tiny trial's peak memory)
-        if by_gap:
+        if refined:
             out, confidence = (None, None) if store is None else (Filled(np.empty((0, n_markers, 3))), None)
             gap_pos, gap_conf = _GapRows(layout, (3,)), _GapRows(layout, ())
         elif store is None:
@@ -248,7 +248,7 @@ class LWPCA(FillMethod):
             wt = target & whole[:, None]
             if store is not None:
                 store.put(0, np.where(wt[:, :, None], pos, np.nan))
-            elif not by_gap:
+            elif not refined:
                 out.positions[wt] = pos[wt]
             target &= ~whole[:, None]
 
@@ -262,12 +262,11 @@ class LWPCA(FillMethod):
             else:  # (the window's target rows are all its own: target's rows, no copy; read only)
                 tw = target[w0:w1]
             needed = np.flatnonzero(tw.any(axis=0))
-            refined = p.alpha == "own" and p.pattern == "span"
             chunks = _chunks_for(w1 - w0, w0, w1, sources, self_pos, needed, self.n_chunks, refined,
                                  p.train_step if refined else 1, _reach(p0, p1, p.sigma_t) if refined else None)
             # the fill of target rows p0:p1 (the only ones a window writes): into the fill's own
             # arrays (no window-sized copies: peak memory), or buffers of those rows for the store
-            if by_gap:
+            if refined:
                 o_pos, o_conf = gap_pos.rows(p0, p1), gap_conf.rows(p0, p1)
             elif store is None:
                 o_pos, o_conf = out.positions[p0:p1], confidence[p0:p1]
@@ -283,13 +282,13 @@ class LWPCA(FillMethod):
                 sel = tw[p0 - w0: p1 - w0] & ~np.isnan(vals).any(axis=2)
                 o_pos[sel] = vals[sel]
                 del vals, sel
-            if store is not None and not by_gap:
+            if store is not None and not refined:
                 store.put(p0, o_pos, o_conf)
             del chunks, o_pos, o_conf  # before the next window's arrays (peak memory)
-        if by_gap and store is not None:
+        if refined and store is not None:
             gap_pos.put_into(store.gaps, store.values)
             gap_conf.put_into(store.gaps, store.errors)
-        elif by_gap:  # the output, once the pieces' arrays are gone: the buffers written in
+        elif refined:  # the output, once the pieces' arrays are gone: the buffers written in
             out = Filled.empty(trial)
             gap_pos.write_into(out.positions)
             if wt is not None:

@@ -187,9 +187,10 @@ def _fill_piece(m, miss, x_all, r_all, obs, n_frames_row, dist, p, j, a, b, a0, 
     both = x_all.gather(at, colsu)
     x, test = both[:n_x], both[n_x:]
     # (members' arrays above an eighth of the trial's positions are worked one at a time; the
-    # pose weights' products in blocks of an eighth of the window's rows)
+    # pose weights' products in blocks of an eighth of the window's stacked rows)
     budget = x_all.shape[0] * x_all.shape[1] * 3 // 8
-    members = _piece_frames(x, test, nt, jp, colsu, p, info, both=both, lazy=True, budget=max(budget, x_all.trial_values // 8))
+    members = _piece_frames(x, test, nt, jp, colsu, p, info, both=both, lazy=True,
+                            budget=max(budget, x_all.trial_values // 8))
     frames = members.frames
     del both, x, test
 
