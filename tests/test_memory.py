@@ -197,7 +197,7 @@ def test_masked_spread_is_nanstd():
         with warnings.catch_warnings(), np.errstate(all="ignore"):
             warnings.simplefilter("ignore")
             want = np.nanstd(np.where(seen, d, np.nan), axis=0)
-            got = acceptance._spread_in_place(d.copy(), ~seen, count)
+            got = constraints.spread_in_place(d.copy(), ~seen, count)
         assert got[count > 0].tobytes() == want[count > 0].tobytes()
 
 

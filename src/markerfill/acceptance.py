@@ -41,7 +41,7 @@ import numpy as np
 
 from .constraints import (STEP_FACTOR, GroundedRanges, apply_constraints, check_edge_steps, check_grounded, check_piece,
                           column_counts, distances_to, hard_guard, linear_ramp,
-                          observed_ranges, split_gap, unobserved_runs)
+                          observed_ranges, split_gap, spread_in_place, unobserved_runs)
 from .gaps import Gap, runs
 from .hermite import end_slope, inner_slope
 
@@ -666,7 +666,7 @@ def rigid_fill(pos: np.ndarray, ctx: np.ndarray, j: int, a: int, b: int, count: 
         n_common = column_counts(both)
         d = distances_to(pos, j)  # (np.linalg.norm's bits without its (frames, markers, 3) temporaries)
         with np.errstate(all="ignore"):
-            cache[j] = (np.where(n_common >= 10, _spread_in_place(d, np.logical_not(both, out=both), n_common),
+            cache[j] = (np.where(n_common >= 10, spread_in_place(d, np.logical_not(both, out=both), n_common),
                                  np.inf), n_common)
         del d, both  # (before the rotations below: a tiny trial's peak memory, issue 15)
     spread, n_common = cache[j][0][cand], cache[j][1][cand]
@@ -735,25 +735,6 @@ def _rows_of(pos: np.ndarray, rows: np.ndarray, cols: np.ndarray) -> np.ndarray:
         else:
             buf[k] = pos[rows, c]
     return buf.transpose(1, 0, 2)
-
-
-def _spread_in_place(d: np.ndarray, apart: np.ndarray, count: np.ndarray) -> np.ndarray:
-    """(columns,) the standard deviation of each column of ``d`` (rows, columns) over its rows
-    where ``apart`` is False (``count`` of them per column), worked out in ``d`` itself (its
-    values are lost): the bits of ``np.nanstd`` of ``d`` with NaN where ``apart``, for every
-    column with ``count`` >= 1 (the same sums, divisions and square root, in numpy's order),
-    without its copy of ``d`` (a tiny trial's peak memory, issue 15).  NaN where ``count`` is 0."""
-    np.copyto(d, 0.0, where=apart)
-    mean = d.sum(axis=0, keepdims=True)
-    np.true_divide(mean, count[None, :], out=mean)
-    step = max(16, -(-d.shape[0] // 8))  # (by blocks of rows: numpy buffers a broadcast operand whole)
-    for r0 in range(0, d.shape[0], step):
-        np.subtract(d[r0: r0 + step], mean, out=d[r0: r0 + step])
-    np.copyto(d, 0.0, where=apart)
-    np.multiply(d, d, out=d)
-    var = d.sum(axis=0)
-    np.true_divide(var, count, out=var)
-    return np.sqrt(var, out=var)
 
 
 def interpolate_piece(ctx: np.ndarray, j: int, a: int, b: int, support: int = 10) -> np.ndarray | None:

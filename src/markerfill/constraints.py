@@ -206,6 +206,26 @@ def column_counts(mask: np.ndarray) -> np.ndarray:
                        count=mask.shape[1])
 
 
+def spread_in_place(d: np.ndarray, apart: np.ndarray, count: np.ndarray) -> np.ndarray:
+    """(columns,) the standard deviation of each column of ``d`` (rows, columns) over its rows
+    where ``apart`` is False (``count`` of them per column), worked out in ``d`` itself (its
+    values are lost): the bits of ``np.nanstd`` of ``d`` with NaN where ``apart``, for every
+    column with ``count`` >= 1 (the same sums, divisions and square root, in numpy's order),
+    without its copy of ``d`` (a tiny trial's peak memory, issue 15).  NaN where ``count`` is 0
+    (``np.maximum(count, 1)`` gives 0 there instead, the sums being 0)."""
+    np.copyto(d, 0.0, where=apart)
+    mean = d.sum(axis=0, keepdims=True)
+    np.true_divide(mean, count[None, :], out=mean)
+    step = max(16, -(-d.shape[0] // 8))  # (by blocks of rows: numpy buffers a broadcast operand whole)
+    for r0 in range(0, d.shape[0], step):
+        np.subtract(d[r0: r0 + step], mean, out=d[r0: r0 + step])
+    np.copyto(d, 0.0, where=apart)
+    np.multiply(d, d, out=d)
+    var = d.sum(axis=0)
+    np.true_divide(var, count, out=var)
+    return np.sqrt(var, out=var)
+
+
 def distances_to(positions: np.ndarray, marker: int) -> np.ndarray:
     """(frames, markers) mm: every marker's distance to ``marker`` at each frame of ``positions``
     (frames, markers, 3), NaN where either is missing; the bits of
@@ -513,13 +533,7 @@ class GroundedRanges:
             # the largest: distances are >= 0 and 0 where the pair is not seen, so the zeros change
             # no largest of a pair seen at least once (-inf where never, as a masked maximum gives)
             hi = np.where(count > 0, d.max(axis=0, initial=-np.inf), -np.inf)
-            mean = d.sum(axis=0) / np.maximum(count, 1)
-            for r0 in range(0, rows.size, per):  # (by blocks: numpy buffers a broadcast operand whole)
-                np.subtract(d[r0: r0 + per], mean, out=d[r0: r0 + per])
-            np.copyto(d, 0.0, where=apart)
-            np.multiply(d, d, out=d)
-            spread = np.sqrt(d.sum(axis=0) / np.maximum(count, 1))
-            spread = np.where(count >= 2, spread, np.inf)
+            spread = np.where(count >= 2, spread_in_place(d, apart, np.maximum(count, 1)), np.inf)
             # kept as two arrays, (spread, lo, hi) and (frames together, the stable order of the
             # spreads) as int32 (counts and marker indices): a tiny trial's per-marker tables
             # weigh as much as its positions, their array headers included (issue 15: memory)
