@@ -30,7 +30,7 @@ from typing import Sequence
 
 import numpy as np
 
-from ..constraints import column_counts
+from ..constraints import column_counts, distances_to
 from ..gaps import Gap
 from ..trial import Trial
 from .base import FillMethod, Filled, Interval, Options, register
@@ -236,24 +236,11 @@ def _mean_distances(pos: np.ndarray, missing: np.ndarray, j: int) -> np.ndarray:
     total = np.zeros(pos.shape[1])
     count = np.zeros(pos.shape[1], dtype=np.int64)
     for start in range(0, pos.shape[0], 4 * _BLOCK):
-        p = pos[start : start + 4 * _BLOCK]
-        d2 = np.zeros(p.shape[:2])
-        # the squared differences in eighths of the block (the same values, in place): the scratch
-        # array and numpy's buffer for the broadcast subtraction a fraction of a short trial
-        sub = max(16, -(-p.shape[0] // 8))
-        diff = np.empty((min(sub, p.shape[0]), p.shape[1]))
-        for s0 in range(0, p.shape[0], sub):
-            q, acc = p[s0: s0 + sub], d2[s0: s0 + sub]
-            buf = diff[: q.shape[0]]
-            for k in range(3):
-                np.subtract(q[:, :, k], q[:, j : j + 1, k], out=buf)
-                np.multiply(buf, buf, out=buf)
-                acc += buf
-        del diff
+        d = distances_to(pos[start : start + 4 * _BLOCK], j)  # (its scratch arrays a fraction of the block)
         valid = ~missing[start : start + 4 * _BLOCK]
         valid &= valid[:, j : j + 1].copy()
-        np.copyto(d2, 0.0, where=~valid)
-        total += np.sqrt(d2, out=d2).sum(axis=0)
+        np.copyto(d, 0.0, where=~valid)
+        total += d.sum(axis=0)
         count += column_counts(valid)
     out = np.full(pos.shape[1], np.inf)
     np.divide(total, count, out=out, where=count > 0)
