@@ -183,3 +183,24 @@ def test_a_chosen_fill_that_jumps_gives_way_to_the_next_candidate_that_does_not(
     assert np.array_equal(first.positions[100:160, 3], truth.positions[100:160, 3])
     assert np.allclose(conf[100:160, 3], 8.0)  # the estimate is the new candidate's validated error
     assert chosen[g].as_dict()["note"] == chosen[g].note
+
+
+def test_a_refused_fill_is_named_by_the_candidate_that_made_it():
+    """Under ``auto`` a piece's reason names the candidate whose fill the checks refused (the
+    gap's winner, as its ``selection`` says), not "auto" (pc_real.c3d: a pma fill of LFT1 at the
+    trial's end leaves the observed volume)."""
+    from conftest import conformance_file
+
+    from markerfill import load
+
+    trial = load(conformance_file("c3d-org/sample02/pc_real.c3d"))
+    _, rep = fill(trial, method="auto")
+    reasons = 0
+    for g in rep.as_dict()["details"]:
+        for p in g["pieces"]:
+            why = p.get("why") or ""
+            if ": " in why and g.get("selection"):
+                assert not why.startswith("auto"), why
+                assert why.startswith(g["selection"]["candidate"] + ":"), (why, g["selection"])
+                reasons += 1
+    assert reasons >= 2

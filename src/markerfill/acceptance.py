@@ -35,7 +35,7 @@ All positions are mm, rows are 0-based frames.
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from typing import Sequence
+from typing import Mapping, Sequence
 
 import numpy as np
 
@@ -121,7 +121,8 @@ class Accepted:
 
 
 def accept(trial_mm, values: np.ndarray, gaps: Sequence[Gap], method, training=(), *, checks: bool = True,
-           constraints: Sequence[str] = (), confidence: np.ndarray | None = None, copy: bool = True) -> Accepted:
+           constraints: Sequence[str] = (), confidence: np.ndarray | None = None, copy: bool = True,
+           labels: Mapping[Gap, str] | None = None) -> Accepted:
     """Constrain, check and, where needed, re-solve the method's ``values`` for ``gaps``.
 
     ``trial_mm`` is the gappy trial in mm, ``method`` the method instance that produced
@@ -130,6 +131,8 @@ def accept(trial_mm, values: np.ndarray, gaps: Sequence[Gap], method, training=(
     interpolators), keep only the hard guard (finite, within
     :data:`markerfill.constraints.HARD_LIMIT_MM`).  ``copy=False``: ``values`` and ``confidence``
     (float arrays the caller hands over) are worked on in place, no copy of either.
+    ``labels``: what filled each gap, where ``method`` chose per gap (``auto``: the candidate that
+    won), so that a refused fill's reason names it; default the method's name.
     """
     pos = trial_mm.positions
     checks = checks and getattr(method, "model_based", True)  # interpolators: the hard guard only
@@ -196,7 +199,8 @@ def accept(trial_mm, values: np.ndarray, gaps: Sequence[Gap], method, training=(
         kept[id(piece)] = ctx[rows, g.marker].copy()
         ctx[rows, g.marker] = pos[rows, g.marker]
     if failed:
-        split = _fallbacks(trial_mm, ctx, failed, method, training, ranges, checks, grounded, conf, kept, missing=miss)
+        split = _fallbacks(trial_mm, ctx, failed, method, training, ranges, checks, grounded, conf, kept, missing=miss,
+                           labels=labels)
         for g in {g for g, piece, _ in failed if id(piece) in split}:  # repaired pieces: their parts
             out.pieces[g] = [q for p in out.pieces[g] for q in split.get(id(p), [p])]
         if checks and conf is not None:  # the re-run's fills of short pieces, as the first fill's
@@ -437,15 +441,18 @@ def _check(ctx, g: Gap, a: int, b: int, ranges, grounded, span: int | None = Non
 
 
 def _fallbacks(trial_mm, ctx, failed, method, training, ranges, checks, grounded=None, conf=None,
-               kept: dict | None = None, missing: np.ndarray | None = None) -> dict[int, list[Piece]]:
+               kept: dict | None = None, missing: np.ndarray | None = None,
+               labels: Mapping[Gap, str] | None = None) -> dict[int, list[Piece]]:
     """Re-solve the failed pieces in ``ctx`` (written in place where a fallback passes).
 
     First, where the method's own fill (``kept``: id(piece) -> its values) fails on a few short
     stretches only, those alone are re-solved (:func:`_repair_locally`); the piece is then
     replaced by its parts, returned as id(piece) -> pieces.  The re-run with fewer predictors is
     held to the same estimated-error bound as the first fill (:data:`LEAVE_BOUND_MM`), and where
-    it is taken its own estimate replaces the first fill's in ``conf``."""
+    it is taken its own estimate replaces the first fill's in ``conf``.  ``labels``: as
+    :func:`accept`'s, the name the reasons give each gap's fill."""
     pos = trial_mm.positions
+    labels = labels or {}
     short = short_piece(trial_mm.rate)
     # (the rigid fill's observed mask is the checks' own: same positions, same usable markers)
     rigid_cache: dict = {} if grounded is None else {"obs": grounded.obs}
@@ -453,7 +460,8 @@ def _fallbacks(trial_mm, ctx, failed, method, training, ranges, checks, grounded
     if checks and kept:
         for g, piece, reason in failed:
             parts = _repair_locally(ctx, pos, g, piece, reason, kept.get(id(piece)), method.name, conf, ranges,
-                                    grounded, trial_mm.rate, trial_mm.fillable, rigid_cache)
+                                    grounded, trial_mm.rate, trial_mm.fillable, rigid_cache,
+                                    label=labels.get(g, method.name))
             if parts is not None:
                 split[id(piece)] = parts
         failed = [f for f in failed if id(f[1]) not in split]
@@ -462,10 +470,11 @@ def _fallbacks(trial_mm, ctx, failed, method, training, ranges, checks, grounded
                                            missing=missing) if failed else (None, None))
     for g, piece, reason in failed:
         j, a, b = g.marker, piece.first, piece.last
-        tried = [f"{method.name}: {reason}"]
+        label = labels.get(g, method.name)
+        tried = [f"{label}: {reason}"]
         candidates = []
         if fewer is not None:
-            candidates.append((f"{method.name} (fewer predictors)", lambda: fewer[a: b + 1, j]))
+            candidates.append((f"{label} (fewer predictors)", lambda: fewer[a: b + 1, j]))
         candidates.append(("rigid", lambda: rigid_fill(pos, ctx, j, a, b, usable=trial_mm.fillable, cache=rigid_cache)))
         if b - a + 1 <= short:
             candidates.append(("pchip", lambda: interpolate_piece(ctx, j, a, b)))
@@ -506,7 +515,8 @@ REPAIR_MAX_ESTIMATE_MM = 20.0
 
 
 def _repair_locally(ctx, pos, g: Gap, piece: Piece, reason: str, fill: np.ndarray | None, name: str, conf,
-                    ranges, grounded, rate: float, usable, rigid_cache: dict) -> list[Piece] | None:
+                    ranges, grounded, rate: float, usable, rigid_cache: dict, label: str | None = None
+                    ) -> list[Piece] | None:
     """The method's fill ``fill`` of a failed piece with only its failing stretches re-solved,
     as the piece's parts, or None (``ctx`` then unchanged).
 
@@ -519,7 +529,8 @@ def _repair_locally(ctx, pos, g: Gap, piece: Piece, reason: str, fill: np.ndarra
     error elsewhere is at most :data:`REPAIR_MAX_ESTIMATE_MM`, failing inside it (not where it
     meets its sides: a fill that does not meet them is off as a whole): a fill that is
     right but for a spike (tennis_serve.c3d, scenario R: a wrist fill of 382 frames, 2-9 mm off
-    but for a 343 mm spike over 9 frames, was replaced whole by a rigid fill 17 mm off)."""
+    but for a 343 mm spike over 9 frames, was replaced whole by a rigid fill 17 mm off).
+    ``label``: the fill's name in the reason (default ``name``, the parts' model)."""
     j, a, b = g.marker, piece.first, piece.last
     n, w = b - a + 1, short_piece(rate)
     if fill is None or conf is None or n < 4 * w or _one_sided(g, ctx.shape[0]) or np.isnan(fill).any():
@@ -559,7 +570,7 @@ def _repair_locally(ctx, pos, g: Gap, piece: Piece, reason: str, fill: np.ndarra
         undo()
         return None
     parts, start = [], a
-    why = f"{name}: {reason}; re-solved on these frames only"
+    why = f"{label or name}: {reason}; re-solved on these frames only"
     for (r0, r1), model in zip(stretches, models):
         if r0 > start:
             parts.append(Piece(start, r0 - 1, name))

@@ -389,11 +389,12 @@ def fill(
         if result.positions.shape != trial.positions.shape:
             raise RuntimeError(f"method {meth.name!r} returned positions of shape {result.positions.shape}")
         # the one acceptance step: constraints, plausibility checks, fallbacks (docs/plausibility.md)
+        choices = result.choices or {}
         accepted = accept(trial_mm, result.positions, to_method, meth, training, checks=checks,
-                          constraints=constraints, confidence=result.confidence, copy=False)
+                          constraints=constraints, confidence=result.confidence, copy=False,
+                          labels={g: c.candidate for g, c in choices.items()})
         values = accepted.values if trial.unit == "mm" else accepted.values / trial.mm_per_unit
         confidence = accepted.confidence
-        choices = result.choices or {}
         for g, pieces in accepted.pieces.items():  # a selecting method: the candidate that won
             if g in choices:
                 for p in pieces:
