@@ -187,7 +187,7 @@ class _Members:
 
 
 
-def _piece_frames(x, test, nt, jp, colsu, p, info, both=None, lazy=False, budget=None):
+def _piece_frames(x, test, nt, jp, colsu, p, info, both=None, lazy=False, budget=None, stacked=None):
     """The members of a piece's fill, stacked: (training rows (M, N, markers, 3), test rows
     (M, T, markers, 3), frames of the test rows (centroids (M, T, 1, 3), rotations (M, T, 3, 3)
     or None) or None), each member's rows in its own frame.  One member per frame: the global
@@ -201,9 +201,11 @@ def _piece_frames(x, test, nt, jp, colsu, p, info, both=None, lazy=False, budget
     stacked in one array (``x`` and ``test`` its views), which saves a copy.  ``lazy``: a
     :class:`_Members` instead, whose local-frame members are computed one at a time where they
     are large (the same values).  ``budget``: float64 values above which the members' arrays count
-    as large, where that is below the fixed bounds (a small trial's fraction: issue 15, memory)."""
+    as large, where that is below the fixed bounds (a small trial's fraction: issue 15, memory).
+    ``stacked``: float64 values up to which the members' arrays are stacked all the same (a
+    fraction of a trial whose peak they do not set: fewer, larger calls, the same values)."""
     if lazy:
-        got = _piece_frames(x, test, nt, jp, colsu, p, info, both=both, lazy=None, budget=budget)
+        got = _piece_frames(x, test, nt, jp, colsu, p, info, both=both, lazy=None, budget=budget, stacked=stacked)
         return got if isinstance(got, _Members) else _Members.stacked(*got)
     if p.frame == "global":
         return x[None], test[None], None
@@ -217,7 +219,7 @@ def _piece_frames(x, test, nt, jp, colsu, p, info, both=None, lazy=False, budget
             idx = np.array(sets)  # (M, 3) reference markers of each member
             n_m, n_all = idx.shape[0], both.shape[0]
             limit = _MEMBER_LOOP_ELEMENTS if budget is None else min(_MEMBER_LOOP_ELEMENTS, budget)
-            one_by_one = n_m * both.size > limit
+            one_by_one = n_m * both.size > max(limit, stacked or 0)
             by_member = n_m * n_all * 9 > limit  # (the frames' own arrays: their triangles)
             n_x = x.shape[0]
             with np.errstate(invalid="ignore", divide="ignore"):

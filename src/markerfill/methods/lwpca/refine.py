@@ -189,8 +189,10 @@ def _fill_piece(m, miss, x_all, r_all, obs, n_frames_row, dist, p, j, a, b, a0, 
     # (members' arrays above an eighth of the trial's positions are worked one at a time; the
     # pose weights' products in blocks of an eighth of the window's stacked rows)
     budget = x_all.shape[0] * x_all.shape[1] * 3 // 8
+    # (members stacked up to a quarter of the trial's positions: on a trial of 1 000 frames or more
+    # their arrays are not its peak, and one call for all members costs less than one each)
     members = _piece_frames(x, test, nt, jp, colsu, p, info, both=both, lazy=True,
-                            budget=max(budget, x_all.trial_values // 8))
+                            budget=max(budget, x_all.trial_values // 8), stacked=x_all.trial_values // 4)
     frames = members.frames
     del both, x, test
 
