@@ -206,14 +206,16 @@ def column_counts(mask: np.ndarray) -> np.ndarray:
                        count=mask.shape[1])
 
 
-def spread_in_place(d: np.ndarray, apart: np.ndarray, count: np.ndarray) -> np.ndarray:
+def spread_in_place(d: np.ndarray, apart: np.ndarray, count: np.ndarray, zeroed: bool = False) -> np.ndarray:
     """(columns,) the standard deviation of each column of ``d`` (rows, columns) over its rows
     where ``apart`` is False (``count`` of them per column), worked out in ``d`` itself (its
     values are lost): the bits of ``np.nanstd`` of ``d`` with NaN where ``apart``, for every
     column with ``count`` >= 1 (the same sums, divisions and square root, in numpy's order),
     without its copy of ``d`` (a tiny trial's peak memory, issue 15).  NaN where ``count`` is 0
-    (``np.maximum(count, 1)`` gives 0 there instead, the sums being 0)."""
-    np.copyto(d, 0.0, where=apart)
+    (``np.maximum(count, 1)`` gives 0 there instead, the sums being 0).  ``zeroed``: ``d`` is 0
+    where ``apart`` already."""
+    if not zeroed:
+        np.copyto(d, 0.0, where=apart)
     mean = d.sum(axis=0, keepdims=True)
     np.true_divide(mean, count[None, :], out=mean)
     step = max(16, -(-d.shape[0] // 8))  # (by blocks of rows: numpy buffers a broadcast operand whole)
@@ -526,14 +528,15 @@ class GroundedRanges:
                            out=d[r0: r0 + per], tmp=tmp[: at.shape[0]])
             del tmp
             count = column_counts(both)
-            # the smallest over the frames both are seen (a minimum is exact: any order, the same value)
-            lo = np.min(d, axis=0, initial=np.inf, where=both)  # (a marker never seen: no rows)
+            # the smallest and largest over the frames both are seen: d is NaN exactly where the
+            # other marker is missing (the rows are the marker's observed ones), which fmin and fmax
+            # pass over; the pairs never seen (no rows, the marker itself, unusable markers) get
+            # inf and -inf, as masked reductions give (a minimum is exact: any order, the same value)
+            lo = np.where(count > 0, np.fmin.reduce(d, axis=0, initial=np.inf), np.inf)
+            hi = np.where(count > 0, np.fmax.reduce(d, axis=0, initial=-np.inf), -np.inf)
             apart = np.logical_not(both, out=both)  # (in place: both is not needed after)
             np.copyto(d, 0.0, where=apart)
-            # the largest: distances are >= 0 and 0 where the pair is not seen, so the zeros change
-            # no largest of a pair seen at least once (-inf where never, as a masked maximum gives)
-            hi = np.where(count > 0, d.max(axis=0, initial=-np.inf), -np.inf)
-            spread = np.where(count >= 2, spread_in_place(d, apart, np.maximum(count, 1)), np.inf)
+            spread = np.where(count >= 2, spread_in_place(d, apart, np.maximum(count, 1), zeroed=True), np.inf)
             # kept as two arrays, (spread, lo, hi) and (frames together, the stable order of the
             # spreads) as int32 (counts and marker indices): a tiny trial's per-marker tables
             # weigh as much as its positions, their array headers included (issue 15: memory)
