@@ -423,6 +423,25 @@ def test_workers_get_the_allocator_settings_unless_the_user_set_them_or_declined
     assert _allocator_environment() == {k: None for k in batch.ALLOCATOR_VARS}
 
 
+
+def _blas_threads() -> list[int]:
+    from threadpoolctl import threadpool_info
+
+    return sorted({int(i["num_threads"]) for i in threadpool_info() if i.get("user_api") == "blas"})
+
+
+def test_each_pool_gets_its_own_blas_threads_though_the_fork_server_is_shared():
+    """The fork server keeps the environment of the first pool of a process; a later pool with
+    more BLAS threads still gets them (set at run time in each worker), and one with fewer too."""
+    if any(k in os.environ for k in batch.BLAS_THREAD_VARS):
+        pytest.skip("this shell sets the BLAS thread variables itself (they are then left alone)")
+    if not _blas_threads():
+        pytest.skip("no BLAS library that threadpoolctl can see")
+    for n in (1, 2, 1):
+        with batch.LocalExecutor(1, blas_threads=n) as ex:
+            assert ex.submit(_blas_threads).result() == [n]
+
+
 # -- Dask -------------------------------------------------------------------------------------------
 @pytest.fixture
 def dask_client():

@@ -533,10 +533,12 @@ def _watch_parent(pid: int, interval_s: float = 0.5) -> None:
     threading.Thread(target=watch, name="markerfill-parent-watch", daemon=True).start()
 
 
-def _worker_init(owner: int, initializer: Callable | None, initargs: tuple) -> None:
+def _worker_init(owner: int, initializer: Callable | None, initargs: tuple,
+                 blas_threads: int | None = None, allocator: bool = False) -> None:
     """Initializer of every local worker: die with the batch's main process (SIGKILL or
     SIGTERM of it must leave no worker behind), leave Ctrl-C to the main process (which
-    lets running trials finish and says so in the summary), then the user's initializer."""
+    lets running trials finish and says so in the summary), take the pool's BLAS threads and
+    allocator settings (:func:`_apply_settings`), then the user's initializer."""
     from .io._registry import pid_alive
 
     signal.signal(signal.SIGINT, signal.SIG_IGN)
@@ -544,8 +546,32 @@ def _worker_init(owner: int, initializer: Callable | None, initargs: tuple) -> N
     if not pid_alive(owner):
         os._exit(1)
     _watch_parent(owner)
+    _apply_settings(blas_threads, allocator)
     if initializer is not None:
         initializer(*initargs)
+
+
+def _apply_settings(blas_threads: int | None, allocator: bool) -> None:
+    """This worker's BLAS/OpenMP threads (``blas_threads``, None: as they are) and glibc's
+    allocator settings (:data:`ALLOCATOR_VARS`, where ``allocator``), set at run time.  The
+    environment a pool gives its workers reaches them through the fork server, which is started
+    once per process, with the first pool's environment: a later pool with other settings (more
+    BLAS threads) gets its own only this way."""
+    if blas_threads is not None:
+        from threadpoolctl import threadpool_limits
+
+        threadpool_limits(limits=blas_threads)  # (kept for the process: not used as a context)
+    if allocator and sys.platform.startswith("linux"):
+        try:
+            import ctypes
+
+            libc = ctypes.CDLL(None)
+            # mallopt(M_MMAP_THRESHOLD = -3, ...), mallopt(M_TRIM_THRESHOLD = -1, ...): what the
+            # variables set at a process's start; a C library other than glibc has no mallopt
+            libc.mallopt(-3, int(ALLOCATOR_VARS["MALLOC_MMAP_THRESHOLD_"]))
+            libc.mallopt(-1, int(ALLOCATOR_VARS["MALLOC_TRIM_THRESHOLD_"]))
+        except (OSError, AttributeError):
+            pass
 
 
 def _die_with_parent() -> None:
@@ -587,7 +613,10 @@ class LocalExecutor:
         None leaves the environment as it is; variables the user set are never overridden.
     allocator : give the workers :data:`ALLOCATOR_VARS` (glibc's allocator keeps the memory it
         reuses trial after trial; default True). False, or either variable set by the user,
-        leaves the allocator's settings as they are.
+        leaves the allocator's settings as they are (but for workers forked from a fork server
+        that an earlier pool of the same process started with them: glibc's settings cannot be
+        given back).  Both settings are given to the workers' environment and again at run time
+        (the fork server keeps the environment of the first pool of a process).
     initializer, initargs : run in each worker at start (e.g. import a module that registers
         a method of one's own: workers are fresh processes, they do not inherit run-time
         registrations of the parent).
@@ -615,9 +644,12 @@ class LocalExecutor:
 
     def _get_pool(self) -> ProcessPoolExecutor:
         if self._pool is None:
+            # (the settings again at run time, where the user set none of their variables)
+            blas = self.blas_threads if not any(k in os.environ for k in BLAS_THREAD_VARS) else None
+            alloc = self.allocator and not any(k in os.environ for k in ALLOCATOR_VARS)
             self._pool = ProcessPoolExecutor(max_workers=self.workers, mp_context=_start_context(),
                                              initializer=_worker_init,
-                                             initargs=(os.getpid(), self.initializer, self.initargs))
+                                             initargs=(os.getpid(), self.initializer, self.initargs, blas, alloc))
         return self._pool
 
     def terminate(self) -> None:
