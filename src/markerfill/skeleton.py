@@ -260,7 +260,8 @@ def distance_stats(positions: np.ndarray, *, chunk: int | None = None, pairs: np
         np.sqrt(d2, out=blk[1, 1:, :a.size])
         for i in range(3):
             sums[i] = blk[i].sum(axis=0)
-    if n_frames:  # the last block's arrays, before the (markers, markers) ones (a tiny trial's peak memory)
+        # the block's arrays, before the next block's (its views included) and before the
+        # (markers, markers) ones (a tiny trial's peak memory)
         del blk, o, seen, d2, both
     pairs, total, total_sq = sums[0, :a.size], sums[1, :a.size], sums[2, :a.size]
     count = np.rint(_symmetric(pairs, a, b, n_markers)).astype(np.int64)
@@ -334,7 +335,15 @@ def candidate_pairs(positions: np.ndarray, k: int = CANDIDATES, frames: int = CA
     out &= known  # (argpartition fills the k slots with unknown pairs where few are known)
     out |= ~known  # unknown pairs: always candidates
     # the rough spanning tree, so that the candidates join whatever the rough sample joins
-    cost = np.where(known, std + 1e-6 * np.nan_to_num(mean) + 1e-12, 0.0)
+    # (worked in place, the rough tables freed first: a tiny trial's (markers, markers) arrays
+    # weigh as much as its positions, issue 15: memory; the same operations, so the same bits)
+    cost = np.nan_to_num(mean)
+    del mean, count, rough, part
+    cost *= 1e-6
+    np.add(std, cost, out=cost)
+    cost += 1e-12
+    np.copyto(cost, 0.0, where=~known)
+    del std, known
     np.fill_diagonal(cost, 0.0)
     tree = minimum_spanning_tree(csr_matrix(np.triu(cost))).tocoo()
     out[tree.row, tree.col] = True
