@@ -205,6 +205,8 @@ class LWPCA(FillMethod):
             return Filled.empty(trial)
         # the skeleton's statistics first, before this fill's arrays exist (its peak memory)
         dist = marker_distances(trial, training)
+        if p.alpha == "own" and p.pattern == "span":  # the refined solver reads the gaps' markers' rows alone
+            dist = _DistanceRows(dist, sorted({g.marker for g in gaps}))
         target = np.zeros((n_frames, n_markers), dtype=bool)
         for g in gaps:
             target[g.first: g.stop, g.marker] = True
@@ -300,6 +302,22 @@ class LWPCA(FillMethod):
         if confidence is not None and np.isfinite(confidence).any():
             out.confidence = confidence
         return out
+
+
+class _DistanceRows:
+    """Rows ``markers`` of a (markers, markers) distance table (mm), read as the table is:
+    ``d[j]`` and ``d[j, cols]`` for a marker ``j`` among them (the same values; the others'
+    rows not kept: a tiny trial's table weighs a seventh of its positions, issue 15: memory)."""
+
+    def __init__(self, table: np.ndarray, markers: Sequence[int]):
+        self._at = {int(m): i for i, m in enumerate(markers)}
+        self._rows = table[list(self._at)]
+
+    def __getitem__(self, key):
+        if isinstance(key, tuple):
+            j, cols = key
+            return self._rows[self._at[int(j)]][cols]
+        return self._rows[self._at[int(key)]]
 
 
 class _GapRows:
