@@ -196,7 +196,8 @@ def accept(trial_mm, values: np.ndarray, gaps: Sequence[Gap], method, training=(
         kept[id(piece)] = ctx[rows, g.marker].copy()
         ctx[rows, g.marker] = pos[rows, g.marker]
     if failed:
-        split = _fallbacks(trial_mm, ctx, failed, method, training, ranges, checks, grounded, conf, kept, missing=miss)
+        split = _fallbacks(trial_mm, ctx, failed, method, training, ranges, checks, grounded, conf, kept, missing=miss,
+                           caches=(interp_cache.clear,))
         for g in {g for g, piece, _ in failed if id(piece) in split}:  # repaired pieces: their parts
             out.pieces[g] = [q for p in out.pieces[g] for q in split.get(id(p), [p])]
         if checks and conf is not None:  # the re-run's fills of short pieces, as the first fill's
@@ -437,14 +438,16 @@ def _check(ctx, g: Gap, a: int, b: int, ranges, grounded, span: int | None = Non
 
 
 def _fallbacks(trial_mm, ctx, failed, method, training, ranges, checks, grounded=None, conf=None,
-               kept: dict | None = None, missing: np.ndarray | None = None) -> dict[int, list[Piece]]:
+               kept: dict | None = None, missing: np.ndarray | None = None, caches=()) -> dict[int, list[Piece]]:
     """Re-solve the failed pieces in ``ctx`` (written in place where a fallback passes).
 
     First, where the method's own fill (``kept``: id(piece) -> its values) fails on a few short
     stretches only, those alone are re-solved (:func:`_repair_locally`); the piece is then
     replaced by its parts, returned as id(piece) -> pieces.  The re-run with fewer predictors is
     held to the same estimated-error bound as the first fill (:data:`LEAVE_BOUND_MM`), and where
-    it is taken its own estimate replaces the first fill's in ``conf``."""
+    it is taken its own estimate replaces the first fill's in ``conf``.  ``caches``: the
+    callables that empty the caller's caches of the checks for that re-run with ``grounded``'s tables
+    (:func:`_fewer_predictors`)."""
     pos = trial_mm.positions
     short = short_piece(trial_mm.rate)
     # (the rigid fill's observed mask is the checks' own: same positions, same usable markers)
@@ -458,8 +461,10 @@ def _fallbacks(trial_mm, ctx, failed, method, training, ranges, checks, grounded
                 split[id(piece)] = parts
         failed = [f for f in failed if id(f[1]) not in split]
         kept.clear()  # (the caller's copies of the failed fills: read by the repairs alone; memory)
+    # the checks' tables (rebuilt, the same bits, when next asked for) are dropped for the re-run
+    release = () if grounded is None else (grounded.release,)
     fewer, fewer_conf = (_fewer_predictors(trial_mm, [(g, p) for g, p, _ in failed], method, training, ctx=ctx,
-                                           missing=missing) if failed else (None, None))
+                                           missing=missing, release=release + tuple(caches)) if failed else (None, None))
     for g, piece, reason in failed:
         j, a, b = g.marker, piece.first, piece.last
         tried = [f"{method.name}: {reason}"]
@@ -571,7 +576,8 @@ def _repair_locally(ctx, pos, g: Gap, piece: Piece, reason: str, fill: np.ndarra
 
 
 def _fewer_predictors(trial_mm, pieces, method, training, ctx: np.ndarray | None = None,
-                      missing: np.ndarray | None = None) -> tuple["_PieceValues | None", "_PieceValues | None"]:
+                      missing: np.ndarray | None = None,
+                      release=()) -> tuple["_PieceValues | None", "_PieceValues | None"]:
     """The method re-run on the failed pieces with only well-observed markers as predictors
     (observed in :data:`WELL_OBSERVED` of the frames; the pieces' own markers kept): (its values
     (length, 3) mm, its estimated errors (length,) mm or None), read per piece as
@@ -584,7 +590,10 @@ def _fewer_predictors(trial_mm, pieces, method, training, ctx: np.ndarray | None
     samples at the trial's missing entries kept aside meanwhile, put back after); the same
     values and layout as the copy it replaces, so the same fill.  A method with ``fill_pieces``
     (lwpca, pca-r2) returns the pieces' fill alone, without trial-sized results.  ``missing``:
-    ``trial_mm.missing``, when the caller has it."""
+    ``trial_mm.missing``, when the caller has it.  ``release``: callables that drop tables the
+    caller keeps and rebuilds when next asked for (the checks' per-marker tables: on a short
+    trial with many markers they weigh half its positions, on a long one little, and only the
+    failed pieces' markers are rebuilt), called when the method is re-run."""
     pos = trial_mm.positions
     miss = trial_mm.missing if missing is None else missing  # (the caller's mask, read only: memory)
     seen = (~miss).mean(axis=0)
@@ -594,6 +603,8 @@ def _fewer_predictors(trial_mm, pieces, method, training, ctx: np.ndarray | None
     if not drop.any():
         return None, None
     gaps = [Gap(g.marker, p.first, p.last, g.label) for g, p in pieces]
+    for drop_tables in release:
+        drop_tables()
     in_place = (ctx is not None and ctx.dtype == np.float64 == pos.dtype and ctx.shape == pos.shape
                 and ctx.flags.c_contiguous and ctx.flags.writeable)
     if in_place:

@@ -498,6 +498,10 @@ class GroundedRanges:
         self.obs = observed_mask(self.pos, usable) if observed is None else observed
         self._cache: dict = {}
 
+    def release(self) -> None:
+        """Drop the kept tables (each computed again, the same bits, when next asked for)."""
+        self._cache.clear()
+
     def of(self, marker: int, min_common: int | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """(spread, lo, hi), each (markers,) mm, for ``marker`` against every marker; spread is
         inf for pairs observed together in fewer than ``min_common`` frames (default
