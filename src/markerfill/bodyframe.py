@@ -307,6 +307,7 @@ def plane_frames(coords: np.ndarray, template: np.ndarray | None, out: np.ndarra
     cs, sn = (px * tx).sum(axis=0), (px * ty).sum(axis=0)
     del px
     py = pc[:, 0] * e2[0] + pc[:, 1] * e2[1] + pc[:, 2] * e2[2]
+    del pc, coords  # (freed here unless the caller keeps them: a short trial's peak, issue 15)
     cs += (py * ty).sum(axis=0)
     sn -= (py * tx).sum(axis=0)
     del py

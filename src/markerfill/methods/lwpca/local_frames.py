@@ -230,12 +230,12 @@ def _piece_frames(x, test, nt, jp, colsu, p, info, both=None, lazy=False, budget
                 # member where the members' arrays are large (their temporaries are the peak of a
                 # fill on a short trial: issue 15, memory)
                 for a0, a1 in [(k, k + 1) for k in range(k0, k1)] if by_member else [(k0, k1)]:
-                    coords = np.ascontiguousarray(both[:, idx[a0:a1]].transpose(2, 3, 1, 0))  # (3, 3, m, N + T)
+                    # (the coordinates (3, 3, m, N + T) handed over: plane_frames frees them once read)
                     with np.errstate(invalid="ignore", divide="ignore"):
-                        cc, _ = plane_frames(coords, None, out=rot[a0 - k0: a1 - k0],
-                                             axes=(tx[:, a0:a1], ty[:, a0:a1], onto[a0:a1]))
+                        cc, _ = plane_frames(np.ascontiguousarray(both[:, idx[a0:a1]].transpose(2, 3, 1, 0)), None,
+                                             out=rot[a0 - k0: a1 - k0], axes=(tx[:, a0:a1], ty[:, a0:a1], onto[a0:a1]))
                     c[a0 - k0: a1 - k0, :, 0] = cc.transpose(1, 2, 0)
-                    del coords, cc
+                    del cc
                 # a rotation's entries are bounded: one sum per member is finite iff all of them are
                 for k in np.flatnonzero(~np.isfinite(rot.reshape(k1 - k0, -1).sum(axis=1))):
                     bad = ~np.isfinite(rot[k]).all(axis=(1, 2))  # degenerate triangles: the general fit
