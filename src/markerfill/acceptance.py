@@ -162,7 +162,13 @@ def accept(trial_mm, values: np.ndarray, gaps: Sequence[Gap], method, training=(
     enough_seen = (obs.sum(axis=1) >= MIN_OBSERVED_MARKERS)[:, None]
     failed: list[tuple[Gap, Piece, str]] = []
     interp_cache: dict = {}  # interpolation errors validated per (marker, length)
+    marker = None
     for g in gaps:
+        if g.marker != marker:  # the checks' tables of one marker at a time (the gaps come marker by
+            marker = g.marker  # marker; rebuilt, the same bits, where asked for again: issue 15, memory)
+            interp_cache.clear()
+            if grounded is not None:
+                grounded.release()
         pieces = []
         for a, b, left in _pieces(miss, enough_seen, g, checks, trial_mm.rate):
             if left is not None:  # frames where nothing is observed: left, no context
@@ -188,7 +194,9 @@ def accept(trial_mm, values: np.ndarray, gaps: Sequence[Gap], method, training=(
             elif checks and conf is not None:
                 _prefer_interpolation(ctx, pos, conf, g, piece, trial_mm.rate, ranges, grounded, interp_cache)
         out.pieces[g] = pieces
-    ok = refused = written = bad = None  # (their masks, views included, freed before the fallbacks' arrays: memory)
+    # (their masks, views included, freed before the fallbacks' arrays: memory; the observed mask
+    # is the grounded tables' own from here on, dropped with them for a re-run)
+    ok = refused = written = bad = enough_seen = obs = None
     # failed fills are no context for the others' fallbacks; kept for a repair of their failing frames
     kept = {}
     for g, piece, _ in failed:
@@ -461,10 +469,13 @@ def _fallbacks(trial_mm, ctx, failed, method, training, ranges, checks, grounded
                 split[id(piece)] = parts
         failed = [f for f in failed if id(f[1]) not in split]
         kept.clear()  # (the caller's copies of the failed fills: read by the repairs alone; memory)
-    # the checks' tables (rebuilt, the same bits, when next asked for) are dropped for the re-run
-    release = () if grounded is None else (grounded.release,)
+    # the checks' tables and observed mask (rebuilt, the same bits, when next asked for) are
+    # dropped for the re-run
+    release = () if grounded is None else (grounded.release, lambda: rigid_cache.pop("obs", None))
     fewer, fewer_conf = (_fewer_predictors(trial_mm, [(g, p) for g, p, _ in failed], method, training, ctx=ctx,
                                            missing=missing, release=release + tuple(caches)) if failed else (None, None))
+    if grounded is not None:
+        rigid_cache["obs"] = grounded.obs
     for g, piece, reason in failed:
         j, a, b = g.marker, piece.first, piece.last
         tried = [f"{method.name}: {reason}"]

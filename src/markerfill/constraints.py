@@ -494,13 +494,22 @@ class GroundedRanges:
         (:func:`observed_mask`), when the caller has it (kept, not copied)."""
         self.pos = np.asarray(positions, dtype=float)
         n = self.pos.shape[1]
-        usable = np.ones(n, bool) if usable is None else np.asarray(usable, bool)
-        self.obs = observed_mask(self.pos, usable) if observed is None else observed
+        self._usable = np.ones(n, bool) if usable is None else np.asarray(usable, bool)
+        self._obs = observed_mask(self.pos, self._usable) if observed is None else observed
         self._cache: dict = {}
 
+    @property
+    def obs(self) -> np.ndarray:
+        """(frames, markers) bool: the usable observed samples."""
+        if self._obs is None:
+            self._obs = observed_mask(self.pos, self._usable)
+        return self._obs
+
     def release(self) -> None:
-        """Drop the kept tables (each computed again, the same bits, when next asked for)."""
+        """Drop the kept tables and observed mask (each computed again, the same values, when
+        next asked for)."""
         self._cache.clear()
+        self._obs = None
 
     def of(self, marker: int, min_common: int | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """(spread, lo, hi), each (markers,) mm, for ``marker`` against every marker; spread is
