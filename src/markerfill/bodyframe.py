@@ -303,10 +303,15 @@ def plane_frames(coords: np.ndarray, template: np.ndarray | None, out: np.ndarra
     e2 = _cross0(n, e1)
     tx, ty, onto = template_axes(template) if axes is None else axes
     # the points' in-plane coordinates (3 points, M, F) and the best in-plane angle (cos, sin)
-    px = pc[:, 0] * e1[0] + pc[:, 1] * e1[1] + pc[:, 2] * e1[2]
+    # (each sum accumulated in place, in the same order: one product alive at a time)
+    px = pc[:, 0] * e1[0]
+    px += pc[:, 1] * e1[1]
+    px += pc[:, 2] * e1[2]
     cs, sn = (px * tx).sum(axis=0), (px * ty).sum(axis=0)
     del px
-    py = pc[:, 0] * e2[0] + pc[:, 1] * e2[1] + pc[:, 2] * e2[2]
+    py = pc[:, 0] * e2[0]
+    py += pc[:, 1] * e2[1]
+    py += pc[:, 2] * e2[2]
     del pc, coords  # (freed here unless the caller keeps them: a short trial's peak, issue 15)
     cs += (py * ty).sum(axis=0)
     sn -= (py * tx).sum(axis=0)

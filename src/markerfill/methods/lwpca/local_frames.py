@@ -152,8 +152,25 @@ def _to_local(rows: np.ndarray, c: np.ndarray, rot: np.ndarray) -> np.ndarray:
     ``(rows - c) @ rot``, computed as ``rows @ rot - c @ rot`` so that no temporary of the rows'
     size is made beside the result (issue 15: memory; the same values up to rounding)."""
     local = np.matmul(rows, rot)
-    local -= np.matmul(c, rot)
+    del rows  # (freed here where the caller hands its rows over: a short trial's peak, issue 15)
+    _in_place(np.subtract, local, np.matmul(c, rot))
     return local
+
+
+#: elements of numpy's iteration buffer in :func:`_in_place`
+_SMALL_BUFFER = 256
+
+
+def _in_place(ufunc, a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """``ufunc(a, b, out=a)`` with numpy's iteration buffer kept small: for an operand broadcast
+    against the other numpy allocates a buffer of as many elements as the operation has (up to
+    8192), as large as the operands on a short trial's piece (issue 15: memory).  Elementwise:
+    the same values whatever the buffer."""
+    old = np.setbufsize(_SMALL_BUFFER)
+    try:
+        return ufunc(a, b, out=a)
+    finally:
+        np.setbufsize(old)
 
 
 
@@ -187,7 +204,7 @@ class _Members:
 
 
 
-def _piece_frames(x, test, nt, jp, colsu, p, info, both=None, lazy=False, budget=None):
+def _piece_frames(x, test, nt, jp, colsu, p, info, both=None, lazy=False, budget=None, regather=None):
     """The members of a piece's fill, stacked: (training rows (M, N, markers, 3), test rows
     (M, T, markers, 3), frames of the test rows (centroids (M, T, 1, 3), rotations (M, T, 3, 3)
     or None) or None), each member's rows in its own frame.  One member per frame: the global
@@ -201,9 +218,12 @@ def _piece_frames(x, test, nt, jp, colsu, p, info, both=None, lazy=False, budget
     stacked in one array (``x`` and ``test`` its views), which saves a copy.  ``lazy``: a
     :class:`_Members` instead, whose local-frame members are computed one at a time where they
     are large (the same values).  ``budget``: float64 values above which the members' arrays count
-    as large, where that is below the fixed bounds (a small trial's fraction: issue 15, memory)."""
+    as large, where that is below the fixed bounds (a small trial's fraction: issue 15, memory).
+    ``regather(cols=None)``: ``both`` gathered again (its columns ``cols`` only, given), the same
+    values and layout: members computed one at a time then gather their rows when they need them
+    instead of holding ``both`` between them (issue 15: memory)."""
     if lazy:
-        got = _piece_frames(x, test, nt, jp, colsu, p, info, both=both, lazy=None, budget=budget)
+        got = _piece_frames(x, test, nt, jp, colsu, p, info, both=both, lazy=None, budget=budget, regather=regather)
         return got if isinstance(got, _Members) else _Members.stacked(*got)
     if p.frame == "global":
         return x[None], test[None], None
@@ -222,6 +242,15 @@ def _piece_frames(x, test, nt, jp, colsu, p, info, both=None, lazy=False, budget
             n_x = x.shape[0]
             with np.errstate(invalid="ignore", divide="ignore"):
                 tx, ty, onto = template_axes(x[0, idx])  # every member's template once (each its own bits)
+            x0 = x[0]  # (the first training row: the degenerate triangles' template)
+            if not one_by_one or lazy is not None:
+                regather = None  # (stacked members: ``both`` held throughout)
+
+            def coords_of(a0, a1):
+                """(3, 3, m, N + T): the reference markers of members a0:a1 (one, where gathered
+                again), coordinate by coordinate."""
+                picked = both[:, idx[a0:a1]] if regather is None else regather(idx[a0])[:, None]
+                return np.ascontiguousarray(picked.transpose(2, 3, 1, 0))
 
             def fit(k0, k1):
                 """(centroids (m, N + T, 1, 3), rotations (m, N + T, 3, 3)) of members k0:k1."""
@@ -232,7 +261,7 @@ def _piece_frames(x, test, nt, jp, colsu, p, info, both=None, lazy=False, budget
                 for a0, a1 in [(k, k + 1) for k in range(k0, k1)] if by_member else [(k0, k1)]:
                     # (the coordinates (3, 3, m, N + T) handed over: plane_frames frees them once read)
                     with np.errstate(invalid="ignore", divide="ignore"):
-                        cc, _ = plane_frames(np.ascontiguousarray(both[:, idx[a0:a1]].transpose(2, 3, 1, 0)), None,
+                        cc, _ = plane_frames(coords_of(a0, a1), None,
                                              out=rot[a0 - k0: a1 - k0], axes=(tx[:, a0:a1], ty[:, a0:a1], onto[a0:a1]))
                     c[a0 - k0: a1 - k0, :, 0] = cc.transpose(1, 2, 0)
                     del cc
@@ -240,7 +269,8 @@ def _piece_frames(x, test, nt, jp, colsu, p, info, both=None, lazy=False, budget
                 for k in np.flatnonzero(~np.isfinite(rot.reshape(k1 - k0, -1).sum(axis=1))):
                     bad = ~np.isfinite(rot[k]).all(axis=(1, 2))  # degenerate triangles: the general fit
                     ref_k = idx[k0 + k]
-                    rot[k, bad] = rotations_onto(both[bad][:, ref_k] - c[k, bad], x[0, ref_k] - x[0, ref_k].mean(axis=0))
+                    at_bad = both[bad][:, ref_k] if regather is None else regather(ref_k)[bad]
+                    rot[k, bad] = rotations_onto(at_bad - c[k, bad], x0[ref_k] - x0[ref_k].mean(axis=0))
                 return c, rot
 
             # the test rows' frames (to turn the fill back), filled in as each member is fitted
@@ -250,10 +280,13 @@ def _piece_frames(x, test, nt, jp, colsu, p, info, both=None, lazy=False, budget
                 def rows(k0, k1):
                     c, rot = fit(k0, k1)
                     frames[0][k0:k1], frames[1][k0:k1] = c[:, n_x:], rot[:, n_x:]
-                    local = _to_local(both[None], c, rot)
+                    local = _to_local((both if regather is None else regather())[None], c, rot)
                     return local[:, :n_x], local[:, n_x:]
 
                 members = _Members(n_m, rows, frames, one_by_one=True)
+                if regather is not None:  # (the members gather their rows: none held between them)
+                    both = x = test = None
+                    x0 = x0.copy()
                 if lazy is None:
                     return members
                 got = [rows(k, k + 1) for k in range(n_m)]

@@ -29,7 +29,8 @@ def marker_distances(trial: Trial, training: Sequence[Trial] = ()) -> np.ndarray
     pairs the trial never shows together (a marker missing throughout gets its edges from
     them).  Unreachable pairs get a huge distance (weight 0).
     """
-    return np.array(skeleton_for(trial, training=training).distances(), dtype=float)
+    # (the skeleton's own float64 table, not a copy of it: a short trial's peak, issue 15)
+    return np.asarray(skeleton_for(trial, training=training).distances(), dtype=float)
 
 
 
@@ -189,7 +190,15 @@ class _StackedRows:
             k = self._n_train
             first = at < k  # rows of the training chunks (copied, thinned) come first
             if not first.any():
-                out = self._flat[self._frame_of[at - k][:, None], c3]
+                rows = self._frame_of[at - k]
+                if at.size * c3.size * 16 > self.trial_values:
+                    # a large part of a short trial: marker by marker, without the index arrays
+                    # of the result's size that the one fancy index builds (issue 15: memory)
+                    out = np.empty((at.size, c3.size))
+                    for i, c in enumerate(cols.tolist()):
+                        out[:, 3 * i: 3 * i + 3] = self._flat[rows, 3 * c: 3 * c + 3]
+                else:
+                    out = self._flat[rows[:, None], c3]
             else:
                 out = np.empty((at.size, c3.size))
                 out[first] = self._train[at[first][:, None], c3]

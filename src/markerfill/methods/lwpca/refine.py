@@ -189,7 +189,11 @@ def _fill_piece(m, miss, x_all, r_all, obs, n_frames_row, dist, p, j, a, b, a0, 
     # (members' arrays above an eighth of the trial's positions are worked one at a time; the
     # pose weights' products in blocks of an eighth of the window's stacked rows)
     budget = x_all.shape[0] * x_all.shape[1] * 3 // 8
-    members = _piece_frames(x, test, nt, jp, colsu, p, info, both=both, lazy=True,
+    # (where the gathered rows weigh more than a sixteenth of the trial's positions, a short
+    # trial, members worked one at a time gather them again instead of holding them: issue 15)
+    regather = ((lambda cols=None: x_all.gather(at, colsu if cols is None else colsu[cols]))
+                if 16 * both.size > x_all.trial_values else None)
+    members = _piece_frames(x, test, nt, jp, colsu, p, info, both=both, lazy=True, regather=regather,
                             budget=max(budget, x_all.trial_values // 8))
     frames = members.frames
     del both, x, test
