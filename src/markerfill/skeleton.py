@@ -500,6 +500,7 @@ def _build(labels, name, mean, std, fixed: np.ndarray, cost: np.ndarray, attach:
     # only the cheapest links between components (and to extra markers).
     tree_cost = np.where(fixed, 1e-300, np.where(usable, cost, 0.0))
     tree = minimum_spanning_tree(csr_matrix(np.triu(tree_cost))).toarray() > 0
+    del tree_cost
     chosen = fixed | tree | tree.T
     n_extra = min(n_extra, n - 1)
     if n_extra > 0 and attach.any():
@@ -603,6 +604,7 @@ def infer_skeleton(trial: Trial, *, training=(), n_extra: int = 2) -> Skeleton:
     """
     labels, mean, std, count = _trial_stats(trial, training, pairs=_candidates)
     ok = _eligible(labels, count)
+    del count  # ((markers, markers) tables: freed as soon as read, a short trial's peak, issue 15)
     cost = _rigidity(mean, std, ok)
     n = len(labels)
     return _build(labels, "inferred", mean, std, np.zeros((n, n), dtype=bool), cost, ok, n_extra)
