@@ -321,10 +321,11 @@ def plane_frames(coords: np.ndarray, template: np.ndarray | None, out: np.ndarra
     sn /= r
     # the in-plane axes turned by θ (columns of the frame; the third is the normal n), ...
     col0 = cs * e1
-    col0 -= sn * e2
     col1 = sn * e1
+    del e1, u  # (each column's products in the same order, e1 freed before the second ones)
+    col0 -= sn * e2
     col1 += cs * e2
-    del e1, e2, u
+    del e2
     # ... then onto the template's axes: R = [col0 col1 n] @ [b1; b2; bn], column by column
     if out is None:
         out = np.empty((n_m, n_f, 3, 3))

@@ -254,15 +254,21 @@ def _piece_frames(x, test, nt, jp, colsu, p, info, both=None, lazy=False, budget
 
             def fit(k0, k1):
                 """(centroids (m, N + T, 1, 3), rotations (m, N + T, 3, 3)) of members k0:k1."""
-                c, rot = np.empty((k1 - k0, n_all, 1, 3)), np.empty((k1 - k0, n_all, 3, 3))
+                groups = [(k, k + 1) for k in range(k0, k1)] if by_member else [(k0, k1)]
+                # (c, and the rotations of a single group, made once the fit's temporaries are gone)
+                c, rot = None, None if len(groups) == 1 else np.empty((k1 - k0, n_all, 3, 3))
                 # fitted coordinate plane by coordinate plane (:func:`plane_frames`), member by
                 # member where the members' arrays are large (their temporaries are the peak of a
                 # fill on a short trial: issue 15, memory)
-                for a0, a1 in [(k, k + 1) for k in range(k0, k1)] if by_member else [(k0, k1)]:
+                for a0, a1 in groups:
                     # (the coordinates (3, 3, m, N + T) handed over: plane_frames frees them once read)
                     with np.errstate(invalid="ignore", divide="ignore"):
-                        cc, _ = plane_frames(coords_of(a0, a1), None,
-                                             out=rot[a0 - k0: a1 - k0], axes=(tx[:, a0:a1], ty[:, a0:a1], onto[a0:a1]))
+                        cc, got = plane_frames(coords_of(a0, a1), None, out=None if rot is None else rot[a0 - k0: a1 - k0],
+                                               axes=(tx[:, a0:a1], ty[:, a0:a1], onto[a0:a1]))
+                    if len(groups) == 1:
+                        rot = got
+                    if c is None:
+                        c = np.empty((k1 - k0, n_all, 1, 3))
                     c[a0 - k0: a1 - k0, :, 0] = cc.transpose(1, 2, 0)
                     del cc
                 # a rotation's entries are bounded: one sum per member is finite iff all of them are

@@ -263,7 +263,7 @@ def _fill_piece(m, miss, x_all, r_all, obs, n_frames_row, dist, p, j, a, b, a0, 
     ga = np.concatenate(grams) if len(grams) > 1 else grams[0]
     del mus, tcs, t_edges, grams  # (the parts, once joined: a tiny trial's peak, issue 15)
     ga *= sw[:, None] * sw[None, :]
-    maps = _mapping(ga, ga * (keep[:, None] * keep[None, :]), ga * keep[:, None], p.energy)
+    maps = _mapping(ga, ga * (keep[:, None] * keep[None, :]), _KeptRows(ga, keep), p.energy)
     tcw = tc  # the test rows weighted in place (the same products, no second array)
     tcw *= sw
     del tc
@@ -308,6 +308,20 @@ def _fill_piece(m, miss, x_all, r_all, obs, n_frames_row, dist, p, j, a, b, a0, 
     if edges[1][0]:
         tau = np.minimum(tau, nt - steps)
     return mean, _confidence_model._piece_confidence(spread, resid, tau)
+
+
+
+class _KeptRows:
+    """``(g * keep[:, None])[i]`` of Grams ``g`` (M, d, d), made when read: the (d, d) product
+    of one member at a time, after the eigendecompositions that :func:`.solve._mapping` runs
+    first (not an (M, d, d) array beside them: a short trial's peak, issue 15); the same values
+    and layout."""
+
+    def __init__(self, g: np.ndarray, keep: np.ndarray):
+        self._g, self._keep = g, keep[:, None]
+
+    def __getitem__(self, i: int) -> np.ndarray:
+        return self._g[i] * self._keep
 
 
 
