@@ -171,19 +171,94 @@ def test_tiny_trial_fill_peak(relative, method):
     assert peak < 3.0 * trial.positions.nbytes
 
 
-@pytest.mark.parametrize("relative, bound", [(TINY[0], 3.0), (TINY[1], 3.3), (TINY[2], 4.1)])
-def test_tiny_trial_lwpca_peak(relative, bound):
-    """lwpca on the c3d-org trials: ~2.77x, ~3.06x, ~3.95x (was 3.6x, 4.1x, 4.4x).  The 3x target
-    is not met on TYPE-2 and pc_real: a piece of a trial this short trains on nearly every row
-    of it, and its working set in lwpca's solver (its members' local rows, the test rows'
-    copies) is about 1-2x the trial's positions; on pc_real it is the acceptance step's re-run
-    with fewer predictors, beside the checks' context and its confidence (docs/speed.md,
-    "Tiny trials' peak memory")."""
+@pytest.mark.parametrize("relative", TINY)
+def test_tiny_trial_lwpca_peak(relative):
+    """lwpca <= 3x on the c3d-org trials, the output included: ~2.72x, ~2.74x, ~2.95x (was 3.6x,
+    4.1x, 4.4x before issue 15's memory work; 2.75x, 2.97x, 3.86x before the re-run's).  On
+    pc_real (89 frames x 36 markers) the peak is the acceptance step's re-run with fewer
+    predictors, beside the checks' context (1x) and its confidence (0.33x): the checks' tables
+    are dropped for it, its skeleton's (markers, markers) tables freed as read, and a piece's
+    members gather its rows again instead of holding them (docs/speed.md, "Tiny trials' peak
+    memory")."""
     trial = _tiny(relative)
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         _, peak = _peak(markerfill.fill, trial, "lwpca")
-    assert peak < bound * trial.positions.nbytes
+    assert peak < 3.0 * trial.positions.nbytes
+
+
+@pytest.mark.parametrize("relative", TINY[1:])
+def test_lwpca_short_trial_paths_are_the_plain_ones(relative, monkeypatch):
+    """A short trial's pieces gathered again per member (refine._REGATHER_SHARE) and marker by
+    marker (plan._GATHER_BY_MARKER_SHARE): the fill, confidence, outcomes and pieces' re-run of
+    the paths that hold and fancy-index their rows, bit for bit."""
+    from markerfill.methods.lwpca import plan, refine
+
+    trial = _tiny(relative).mm_view()
+    gaps = list(find_gaps(trial))
+    meth = get_method("lwpca")
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        got = markerfill.fill(trial, "lwpca")
+        got_pieces = meth.fill_pieces(trial, gaps[::2])
+        monkeypatch.setattr(refine, "_REGATHER_SHARE", 0)
+        monkeypatch.setattr(plan, "_GATHER_BY_MARKER_SHARE", 0)
+        want = markerfill.fill(trial, "lwpca")
+        want_pieces = meth.fill_pieces(trial, gaps[::2])
+    assert got[0].positions.tobytes() == want[0].positions.tobytes()
+    assert [(o.status, o.filled, [(p.first, p.last, p.model, p.reason) for p in o.pieces or []])
+            for o in got[1].outcomes] == [(o.status, o.filled, [(p.first, p.last, p.model, p.reason)
+                                                                 for p in o.pieces or []]) for o in want[1].outcomes]
+    for a, b in zip(got_pieces[0] + got_pieces[1], want_pieces[0] + want_pieces[1]):
+        assert a.tobytes() == b.tobytes()
+    assert np.isfinite(np.concatenate(got_pieces[0])).any()
+
+
+def test_gather_by_marker_is_the_fancy_index(monkeypatch):
+    """``_StackedRows.gather`` marker by marker: the values and layout of the single fancy index."""
+    from markerfill.methods.lwpca import plan
+
+    rng = np.random.default_rng(6)
+    pos = rng.normal(size=(60, 9, 3))
+    window = pos[20:50]
+    chunks = plan._Chunks([(pos[0:20], np.arange(20) - 20)])
+    chunks.own_starts = [0]
+    rows = plan._StackedRows(chunks, window, trial_rows=(pos, 20))
+    at, cols = np.array([3, 7, 21, 22, 40, 49]), np.array([1, 4, 8])
+    monkeypatch.setattr(plan, "_GATHER_BY_MARKER_SHARE", 10**9)
+    by_marker = rows.gather(at, cols)
+    monkeypatch.setattr(plan, "_GATHER_BY_MARKER_SHARE", 0)
+    fancy = rows.gather(at, cols)
+    assert by_marker.strides == fancy.strides and by_marker.tobytes() == fancy.tobytes()
+    assert fancy.tobytes() == rows.whole()[np.ix_(at, cols)].tobytes()
+
+
+def test_distance_rows_read_as_the_table():
+    from markerfill.methods.lwpca.method import _DistanceRows
+
+    table = np.random.default_rng(7).random((12, 12))
+    rows = _DistanceRows(table, [2, 5, 11])
+    cols = np.array([0, 3, 5])
+    mask = np.arange(12) % 3 == 0
+    for j in (2, 5, 11):
+        assert rows[j].tobytes() == table[j].tobytes()
+        assert rows[j, cols].tobytes() == table[j, cols].tobytes()
+        assert rows[np.int64(j), mask].tobytes() == table[j, mask].tobytes()
+
+
+def test_grounded_ranges_release_rebuilds_the_same(short):
+    """GroundedRanges.release drops its tables and observed mask; asked again, the same values."""
+    grounded = constraints.GroundedRanges(short.positions, short.fillable)
+    obs = grounded.obs.copy()
+    before = [tuple(a.tobytes() for a in grounded._of(m)) for m in (0, 7, 40)]
+    ranked = [grounded.ranked(m, 30).tobytes() for m in (0, 7, 40)]
+    reach = grounded.reach(7, np.array([1, 5, 40]), other=3).tobytes()
+    grounded.release()
+    assert grounded._obs is None and not grounded._cache
+    assert [tuple(a.tobytes() for a in grounded._of(m)) for m in (0, 7, 40)] == before
+    assert [grounded.ranked(m, 30).tobytes() for m in (0, 7, 40)] == ranked
+    assert grounded.reach(7, np.array([1, 5, 40]), other=3).tobytes() == reach
+    assert np.array_equal(grounded.obs, obs)
 
 
 def test_masked_spread_is_nanstd():

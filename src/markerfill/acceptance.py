@@ -162,10 +162,13 @@ def accept(trial_mm, values: np.ndarray, gaps: Sequence[Gap], method, training=(
     enough_seen = (obs.sum(axis=1) >= MIN_OBSERVED_MARKERS)[:, None]
     failed: list[tuple[Gap, Piece, str]] = []
     interp_cache: dict = {}  # interpolation errors validated per (marker, length)
-    marker = None
+    # where the checks' per-marker tables would weigh much beside the positions (a short trial
+    # with many markers), those of one marker at a time (the gaps come marker by marker): rebuilt,
+    # the same bits, where asked for again (issue 15, memory); elsewhere all kept (no rebuilds)
+    marker, heavy = None, _heavy_tables(pos)
     for g in gaps:
-        if g.marker != marker:  # the checks' tables of one marker at a time (the gaps come marker by
-            marker = g.marker  # marker; rebuilt, the same bits, where asked for again: issue 15, memory)
+        if heavy and g.marker != marker:
+            marker = g.marker
             interp_cache.clear()
             if grounded is not None:
                 grounded.release()
@@ -205,7 +208,7 @@ def accept(trial_mm, values: np.ndarray, gaps: Sequence[Gap], method, training=(
         ctx[rows, g.marker] = pos[rows, g.marker]
     if failed:
         split = _fallbacks(trial_mm, ctx, failed, method, training, ranges, checks, grounded, conf, kept, missing=miss,
-                           caches=(interp_cache.clear,))
+                           caches=(interp_cache.clear,) if heavy else ())
         for g in {g for g, piece, _ in failed if id(piece) in split}:  # repaired pieces: their parts
             out.pieces[g] = [q for p in out.pieces[g] for q in split.get(id(p), [p])]
         if checks and conf is not None:  # the re-run's fills of short pieces, as the first fill's
@@ -222,6 +225,21 @@ def accept(trial_mm, values: np.ndarray, gaps: Sequence[Gap], method, training=(
                 conf[rows, g.marker] = np.nan
     np.copyto(values, np.nan, where=~miss[:, :, None])  # (a boolean index would build index arrays)
     return out
+
+
+#: the checks' per-marker tables count as heavy where, for every marker, they would weigh more
+#: than 1/this of the positions (:func:`_heavy_tables`)
+HEAVY_TABLES_SHARE = 16
+
+
+def _heavy_tables(pos: np.ndarray) -> bool:
+    """Whether the checks' tables of every marker (:class:`markerfill.constraints.GroundedRanges`:
+    about 40 bytes a pair of markers) would weigh more than 1/:data:`HEAVY_TABLES_SHARE` of the
+    positions ``pos`` (frames, markers, 3): a short trial with many markers (frames < ~27 x
+    markers), where they are dropped and rebuilt rather than kept (cheap there: a short trial; a
+    long one keeps them, nothing rebuilt)."""
+    n = pos.shape[1]
+    return HEAVY_TABLES_SHARE * 40 * n * n > pos.nbytes
 
 
 def _all_nan(values: np.ndarray) -> np.ndarray:
@@ -470,8 +488,9 @@ def _fallbacks(trial_mm, ctx, failed, method, training, ranges, checks, grounded
         failed = [f for f in failed if id(f[1]) not in split]
         kept.clear()  # (the caller's copies of the failed fills: read by the repairs alone; memory)
     # the checks' tables and observed mask (rebuilt, the same bits, when next asked for) are
-    # dropped for the re-run
-    release = () if grounded is None else (grounded.release, lambda: rigid_cache.pop("obs", None))
+    # dropped for the re-run where they weigh much beside the positions (:func:`_heavy_tables`)
+    release = (() if grounded is None or not _heavy_tables(pos) else
+               (grounded.release, lambda: rigid_cache.pop("obs", None)))
     fewer, fewer_conf = (_fewer_predictors(trial_mm, [(g, p) for g, p, _ in failed], method, training, ctx=ctx,
                                            missing=missing, release=release + tuple(caches)) if failed else (None, None))
     if grounded is not None:

@@ -164,8 +164,10 @@ _SMALL_BUFFER = 256
 def _in_place(ufunc, a: np.ndarray, b: np.ndarray) -> np.ndarray:
     """``ufunc(a, b, out=a)`` with numpy's iteration buffer kept small: for an operand broadcast
     against the other numpy allocates a buffer of as many elements as the operation has (up to
-    8192), as large as the operands on a short trial's piece (issue 15: memory).  Elementwise:
-    the same values whatever the buffer."""
+    its 8192: a larger operation keeps it), as large as the operands on a short trial's piece
+    (issue 15: memory).  Elementwise: the same values whatever the buffer."""
+    if a.size > np.getbufsize():
+        return ufunc(a, b, out=a)
     old = np.setbufsize(_SMALL_BUFFER)
     try:
         return ufunc(a, b, out=a)

@@ -130,6 +130,11 @@ class _Chunks(list):
 
 
 
+#: a gather of more than 1/this of the trial's positions (a short trial) is made marker by
+#: marker, without the index arrays of its size a single fancy index builds (0: never)
+_GATHER_BY_MARKER_SHARE = 16
+
+
 class _StackedRows:
     """A window's training rows as one (rows, markers, 3) mm stack: the chunks in order, then
     the window's own rows; the trial's own rows are not copied (issue 15: that copy was the
@@ -191,9 +196,8 @@ class _StackedRows:
             first = at < k  # rows of the training chunks (copied, thinned) come first
             if not first.any():
                 rows = self._frame_of[at - k]
-                if at.size * c3.size * 16 > self.trial_values:
-                    # a large part of a short trial: marker by marker, without the index arrays
-                    # of the result's size that the one fancy index builds (issue 15: memory)
+                if at.size * c3.size * _GATHER_BY_MARKER_SHARE > self.trial_values:
+                    # (a large part of a short trial: marker by marker, issue 15, memory)
                     out = np.empty((at.size, c3.size))
                     for i, c in enumerate(cols.tolist()):
                         out[:, 3 * i: 3 * i + 3] = self._flat[rows, 3 * c: 3 * c + 3]

@@ -23,6 +23,9 @@ from .plan import _segments, _StackedRows
 from .solve import _TINY_WEIGHT, _mapping, reach_frames
 
 _POSE_FRAMES = 50  # frames of a gap piece (evenly spaced) that pose distances are measured to
+#: a piece's gathered rows weighing more than 1/this of the trial's positions (a short trial)
+#: are gathered again by members worked one at a time instead of held between them (0: never)
+_REGATHER_SHARE = 16
 
 
 
@@ -189,10 +192,10 @@ def _fill_piece(m, miss, x_all, r_all, obs, n_frames_row, dist, p, j, a, b, a0, 
     # (members' arrays above an eighth of the trial's positions are worked one at a time; the
     # pose weights' products in blocks of an eighth of the window's stacked rows)
     budget = x_all.shape[0] * x_all.shape[1] * 3 // 8
-    # (where the gathered rows weigh more than a sixteenth of the trial's positions, a short
-    # trial, members worked one at a time gather them again instead of holding them: issue 15)
+    # (members worked one at a time gather a short trial's rows again instead of holding them
+    # between them: issue 15, memory; :data:`_REGATHER_SHARE`)
     regather = ((lambda cols=None: x_all.gather(at, colsu if cols is None else colsu[cols]))
-                if 16 * both.size > x_all.trial_values else None)
+                if _REGATHER_SHARE * both.size > x_all.trial_values else None)
     members = _piece_frames(x, test, nt, jp, colsu, p, info, both=both, lazy=True, regather=regather,
                             budget=max(budget, x_all.trial_values // 8))
     frames = members.frames
