@@ -228,18 +228,22 @@ def accept(trial_mm, values: np.ndarray, gaps: Sequence[Gap], method, training=(
 
 
 #: the checks' per-marker tables count as heavy where, for every marker, they would weigh more
-#: than 1/this of the positions (:func:`_heavy_tables`)
+#: than 1/this of the positions (:func:`_heavy_tables`) ...
 HEAVY_TABLES_SHARE = 16
+#: ... on a trial of at most this many bytes of positions (a short trial: rebuilding a marker's
+#: tables there costs a fraction of a millisecond)
+HEAVY_TABLES_MAX_BYTES = 1 << 19
 
 
 def _heavy_tables(pos: np.ndarray) -> bool:
     """Whether the checks' tables of every marker (:class:`markerfill.constraints.GroundedRanges`:
     about 40 bytes a pair of markers) would weigh more than 1/:data:`HEAVY_TABLES_SHARE` of the
-    positions ``pos`` (frames, markers, 3): a short trial with many markers (frames < ~27 x
-    markers), where they are dropped and rebuilt rather than kept (cheap there: a short trial; a
-    long one keeps them, nothing rebuilt)."""
+    positions ``pos`` (frames, markers, 3) of a short trial (:data:`HEAVY_TABLES_MAX_BYTES`; then
+    frames < ~27 x markers): there they are dropped and rebuilt rather than kept, a large part of
+    its peak for little time.  Elsewhere they are kept: nothing rebuilt, and a rebuild later in the
+    step can land on a higher point than the first build (2 000 frames x 82 markers: +0.04x)."""
     n = pos.shape[1]
-    return HEAVY_TABLES_SHARE * 40 * n * n > pos.nbytes
+    return pos.nbytes <= HEAVY_TABLES_MAX_BYTES and HEAVY_TABLES_SHARE * 40 * n * n > pos.nbytes
 
 
 def _all_nan(values: np.ndarray) -> np.ndarray:
@@ -492,7 +496,8 @@ def _fallbacks(trial_mm, ctx, failed, method, training, ranges, checks, grounded
     release = (() if grounded is None or not _heavy_tables(pos) else
                (grounded.release, lambda: rigid_cache.pop("obs", None)))
     fewer, fewer_conf = (_fewer_predictors(trial_mm, [(g, p) for g, p, _ in failed], method, training, ctx=ctx,
-                                           missing=missing, release=release + tuple(caches)) if failed else (None, None))
+                                           missing=missing, release=release + tuple(caches))
+                         if failed else (None, None))
     if grounded is not None:
         rigid_cache["obs"] = grounded.obs
     for g, piece, reason in failed:

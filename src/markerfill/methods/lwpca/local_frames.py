@@ -265,7 +265,8 @@ def _piece_frames(x, test, nt, jp, colsu, p, info, both=None, lazy=False, budget
                 for a0, a1 in groups:
                     # (the coordinates (3, 3, m, N + T) handed over: plane_frames frees them once read)
                     with np.errstate(invalid="ignore", divide="ignore"):
-                        cc, got = plane_frames(coords_of(a0, a1), None, out=None if rot is None else rot[a0 - k0: a1 - k0],
+                        cc, got = plane_frames(coords_of(a0, a1), None,
+                                               out=None if rot is None else rot[a0 - k0: a1 - k0],
                                                axes=(tx[:, a0:a1], ty[:, a0:a1], onto[a0:a1]))
                     if len(groups) == 1:
                         rot = got

@@ -130,9 +130,12 @@ class _Chunks(list):
 
 
 
-#: a gather of more than 1/this of the trial's positions (a short trial) is made marker by
-#: marker, without the index arrays of its size a single fancy index builds (0: never)
+#: a gather of more than 1/this of the trial's positions, and of at most
+#: :data:`SHORT_GATHER_VALUES` (a short trial), is made marker by marker, without the index arrays
+#: of its size a single fancy index builds (0: never; larger ones: the one fancy index, faster)
 _GATHER_BY_MARKER_SHARE = 16
+#: float64 values of a gather small enough to be made again or marker by marker for little time
+SHORT_GATHER_VALUES = 1 << 15
 
 
 class _StackedRows:
@@ -196,7 +199,8 @@ class _StackedRows:
             first = at < k  # rows of the training chunks (copied, thinned) come first
             if not first.any():
                 rows = self._frame_of[at - k]
-                if at.size * c3.size * _GATHER_BY_MARKER_SHARE > self.trial_values:
+                if self.trial_values < at.size * c3.size * _GATHER_BY_MARKER_SHARE <= (
+                        _GATHER_BY_MARKER_SHARE * SHORT_GATHER_VALUES):
                     # (a large part of a short trial: marker by marker, issue 15, memory)
                     out = np.empty((at.size, c3.size))
                     for i, c in enumerate(cols.tolist()):

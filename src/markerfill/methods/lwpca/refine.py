@@ -19,12 +19,13 @@ from . import confidence as _confidence_model
 from .fallbacks import _no_map
 from .local_frames import _BodyFrame, _RowFrames, _piece_frames
 from .params import _Params
-from .plan import _segments, _StackedRows
+from .plan import SHORT_GATHER_VALUES, _segments, _StackedRows
 from .solve import _TINY_WEIGHT, _mapping, reach_frames
 
 _POSE_FRAMES = 50  # frames of a gap piece (evenly spaced) that pose distances are measured to
-#: a piece's gathered rows weighing more than 1/this of the trial's positions (a short trial)
-#: are gathered again by members worked one at a time instead of held between them (0: never)
+#: a piece's gathered rows weighing more than 1/this of the trial's positions, and of at most
+#: :data:`.plan.SHORT_GATHER_VALUES` (a short trial), are gathered again by members worked one at
+#: a time instead of held between them (0: never)
 _REGATHER_SHARE = 16
 
 
@@ -194,8 +195,8 @@ def _fill_piece(m, miss, x_all, r_all, obs, n_frames_row, dist, p, j, a, b, a0, 
     budget = x_all.shape[0] * x_all.shape[1] * 3 // 8
     # (members worked one at a time gather a short trial's rows again instead of holding them
     # between them: issue 15, memory; :data:`_REGATHER_SHARE`)
-    regather = ((lambda cols=None: x_all.gather(at, colsu if cols is None else colsu[cols]))
-                if _REGATHER_SHARE * both.size > x_all.trial_values else None)
+    short = x_all.trial_values < _REGATHER_SHARE * both.size and both.size <= SHORT_GATHER_VALUES
+    regather = (lambda cols=None: x_all.gather(at, colsu if cols is None else colsu[cols])) if short else None
     members = _piece_frames(x, test, nt, jp, colsu, p, info, both=both, lazy=True, regather=regather,
                             budget=max(budget, x_all.trial_values // 8))
     frames = members.frames
