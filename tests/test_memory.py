@@ -189,9 +189,9 @@ def test_tiny_trial_lwpca_peak(relative):
 
 @pytest.mark.parametrize("relative", TINY[1:])
 def test_lwpca_short_trial_paths_are_the_plain_ones(relative, monkeypatch):
-    """A short trial's pieces gathered again per member (refine._REGATHER_SHARE) and marker by
-    marker (plan._GATHER_BY_MARKER_SHARE): the fill, confidence, outcomes and pieces' re-run of
-    the paths that hold and fancy-index their rows, bit for bit."""
+    """The re-run's pieces on a short trial (fill_pieces), gathered again per member
+    (refine._REGATHER_SHARE) and marker by marker (plan._GATHER_BY_MARKER_SHARE): the fill,
+    outcomes and pieces' values of the paths that hold and fancy-index their rows, bit for bit."""
     from markerfill.methods.lwpca import plan, refine
 
     trial = _tiny(relative).mm_view()
@@ -224,6 +224,7 @@ def test_gather_by_marker_is_the_fancy_index(monkeypatch):
     chunks = plan._Chunks([(pos[0:20], np.arange(20) - 20)])
     chunks.own_starts = [0]
     rows = plan._StackedRows(chunks, window, trial_rows=(pos, 20))
+    rows.lean = True
     at, cols = np.array([3, 7, 21, 22, 40, 49]), np.array([1, 4, 8])
     monkeypatch.setattr(plan, "_GATHER_BY_MARKER_SHARE", 10**9)
     by_marker = rows.gather(at, cols)

@@ -278,7 +278,7 @@ class LWPCA(FillMethod):
                 if seen is None:
                     seen = observed_mask(pos)
                 _solve_own(pos[w0:w1], tw, chunks, dist, p, info, o_conf, trial_rows=(pos, w0), out=o_pos,
-                           out_row=p0 - w0, seen=seen)
+                           out_row=p0 - w0, seen=seen, lean=store is not None)
             else:
                 vals = _solve_window(pos[w0:w1], tw, chunks, dist, p, info)[p0 - w0: p1 - w0]
                 sel = tw[p0 - w0: p1 - w0] & ~np.isnan(vals).any(axis=2)

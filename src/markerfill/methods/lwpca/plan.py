@@ -167,6 +167,9 @@ class _StackedRows:
             frames.append(np.arange(w0, w0 + window.shape[0]))
         self._parts = [arr for arr, _ in chunks] + [window]
         self._whole = None
+        #: a lean stack (the acceptance step's re-run, beside the checks' context): its short
+        #: trial's gathers made marker by marker (:data:`_GATHER_BY_MARKER_SHARE`)
+        self.lean = False
         n_rows = sum(a.shape[0] for a in self._parts)
         self.shape = (n_rows,) + window.shape[1:]
         #: float64 values of the trial's positions (of the stack's, without them): what a
@@ -199,7 +202,7 @@ class _StackedRows:
             first = at < k  # rows of the training chunks (copied, thinned) come first
             if not first.any():
                 rows = self._frame_of[at - k]
-                if self.trial_values < at.size * c3.size * _GATHER_BY_MARKER_SHARE <= (
+                if self.lean and self.trial_values < at.size * c3.size * _GATHER_BY_MARKER_SHARE <= (
                         _GATHER_BY_MARKER_SHARE * SHORT_GATHER_VALUES):
                     # (a large part of a short trial: marker by marker, issue 15, memory)
                     out = np.empty((at.size, c3.size))

@@ -33,7 +33,7 @@ _REGATHER_SHARE = 16
 def _solve_own(m: np.ndarray, target: np.ndarray, chunks: list[tuple[np.ndarray, np.ndarray]],
                dist: np.ndarray, p: _Params, info: dict, confidence: np.ndarray | None = None,
                trial_rows: tuple[np.ndarray, int] | None = None, out: np.ndarray | None = None,
-               out_row: int = 0, seen: np.ndarray | None = None) -> np.ndarray:
+               out_row: int = 0, seen: np.ndarray | None = None, lean: bool = False) -> np.ndarray:
     """The refined solve of one window: every gap (or piece of a gap) filled by its own map.
 
     For a piece of a gap (marker j, rows a..b), the predictors are the markers observed through
@@ -49,7 +49,10 @@ def _solve_own(m: np.ndarray, target: np.ndarray, chunks: list[tuple[np.ndarray,
     into a new array (the rows whose three coordinates are all filled, with their confidence:
     what a caller would copy; issue 15, memory) and returned.  ``out_row``: ``out`` and
     ``confidence`` hold the window's rows from this one on (as many as they have; every target
-    row among them): the fill of the rows they do not hold is not written.
+    row among them): the fill of the rows they do not hold is not written.  ``lean``: the
+    acceptance step's re-run (beside the checks' context): on a short trial its pieces' rows are
+    gathered again by each member and marker by marker rather than held (:data:`_REGATHER_SHARE`;
+    a few ms, the same values).
     """
     L, n = m.shape[:2]
     direct = out is not None
@@ -64,6 +67,7 @@ def _solve_own(m: np.ndarray, target: np.ndarray, chunks: list[tuple[np.ndarray,
     rs.append(np.arange(L))
     frames_per_row.append(np.ones(L, dtype=int))
     x_all = _StackedRows(chunks, m, trial_rows, seen)  # every chunk row, then the window's
+    x_all.lean = lean
     r_all = np.concatenate(rs)
     n_frames_row = np.concatenate(frames_per_row)
     obs = x_all.observed()
@@ -195,7 +199,7 @@ def _fill_piece(m, miss, x_all, r_all, obs, n_frames_row, dist, p, j, a, b, a0, 
     budget = x_all.shape[0] * x_all.shape[1] * 3 // 8
     # (members worked one at a time gather a short trial's rows again instead of holding them
     # between them: issue 15, memory; :data:`_REGATHER_SHARE`)
-    short = x_all.trial_values < _REGATHER_SHARE * both.size and both.size <= SHORT_GATHER_VALUES
+    short = x_all.lean and x_all.trial_values < _REGATHER_SHARE * both.size <= _REGATHER_SHARE * SHORT_GATHER_VALUES
     regather = (lambda cols=None: x_all.gather(at, colsu if cols is None else colsu[cols])) if short else None
     members = _piece_frames(x, test, nt, jp, colsu, p, info, both=both, lazy=True, regather=regather,
                             budget=max(budget, x_all.trial_values // 8))
