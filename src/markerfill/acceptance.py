@@ -165,7 +165,16 @@ def accept(trial_mm, values: np.ndarray, gaps: Sequence[Gap], method, training=(
     enough_seen = (obs.sum(axis=1) >= MIN_OBSERVED_MARKERS)[:, None]
     failed: list[tuple[Gap, Piece, str]] = []
     interp_cache: dict = {}  # interpolation errors validated per (marker, length)
+    # where the checks' per-marker tables would weigh much beside the positions (a short trial
+    # with many markers), those of one marker at a time (the gaps come marker by marker): rebuilt,
+    # the same bits, where asked for again (issue 15, memory); elsewhere all kept (no rebuilds)
+    marker, heavy = None, _heavy_tables(pos)
     for g in gaps:
+        if heavy and g.marker != marker:
+            marker = g.marker
+            interp_cache.clear()
+            if grounded is not None:
+                grounded.release()
         pieces = []
         for a, b, left in _pieces(miss, enough_seen, g, checks, trial_mm.rate):
             if left is not None:  # frames where nothing is observed: left, no context
@@ -191,7 +200,9 @@ def accept(trial_mm, values: np.ndarray, gaps: Sequence[Gap], method, training=(
             elif checks and conf is not None:
                 _prefer_interpolation(ctx, pos, conf, g, piece, trial_mm.rate, ranges, grounded, interp_cache)
         out.pieces[g] = pieces
-    ok = refused = written = bad = None  # (their masks, views included, freed before the fallbacks' arrays: memory)
+    # (their masks, views included, freed before the fallbacks' arrays: memory; the observed mask
+    # is the grounded tables' own from here on, dropped with them for a re-run)
+    ok = refused = written = bad = enough_seen = obs = None
     # failed fills are no context for the others' fallbacks; kept for a repair of their failing frames
     kept = {}
     for g, piece, _ in failed:
@@ -200,7 +211,7 @@ def accept(trial_mm, values: np.ndarray, gaps: Sequence[Gap], method, training=(
         ctx[rows, g.marker] = pos[rows, g.marker]
     if failed:
         split = _fallbacks(trial_mm, ctx, failed, method, training, ranges, checks, grounded, conf, kept, missing=miss,
-                           labels=labels)
+                           labels=labels, caches=(interp_cache.clear,) if heavy else ())
         for g in {g for g, piece, _ in failed if id(piece) in split}:  # repaired pieces: their parts
             out.pieces[g] = [q for p in out.pieces[g] for q in split.get(id(p), [p])]
         if checks and conf is not None:  # the re-run's fills of short pieces, as the first fill's
@@ -217,6 +228,25 @@ def accept(trial_mm, values: np.ndarray, gaps: Sequence[Gap], method, training=(
                 conf[rows, g.marker] = np.nan
     np.copyto(values, np.nan, where=~miss[:, :, None])  # (a boolean index would build index arrays)
     return out
+
+
+#: the checks' per-marker tables count as heavy where, for every marker, they would weigh more
+#: than 1/this of the positions (:func:`_heavy_tables`) ...
+HEAVY_TABLES_SHARE = 16
+#: ... on a trial of at most this many bytes of positions (a short trial: rebuilding a marker's
+#: tables there costs a fraction of a millisecond)
+HEAVY_TABLES_MAX_BYTES = 1 << 19
+
+
+def _heavy_tables(pos: np.ndarray) -> bool:
+    """Whether the checks' tables of every marker (:class:`markerfill.constraints.GroundedRanges`:
+    about 40 bytes a pair of markers) would weigh more than 1/:data:`HEAVY_TABLES_SHARE` of the
+    positions ``pos`` (frames, markers, 3) of a short trial (:data:`HEAVY_TABLES_MAX_BYTES`; then
+    frames < ~27 x markers): there they are dropped and rebuilt rather than kept, a large part of
+    its peak for little time.  Elsewhere they are kept: nothing rebuilt, and a rebuild later in the
+    step can land on a higher point than the first build (2 000 frames x 82 markers: +0.04x)."""
+    n = pos.shape[1]
+    return pos.nbytes <= HEAVY_TABLES_MAX_BYTES and HEAVY_TABLES_SHARE * 40 * n * n > pos.nbytes
 
 
 def _all_nan(values: np.ndarray) -> np.ndarray:
@@ -442,7 +472,7 @@ def _check(ctx, g: Gap, a: int, b: int, ranges, grounded, span: int | None = Non
 
 def _fallbacks(trial_mm, ctx, failed, method, training, ranges, checks, grounded=None, conf=None,
                kept: dict | None = None, missing: np.ndarray | None = None,
-               labels: Mapping[Gap, str] | None = None) -> dict[int, list[Piece]]:
+               labels: Mapping[Gap, str] | None = None, caches=()) -> dict[int, list[Piece]]:
     """Re-solve the failed pieces in ``ctx`` (written in place where a fallback passes).
 
     First, where the method's own fill (``kept``: id(piece) -> its values) fails on a few short
@@ -450,7 +480,9 @@ def _fallbacks(trial_mm, ctx, failed, method, training, ranges, checks, grounded
     replaced by its parts, returned as id(piece) -> pieces.  The re-run with fewer predictors is
     held to the same estimated-error bound as the first fill (:data:`LEAVE_BOUND_MM`), and where
     it is taken its own estimate replaces the first fill's in ``conf``.  ``labels``: as
-    :func:`accept`'s, the name the reasons give each gap's fill."""
+    :func:`accept`'s, the name the reasons give each gap's fill.  ``caches``: the
+    callables that empty the caller's caches of the checks for that re-run with ``grounded``'s tables
+    (:func:`_fewer_predictors`)."""
     pos = trial_mm.positions
     labels = labels or {}
     short = short_piece(trial_mm.rate)
@@ -466,8 +498,15 @@ def _fallbacks(trial_mm, ctx, failed, method, training, ranges, checks, grounded
                 split[id(piece)] = parts
         failed = [f for f in failed if id(f[1]) not in split]
         kept.clear()  # (the caller's copies of the failed fills: read by the repairs alone; memory)
+    # the checks' tables and observed mask (rebuilt, the same bits, when next asked for) are
+    # dropped for the re-run where they weigh much beside the positions (:func:`_heavy_tables`)
+    release = (() if grounded is None or not _heavy_tables(pos) else
+               (grounded.release, lambda: rigid_cache.pop("obs", None)))
     fewer, fewer_conf = (_fewer_predictors(trial_mm, [(g, p) for g, p, _ in failed], method, training, ctx=ctx,
-                                           missing=missing) if failed else (None, None))
+                                           missing=missing, release=release + tuple(caches))
+                         if failed else (None, None))
+    if grounded is not None:
+        rigid_cache["obs"] = grounded.obs
     for g, piece, reason in failed:
         j, a, b = g.marker, piece.first, piece.last
         label = labels.get(g, method.name)
@@ -582,7 +621,8 @@ def _repair_locally(ctx, pos, g: Gap, piece: Piece, reason: str, fill: np.ndarra
 
 
 def _fewer_predictors(trial_mm, pieces, method, training, ctx: np.ndarray | None = None,
-                      missing: np.ndarray | None = None) -> tuple["_PieceValues | None", "_PieceValues | None"]:
+                      missing: np.ndarray | None = None,
+                      release=()) -> tuple["_PieceValues | None", "_PieceValues | None"]:
     """The method re-run on the failed pieces with only well-observed markers as predictors
     (observed in :data:`WELL_OBSERVED` of the frames; the pieces' own markers kept): (its values
     (length, 3) mm, its estimated errors (length,) mm or None), read per piece as
@@ -595,7 +635,10 @@ def _fewer_predictors(trial_mm, pieces, method, training, ctx: np.ndarray | None
     samples at the trial's missing entries kept aside meanwhile, put back after); the same
     values and layout as the copy it replaces, so the same fill.  A method with ``fill_pieces``
     (lwpca, pca-r2) returns the pieces' fill alone, without trial-sized results.  ``missing``:
-    ``trial_mm.missing``, when the caller has it."""
+    ``trial_mm.missing``, when the caller has it.  ``release``: callables that drop tables the
+    caller keeps and rebuilds when next asked for (the checks' per-marker tables: on a short
+    trial with many markers they weigh half its positions, on a long one little, and only the
+    failed pieces' markers are rebuilt), called when the method is re-run."""
     pos = trial_mm.positions
     miss = trial_mm.missing if missing is None else missing  # (the caller's mask, read only: memory)
     seen = (~miss).mean(axis=0)
@@ -605,6 +648,8 @@ def _fewer_predictors(trial_mm, pieces, method, training, ctx: np.ndarray | None
     if not drop.any():
         return None, None
     gaps = [Gap(g.marker, p.first, p.last, g.label) for g, p in pieces]
+    for drop_tables in release:
+        drop_tables()
     in_place = (ctx is not None and ctx.dtype == np.float64 == pos.dtype and ctx.shape == pos.shape
                 and ctx.flags.c_contiguous and ctx.flags.writeable)
     if in_place:

@@ -303,10 +303,16 @@ def plane_frames(coords: np.ndarray, template: np.ndarray | None, out: np.ndarra
     e2 = _cross0(n, e1)
     tx, ty, onto = template_axes(template) if axes is None else axes
     # the points' in-plane coordinates (3 points, M, F) and the best in-plane angle (cos, sin)
-    px = pc[:, 0] * e1[0] + pc[:, 1] * e1[1] + pc[:, 2] * e1[2]
+    # (each sum accumulated in place, in the same order: one product alive at a time)
+    px = pc[:, 0] * e1[0]
+    px += pc[:, 1] * e1[1]
+    px += pc[:, 2] * e1[2]
     cs, sn = (px * tx).sum(axis=0), (px * ty).sum(axis=0)
     del px
-    py = pc[:, 0] * e2[0] + pc[:, 1] * e2[1] + pc[:, 2] * e2[2]
+    py = pc[:, 0] * e2[0]
+    py += pc[:, 1] * e2[1]
+    py += pc[:, 2] * e2[2]
+    del pc, coords  # (freed here unless the caller keeps them: a short trial's peak, issue 15)
     cs += (py * ty).sum(axis=0)
     sn -= (py * tx).sum(axis=0)
     del py
@@ -315,10 +321,11 @@ def plane_frames(coords: np.ndarray, template: np.ndarray | None, out: np.ndarra
     sn /= r
     # the in-plane axes turned by θ (columns of the frame; the third is the normal n), ...
     col0 = cs * e1
-    col0 -= sn * e2
     col1 = sn * e1
+    del e1, u  # (each column's products in the same order, e1 freed before the second ones)
+    col0 -= sn * e2
     col1 += cs * e2
-    del e1, e2, u
+    del e2
     # ... then onto the template's axes: R = [col0 col1 n] @ [b1; b2; bn], column by column
     if out is None:
         out = np.empty((n_m, n_f, 3, 3))

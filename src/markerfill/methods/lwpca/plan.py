@@ -29,7 +29,8 @@ def marker_distances(trial: Trial, training: Sequence[Trial] = ()) -> np.ndarray
     pairs the trial never shows together (a marker missing throughout gets its edges from
     them).  Unreachable pairs get a huge distance (weight 0).
     """
-    return np.array(skeleton_for(trial, training=training).distances(), dtype=float)
+    # (the skeleton's own float64 table, not a copy of it: a short trial's peak, issue 15)
+    return np.asarray(skeleton_for(trial, training=training).distances(), dtype=float)
 
 
 
@@ -129,6 +130,14 @@ class _Chunks(list):
 
 
 
+#: a gather of more than 1/this of the trial's positions, and of at most
+#: :data:`SHORT_GATHER_VALUES` (a short trial), is made marker by marker, without the index arrays
+#: of its size a single fancy index builds (0: never; larger ones: the one fancy index, faster)
+_GATHER_BY_MARKER_SHARE = 16
+#: float64 values of a gather small enough to be made again or marker by marker for little time
+SHORT_GATHER_VALUES = 1 << 15
+
+
 class _StackedRows:
     """A window's training rows as one (rows, markers, 3) mm stack: the chunks in order, then
     the window's own rows; the trial's own rows are not copied (issue 15: that copy was the
@@ -158,6 +167,9 @@ class _StackedRows:
             frames.append(np.arange(w0, w0 + window.shape[0]))
         self._parts = [arr for arr, _ in chunks] + [window]
         self._whole = None
+        #: a lean stack (the acceptance step's re-run, beside the checks' context): its short
+        #: trial's gathers made marker by marker (:data:`_GATHER_BY_MARKER_SHARE`)
+        self.lean = False
         n_rows = sum(a.shape[0] for a in self._parts)
         self.shape = (n_rows,) + window.shape[1:]
         #: float64 values of the trial's positions (of the stack's, without them): what a
@@ -189,7 +201,15 @@ class _StackedRows:
             k = self._n_train
             first = at < k  # rows of the training chunks (copied, thinned) come first
             if not first.any():
-                out = self._flat[self._frame_of[at - k][:, None], c3]
+                rows = self._frame_of[at - k]
+                if self.lean and self.trial_values < at.size * c3.size * _GATHER_BY_MARKER_SHARE <= (
+                        _GATHER_BY_MARKER_SHARE * SHORT_GATHER_VALUES):
+                    # (a large part of a short trial: marker by marker, issue 15, memory)
+                    out = np.empty((at.size, c3.size))
+                    for i, c in enumerate(cols.tolist()):
+                        out[:, 3 * i: 3 * i + 3] = self._flat[rows, 3 * c: 3 * c + 3]
+                else:
+                    out = self._flat[rows[:, None], c3]
             else:
                 out = np.empty((at.size, c3.size))
                 out[first] = self._train[at[first][:, None], c3]

@@ -19,17 +19,21 @@ from . import confidence as _confidence_model
 from .fallbacks import _no_map
 from .local_frames import _BodyFrame, _RowFrames, _piece_frames
 from .params import _Params
-from .plan import _segments, _StackedRows
+from .plan import SHORT_GATHER_VALUES, _segments, _StackedRows
 from .solve import _TINY_WEIGHT, _mapping, reach_frames
 
 _POSE_FRAMES = 50  # frames of a gap piece (evenly spaced) that pose distances are measured to
+#: a piece's gathered rows weighing more than 1/this of the trial's positions, and of at most
+#: :data:`.plan.SHORT_GATHER_VALUES` (a short trial), are gathered again by members worked one at
+#: a time instead of held between them (0: never)
+_REGATHER_SHARE = 16
 
 
 
 def _solve_own(m: np.ndarray, target: np.ndarray, chunks: list[tuple[np.ndarray, np.ndarray]],
                dist: np.ndarray, p: _Params, info: dict, confidence: np.ndarray | None = None,
                trial_rows: tuple[np.ndarray, int] | None = None, out: np.ndarray | None = None,
-               out_row: int = 0, seen: np.ndarray | None = None) -> np.ndarray:
+               out_row: int = 0, seen: np.ndarray | None = None, lean: bool = False) -> np.ndarray:
     """The refined solve of one window: every gap (or piece of a gap) filled by its own map.
 
     For a piece of a gap (marker j, rows a..b), the predictors are the markers observed through
@@ -45,7 +49,10 @@ def _solve_own(m: np.ndarray, target: np.ndarray, chunks: list[tuple[np.ndarray,
     into a new array (the rows whose three coordinates are all filled, with their confidence:
     what a caller would copy; issue 15, memory) and returned.  ``out_row``: ``out`` and
     ``confidence`` hold the window's rows from this one on (as many as they have; every target
-    row among them): the fill of the rows they do not hold is not written.
+    row among them): the fill of the rows they do not hold is not written.  ``lean``: the
+    acceptance step's re-run (beside the checks' context): on a short trial its pieces' rows are
+    gathered again by each member and marker by marker rather than held (:data:`_REGATHER_SHARE`;
+    a few ms, the same values).
     """
     L, n = m.shape[:2]
     direct = out is not None
@@ -60,6 +67,7 @@ def _solve_own(m: np.ndarray, target: np.ndarray, chunks: list[tuple[np.ndarray,
     rs.append(np.arange(L))
     frames_per_row.append(np.ones(L, dtype=int))
     x_all = _StackedRows(chunks, m, trial_rows, seen)  # every chunk row, then the window's
+    x_all.lean = lean
     r_all = np.concatenate(rs)
     n_frames_row = np.concatenate(frames_per_row)
     obs = x_all.observed()
@@ -189,9 +197,13 @@ def _fill_piece(m, miss, x_all, r_all, obs, n_frames_row, dist, p, j, a, b, a0, 
     # (members' arrays above an eighth of the trial's positions are worked one at a time; the
     # pose weights' products in blocks of an eighth of the window's stacked rows)
     budget = x_all.shape[0] * x_all.shape[1] * 3 // 8
-    # (members stacked up to a quarter of the trial's positions: on a trial of 1 000 frames or more
-    # their arrays are not its peak, and one call for all members costs less than one each)
-    members = _piece_frames(x, test, nt, jp, colsu, p, info, both=both, lazy=True,
+    # (members worked one at a time gather a short trial's rows again instead of holding them
+    # between them: issue 15, memory; :data:`_REGATHER_SHARE`; members stacked up to a quarter of
+    # the trial's positions: on a trial of 1 000 frames or more their arrays are not its peak, and
+    # one call for all members costs less than one each)
+    short = x_all.lean and x_all.trial_values < _REGATHER_SHARE * both.size <= _REGATHER_SHARE * SHORT_GATHER_VALUES
+    regather = (lambda cols=None: x_all.gather(at, colsu if cols is None else colsu[cols])) if short else None
+    members = _piece_frames(x, test, nt, jp, colsu, p, info, both=both, lazy=True, regather=regather,
                             budget=max(budget, x_all.trial_values // 8), stacked=x_all.trial_values // 4)
     frames = members.frames
     del both, x, test
@@ -261,7 +273,7 @@ def _fill_piece(m, miss, x_all, r_all, obs, n_frames_row, dist, p, j, a, b, a0, 
     ga = np.concatenate(grams) if len(grams) > 1 else grams[0]
     del mus, tcs, t_edges, grams  # (the parts, once joined: a tiny trial's peak, issue 15)
     ga *= sw[:, None] * sw[None, :]
-    maps = _mapping(ga, ga * (keep[:, None] * keep[None, :]), ga * keep[:, None], p.energy)
+    maps = _mapping(ga, ga * (keep[:, None] * keep[None, :]), _KeptRows(ga, keep), p.energy)
     tcw = tc  # the test rows weighted in place (the same products, no second array)
     tcw *= sw
     del tc
@@ -306,6 +318,20 @@ def _fill_piece(m, miss, x_all, r_all, obs, n_frames_row, dist, p, j, a, b, a0, 
     if edges[1][0]:
         tau = np.minimum(tau, nt - steps)
     return mean, _confidence_model._piece_confidence(spread, resid, tau)
+
+
+
+class _KeptRows:
+    """``(g * keep[:, None])[i]`` of Grams ``g`` (M, d, d), made when read: the (d, d) product
+    of one member at a time, after the eigendecompositions that :func:`.solve._mapping` runs
+    first (not an (M, d, d) array beside them: a short trial's peak, issue 15); the same values
+    and layout."""
+
+    def __init__(self, g: np.ndarray, keep: np.ndarray):
+        self._g, self._keep = g, keep[:, None]
+
+    def __getitem__(self, i: int) -> np.ndarray:
+        return self._g[i] * self._keep
 
 
 
