@@ -228,19 +228,21 @@ def spread_in_place(d: np.ndarray, apart: np.ndarray, count: np.ndarray, zeroed:
     return np.sqrt(var, out=var)
 
 
-def distances_to(positions: np.ndarray, marker: int) -> np.ndarray:
+def distances_to(positions: np.ndarray, marker: int, rows: np.ndarray | None = None) -> np.ndarray:
     """(frames, markers) mm: every marker's distance to ``marker`` at each frame of ``positions``
     (frames, markers, 3), NaN where either is missing; the bits of
     ``np.linalg.norm(positions - positions[:, marker: marker + 1], axis=2)`` without its three
     (frames, markers, 3) temporaries (:func:`_distances`), block of frames by block
     (:func:`_frame_blocks`): its scratch array and numpy's buffers for the broadcast
     subtraction (the operand's size up to 64 KiB, a third of a tiny trial's positions) stay a
-    fraction of the trial."""
-    n_frames, n_markers = positions.shape[:2]
+    fraction of the trial.  ``rows``: at these frames only ((rows, markers); each block of them
+    taken at once, a few times faster than a gather per coordinate, and no copy of the trial's
+    size)."""
+    n_frames, n_markers = (positions.shape[0] if rows is None else rows.size), positions.shape[1]
     d = np.empty((n_frames, n_markers))
     tmp = None
     for b0, b1 in _frame_blocks(n_frames, n_markers):
-        block = positions[b0: b1]
+        block = positions[b0: b1] if rows is None else np.take(positions, rows[b0: b1], axis=0)
         tmp = np.empty((b1 - b0, n_markers)) if tmp is None or tmp.shape[0] < b1 - b0 else tmp
         _distances(lambda a, buf: np.subtract(block[:, :, a], block[:, marker, a][:, None], out=buf), None,
                    out=d[b0: b1], tmp=tmp[: b1 - b0])
@@ -529,17 +531,9 @@ class GroundedRanges:
             both = self.obs[rows]
             both[:, marker] = False
             n = self.pos.shape[1]
-            per = max(16, min(_BLOCK_SAMPLES, rows.size * n // 8) // max(n, 1))  # (as _frame_blocks)
-            # d the only (rows, markers) float array: the distances' scratch array a block, the
-            # deviations worked out in d itself once its range is taken (issue 15: memory)
-            d, tmp = np.empty((rows.size, n)), np.empty((min(per, rows.size), n))
-            for r0 in range(0, rows.size, per):
-                # a block of whole rows taken at once (a few times faster than a gather per
-                # coordinate, rows[:, None], cols, a), a bounded one: no copy of the trial's size
-                at = np.take(self.pos, rows[r0: r0 + per], axis=0)
-                _distances(lambda a, buf: np.subtract(at[:, :, a], at[:, marker, a][:, None], out=buf), None,
-                           out=d[r0: r0 + per], tmp=tmp[: at.shape[0]])
-            del tmp
+            # d the only (rows, markers) float array (its scratch array a block): the deviations
+            # are worked out in d itself once its range is taken (issue 15: memory)
+            d = distances_to(self.pos, marker, rows)
             count = column_counts(both)
             # the smallest and largest over the frames both are seen: d is NaN exactly where the
             # other marker is missing (the rows are the marker's observed ones), which fmin and fmax
