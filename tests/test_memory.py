@@ -190,9 +190,9 @@ def test_tiny_trial_lwpca_peak(relative):
 @pytest.mark.parametrize("relative", TINY[1:])
 def test_lwpca_short_trial_paths_are_the_plain_ones(relative, monkeypatch):
     """The re-run's pieces on a short trial (fill_pieces), gathered again per member
-    (refine._REGATHER_SHARE) and marker by marker (plan._GATHER_BY_MARKER_SHARE): the fill,
+    and marker by marker (plan._SHORT_GATHER_SHARE): the fill,
     outcomes and pieces' values of the paths that hold and fancy-index their rows, bit for bit."""
-    from markerfill.methods.lwpca import plan, refine
+    from markerfill.methods.lwpca import plan
 
     trial = _tiny(relative).mm_view()
     gaps = list(find_gaps(trial))
@@ -201,8 +201,7 @@ def test_lwpca_short_trial_paths_are_the_plain_ones(relative, monkeypatch):
         warnings.simplefilter("ignore")
         got = markerfill.fill(trial, "lwpca")
         got_pieces = meth.fill_pieces(trial, gaps[::2])
-        monkeypatch.setattr(refine, "_REGATHER_SHARE", 0)
-        monkeypatch.setattr(plan, "_GATHER_BY_MARKER_SHARE", 0)
+        monkeypatch.setattr(plan, "_SHORT_GATHER_SHARE", 0)
         want = markerfill.fill(trial, "lwpca")
         want_pieces = meth.fill_pieces(trial, gaps[::2])
     assert got[0].positions.tobytes() == want[0].positions.tobytes()
@@ -226,9 +225,9 @@ def test_gather_by_marker_is_the_fancy_index(monkeypatch):
     rows = plan._StackedRows(chunks, window, trial_rows=(pos, 20))
     rows.lean = True
     at, cols = np.array([3, 7, 21, 22, 40, 49]), np.array([1, 4, 8])
-    monkeypatch.setattr(plan, "_GATHER_BY_MARKER_SHARE", 10**9)
+    monkeypatch.setattr(plan, "_SHORT_GATHER_SHARE", 10**9)
     by_marker = rows.gather(at, cols)
-    monkeypatch.setattr(plan, "_GATHER_BY_MARKER_SHARE", 0)
+    monkeypatch.setattr(plan, "_SHORT_GATHER_SHARE", 0)
     fancy = rows.gather(at, cols)
     assert by_marker.strides == fancy.strides and by_marker.tobytes() == fancy.tobytes()
     assert fancy.tobytes() == rows.whole()[np.ix_(at, cols)].tobytes()

@@ -130,10 +130,11 @@ class _Chunks(list):
 
 
 
-#: a gather of more than 1/this of the trial's positions, and of at most
-#: :data:`SHORT_GATHER_VALUES` (a short trial), is made marker by marker, without the index arrays
-#: of its size a single fancy index builds (0: never; larger ones: the one fancy index, faster)
-_GATHER_BY_MARKER_SHARE = 16
+#: on a lean stack, a gather of more than 1/this of the trial's positions, and of at most
+#: :data:`SHORT_GATHER_VALUES` (a short trial: :meth:`_StackedRows.short_gather`), is made marker
+#: by marker, without the index arrays of its size a single fancy index builds, and a piece's
+#: members worked one at a time gather it again rather than hold it between them (0: never)
+_SHORT_GATHER_SHARE = 16
 #: float64 values of a gather small enough to be made again or marker by marker for little time
 SHORT_GATHER_VALUES = 1 << 15
 
@@ -168,7 +169,7 @@ class _StackedRows:
         self._parts = [arr for arr, _ in chunks] + [window]
         self._whole = None
         #: a lean stack (the acceptance step's re-run, beside the checks' context): its short
-        #: trial's gathers made marker by marker (:data:`_GATHER_BY_MARKER_SHARE`)
+        #: trial's gathers made marker by marker, and again where needed (:meth:`short_gather`)
         self.lean = False
         n_rows = sum(a.shape[0] for a in self._parts)
         self.shape = (n_rows,) + window.shape[1:]
@@ -190,6 +191,12 @@ class _StackedRows:
             return np.concatenate(train + [self._seen[self._frame_of]])
         return np.concatenate([observed_mask(a) for a in self._parts])
 
+    def short_gather(self, values: int) -> bool:
+        """Whether a gather of ``values`` float64 is, on a lean stack, a large part of a short
+        trial (:data:`_SHORT_GATHER_SHARE`): made marker by marker, and made again rather than held."""
+        share = _SHORT_GATHER_SHARE
+        return self.lean and self.trial_values < values * share <= share * SHORT_GATHER_VALUES
+
     def gather(self, at: np.ndarray, cols: np.ndarray) -> np.ndarray:
         """Rows ``at`` (indices into the stack), markers ``cols``: a C-ordered (rows, markers,
         3) copy, as ``stack[np.ix_(at, cols)]``."""
@@ -202,8 +209,7 @@ class _StackedRows:
             first = at < k  # rows of the training chunks (copied, thinned) come first
             if not first.any():
                 rows = self._frame_of[at - k]
-                if self.lean and self.trial_values < at.size * c3.size * _GATHER_BY_MARKER_SHARE <= (
-                        _GATHER_BY_MARKER_SHARE * SHORT_GATHER_VALUES):
+                if self.short_gather(at.size * c3.size):
                     # (a large part of a short trial: marker by marker, issue 15, memory)
                     out = np.empty((at.size, c3.size))
                     for i, c in enumerate(cols.tolist()):

@@ -19,14 +19,10 @@ from . import confidence as _confidence_model
 from .fallbacks import _no_map
 from .local_frames import _BodyFrame, _RowFrames, _piece_frames
 from .params import _Params
-from .plan import SHORT_GATHER_VALUES, _segments, _StackedRows
+from .plan import _segments, _StackedRows
 from .solve import _TINY_WEIGHT, _mapping, reach_frames
 
 _POSE_FRAMES = 50  # frames of a gap piece (evenly spaced) that pose distances are measured to
-#: a piece's gathered rows weighing more than 1/this of the trial's positions, and of at most
-#: :data:`.plan.SHORT_GATHER_VALUES` (a short trial), are gathered again by members worked one at
-#: a time instead of held between them (0: never)
-_REGATHER_SHARE = 16
 
 
 
@@ -51,7 +47,7 @@ def _solve_own(m: np.ndarray, target: np.ndarray, chunks: list[tuple[np.ndarray,
     ``confidence`` hold the window's rows from this one on (as many as they have; every target
     row among them): the fill of the rows they do not hold is not written.  ``lean``: the
     acceptance step's re-run (beside the checks' context): on a short trial its pieces' rows are
-    gathered again by each member and marker by marker rather than held (:data:`_REGATHER_SHARE`;
+    gathered again by each member and marker by marker rather than held (:meth:`.plan._StackedRows.short_gather`;
     a few ms, the same values).
     """
     L, n = m.shape[:2]
@@ -198,11 +194,11 @@ def _fill_piece(m, miss, x_all, r_all, obs, n_frames_row, dist, p, j, a, b, a0, 
     # pose weights' products in blocks of an eighth of the window's stacked rows)
     budget = x_all.shape[0] * x_all.shape[1] * 3 // 8
     # (members worked one at a time gather a short trial's rows again instead of holding them
-    # between them: issue 15, memory; :data:`_REGATHER_SHARE`; members stacked up to a quarter of
+    # between them: issue 15, memory; :meth:`.plan._StackedRows.short_gather`; members stacked up to a quarter of
     # the trial's positions: on a trial of 1 000 frames or more their arrays are not its peak, and
     # one call for all members costs less than one each)
-    short = x_all.lean and x_all.trial_values < _REGATHER_SHARE * both.size <= _REGATHER_SHARE * SHORT_GATHER_VALUES
-    regather = (lambda cols=None: x_all.gather(at, colsu if cols is None else colsu[cols])) if short else None
+    regather = ((lambda cols=None: x_all.gather(at, colsu if cols is None else colsu[cols]))
+                if x_all.short_gather(both.size) else None)
     members = _piece_frames(x, test, nt, jp, colsu, p, info, both=both, lazy=True, regather=regather,
                             budget=max(budget, x_all.trial_values // 8), stacked=x_all.trial_values // 4)
     frames = members.frames
