@@ -634,9 +634,13 @@ class LocalExecutor:
     def description(self) -> str:
         return f"{self.workers} local process{'es' if self.workers != 1 else ''}"
 
+    def _allocator_wanted(self) -> bool:
+        """Whether the workers get :data:`ALLOCATOR_VARS`: asked for, and neither variable set by the user."""
+        return self.allocator and not any(k in os.environ for k in ALLOCATOR_VARS)
+
     def _worker_env(self) -> dict[str, str]:
         env = {_PARENT_VAR: str(os.getpid())}
-        if self.allocator and not any(k in os.environ for k in ALLOCATOR_VARS):
+        if self._allocator_wanted():
             env.update(ALLOCATOR_VARS)
         if self.blas_threads is None:
             return env
@@ -646,10 +650,10 @@ class LocalExecutor:
         if self._pool is None:
             # (the settings again at run time, where the user set none of their variables)
             blas = self.blas_threads if not any(k in os.environ for k in BLAS_THREAD_VARS) else None
-            alloc = self.allocator and not any(k in os.environ for k in ALLOCATOR_VARS)
             self._pool = ProcessPoolExecutor(max_workers=self.workers, mp_context=_start_context(),
                                              initializer=_worker_init,
-                                             initargs=(os.getpid(), self.initializer, self.initargs, blas, alloc))
+                                             initargs=(os.getpid(), self.initializer, self.initargs, blas,
+                                                       self._allocator_wanted()))
         return self._pool
 
     def terminate(self) -> None:
