@@ -76,9 +76,10 @@ def _csv_value(v):
 def environment_lines() -> list[str]:
     """Package version, Python, numpy, machine: printed with every result."""
     from .. import __version__
+    from ..methods.lwpca import kernels
 
     return [
-        f"markerfill {__version__}, Python {platform.python_version()}, numpy {np.__version__}",
+        f"markerfill {__version__}, Python {platform.python_version()}, numpy {np.__version__}; {kernels.describe()}",
         f"machine: {platform.machine()} {platform.processor() or ''} {platform.system()} "
         f"{platform.release()}, {_cpu_count()} CPUs".replace("  ", " "),
     ]

@@ -9,6 +9,7 @@ import itertools
 import numpy as np
 
 from ...bodyframe import plane_frames, rotations_onto, template_axes
+from . import kernels as _kernels
 
 
 #: members' arrays (members x rows x 3 markers) larger than this many float64 are worked on one
@@ -176,6 +177,20 @@ def _in_place(ufunc, a: np.ndarray, b: np.ndarray) -> np.ndarray:
 
 
 
+def _degenerate(c, rot, idx, x0, rows_of, gathered):
+    """Rotations of degenerate triangles (NaN in ``rot`` (m, N, 3, 3)) by the general fit
+    (:func:`.bodyframe.rotations_onto`) against the template ``x0``: ``idx`` (m, 3) the members'
+    reference markers, ``rows_of(ref_k)`` the rows (N, markers, 3), or, ``gathered``, those
+    markers' rows alone."""
+    # a rotation's entries are bounded: one sum per member is finite iff all of them are
+    for k in np.flatnonzero(~np.isfinite(rot.reshape(rot.shape[0], -1).sum(axis=1))):
+        bad = ~np.isfinite(rot[k]).all(axis=(1, 2))  # degenerate triangles: the general fit
+        ref_k = idx[k]
+        at_bad = rows_of(ref_k)[bad] if gathered else rows_of(ref_k)[bad][:, ref_k]
+        rot[k, bad] = rotations_onto(at_bad - c[k, bad], x0[ref_k] - x0[ref_k].mean(axis=0))
+
+
+
 def _subsets(available: int, size: int, count: int) -> list[tuple[int, ...]]:
     """The first ``count`` sets of ``size`` ranks out of ``available``, most rigid first:
     (0, 1, 2), then the sets that add rank 3 ((0, 1, 3), (0, 2, 3), (1, 2, 3)), then rank 4, ..."""
@@ -199,10 +214,15 @@ class _Members:
     def __init__(self, count, rows, frames, one_by_one=False):
         self.count, self.rows, self.frames = count, rows, frames
         self.groups = [(k, k + 1) for k in range(count)] if one_by_one else [(0, count)]
+        #: every member's rows in one C-ordered (M, N + T, markers, 3) array where the compiled
+        #: kernels made them (:mod:`.kernels`: the caller de-means and weighs them there), else None
+        self.whole = None
 
     @classmethod
-    def stacked(cls, xl, tl, frames):
-        return cls(xl.shape[0], lambda k0, k1: (xl[k0:k1], tl[k0:k1]), frames)
+    def stacked(cls, xl, tl, frames, whole=None):
+        out = cls(xl.shape[0], lambda k0, k1: (xl[k0:k1], tl[k0:k1]), frames)
+        out.whole = whole
+        return out
 
 
 
@@ -278,12 +298,8 @@ def _piece_frames(x, test, nt, jp, colsu, p, info, both=None, lazy=False, budget
                         c = np.empty((k1 - k0, n_all, 1, 3))
                     c[a0 - k0: a1 - k0, :, 0] = cc.transpose(1, 2, 0)
                     del cc
-                # a rotation's entries are bounded: one sum per member is finite iff all of them are
-                for k in np.flatnonzero(~np.isfinite(rot.reshape(k1 - k0, -1).sum(axis=1))):
-                    bad = ~np.isfinite(rot[k]).all(axis=(1, 2))  # degenerate triangles: the general fit
-                    ref_k = idx[k0 + k]
-                    at_bad = both[bad][:, ref_k] if regather is None else regather(ref_k)[bad]
-                    rot[k, bad] = rotations_onto(at_bad - c[k, bad], x0[ref_k] - x0[ref_k].mean(axis=0))
+                _degenerate(c, rot, idx[k0:k1], x0, lambda ref_k: both if regather is None else regather(ref_k),
+                            regather is not None)
                 return c, rot
 
             # the test rows' frames (to turn the fill back), filled in as each member is fitted
@@ -304,9 +320,24 @@ def _piece_frames(x, test, nt, jp, colsu, p, info, both=None, lazy=False, budget
                     return members
                 got = [rows(k, k + 1) for k in range(n_m)]
                 return np.concatenate([g[0] for g in got]), np.concatenate([g[1] for g in got]), frames
-            c, rot = fit(0, n_m)
-            frames[0][:], frames[1][:] = c[:, n_x:], rot[:, n_x:]
-            local = _to_local(both[None], c, rot)
+            kern = _kernels.get()
+            if kern is None:
+                c, rot = fit(0, n_m)
+                frames[0][:], frames[1][:] = c[:, n_x:], rot[:, n_x:]
+                local = _to_local(both[None], c, rot)
+            else:
+                # the compiled fit and change of frame: one pass over each row (the same formulas)
+                both = np.ascontiguousarray(both, dtype=float)
+                c, rot = np.empty((n_m, n_all, 1, 3)), np.empty((n_m, n_all, 3, 3))
+                local = np.empty((n_m,) + both.shape)
+                if kern.plane_fit(both, idx, np.ascontiguousarray(tx[..., 0]), np.ascontiguousarray(ty[..., 0]),
+                                  np.ascontiguousarray(onto), c, rot, local):
+                    # degenerate triangles: the general fit there, then every row in its frame again
+                    _degenerate(c, rot, idx, x0, lambda ref_k: both, False)
+                    kern.to_local(both, c, rot, local)
+                frames[0][:], frames[1][:] = c[:, n_x:], rot[:, n_x:]
+                if lazy is None:  # (for _fill_piece: the whole array, which it de-means and weighs in place)
+                    return _Members.stacked(local[:, :n_x], local[:, n_x:], frames, whole=local)
             return local[:, :n_x], local[:, n_x:], frames
     elif p.frame == "local":
         order = _rigid_order(x, ref, jp)

@@ -13,6 +13,7 @@ from ...constraints import observed_mask
 from ...gaps import Gap, runs
 from ...trial import Trial
 from ..base import FillMethod, Filled, Interval, Options, register
+from . import kernels as _kernels
 from .fallbacks import _fill_whole_frames
 from .params import _Params
 from .plan import _chunks_for, _plan, marker_distances
@@ -182,7 +183,8 @@ class LWPCA(FillMethod):
         return int(math.ceil(3 * self.sigma_t)) if math.isfinite(self.sigma_t) else 60
 
     def fill(self, trial: Trial, gaps: Sequence[Gap], training: Sequence[Trial] = ()) -> Filled:
-        return self._fill(trial, gaps, training)
+        with _kernels.for_gaps(len(gaps)):  # (compiled kernels on heavy fills, where installed)
+            return self._fill(trial, gaps, training)
 
     def fill_pieces(self, trial: Trial, gaps: Sequence[Gap],
                     training: Sequence[Trial] = ()) -> tuple[list[np.ndarray], list[np.ndarray]]:
@@ -191,7 +193,8 @@ class LWPCA(FillMethod):
         result: each window's fill goes through buffers of its own rows (the acceptance step's
         re-run of a few failed pieces, issue 15: memory)."""
         store = _PieceStore(gaps)
-        self._fill(trial, gaps, training, store)
+        with _kernels.for_gaps(len(gaps)):
+            self._fill(trial, gaps, training, store)
         return store.values, store.errors
 
     def _fill(self, trial: Trial, gaps: Sequence[Gap], training: Sequence[Trial] = (),

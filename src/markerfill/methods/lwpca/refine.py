@@ -16,6 +16,7 @@ import numpy as np
 from ...constraints import observed_mask, ramp_weights
 from ...gaps import runs
 from . import confidence as _confidence_model
+from . import kernels as _kernels
 from .fallbacks import _no_map
 from .local_frames import _BodyFrame, _RowFrames, _piece_frames
 from .params import _Params
@@ -220,16 +221,25 @@ def _fill_piece(m, miss, x_all, r_all, obs, n_frames_row, dist, p, j, a, b, a0, 
     mus, tcs, t_edges, grams = [], [], [], []
     c0 = t2 = use = None
     n_use = 0
+    whole = members.whole
+    kern = None if whole is None else _kernels.get()  # (the compiled kernels made the members' rows)
     for g0, g1 in members.groups:
         xl, tl = members.rows(g0, g1)
         if g1 == members.count:
             members.rows = None  # the gathered rows and their frames, no longer needed (memory)
-        xc = xl.reshape(g1 - g0, -1, d)
-        mu = xc.mean(axis=1)  # (m, d)
-        xc -= mu[:, None]
-        tc = tl.reshape(g1 - g0, -1, d) - mu[:, None]
-        tc[:, :, c3] = 0.0
         t_edges.append(tl[:, nt:, jp].copy())  # the edge rows' observed marker j, in each frame
+        if kern is not None:
+            # every member's training and test rows de-meaned in place, in one pass (the same sums)
+            flat = whole.reshape(n_members, -1, d)
+            mu = np.empty((n_members, d))
+            kern.center(flat, n_x, mu)
+            xc, tc = flat[:, :n_x], flat[:, n_x:]
+        else:
+            xc = xl.reshape(g1 - g0, -1, d)
+            mu = xc.mean(axis=1)  # (m, d)
+            xc -= mu[:, None]
+            tc = tl.reshape(g1 - g0, -1, d) - mu[:, None]
+        tc[:, :, c3] = 0.0
         del xl, tl
         if g0 == 0:
             if p.sigma_pose is not None:
@@ -245,6 +255,10 @@ def _fill_piece(m, miss, x_all, r_all, obs, n_frames_row, dist, p, j, a, b, a0, 
             t2 = t1 ** 2
         if n_use == use.size:
             xu = xc  # no copy when all rows count
+        elif kern is not None:
+            # the rows that count, scaled by their weight, in one pass (the same products)
+            xu = np.empty((g1 - g0, n_use, d))
+            kern.weighted_rows(xc, np.flatnonzero(use), t1, xu)
         elif g1 - g0 == 1:
             # the rows that count, moved to the front in place (the same values and layout as
             # the copy xc[:, use], without a second array of that size)
@@ -256,7 +270,8 @@ def _fill_piece(m, miss, x_all, r_all, obs, n_frames_row, dist, p, j, a, b, a0, 
         # Grams of A_w = T X S and Ã_w = T Z S (Z: X with marker j zeroed) from C = (T X)ᵀ (T X):
         # the rows scaled by their weight in place (no weighted copy: issue 15, memory), the
         # product of a matrix with its own transpose (BLAS syrk: half the work of a general one)
-        xu *= t1[:, None]
+        if kern is None or n_use == use.size:
+            xu *= t1[:, None]
         grams.append(np.stack([xk.T @ xk for xk in xu]) if xu.shape[0] > 1 else (xu[0].T @ xu[0])[None])
         if g0 == 0:
             c0 = grams[0][0].copy()  # the first member's Gram before the spatial weights (its residual)
@@ -355,10 +370,14 @@ def _pose_weights(x: np.ndarray, tt: np.ndarray, w: np.ndarray, sigma: float, bu
     tt2 = np.einsum("ij,ij->i", tw, tt)
     near = np.empty(x.shape[0])
     block = x.shape[0] if x.shape[0] * tt.shape[0] <= budget else max(16, budget // max(tt.shape[0], 1))
+    kern = _kernels.get() if tt.shape[0] else None
     for r0 in range(0, x.shape[0], block):
+        if kern is not None:  # (the compiled pass: the minimum and Σ w x² at once, then d² below)
+            kern.pose_distances(tw @ x[r0: r0 + block].T, tt2, x[r0: r0 + block], w, near[r0: r0 + block])
+            continue
         g = x[r0: r0 + block] @ tw.T
         g *= -2.0
         g += tt2[None, :]
         near[r0: r0 + block] = g.min(axis=1)
-    d2 = np.maximum(near + np.einsum("ij,j,ij->i", x, w, x), 0.0)
+    d2 = near if kern is not None else np.maximum(near + np.einsum("ij,j,ij->i", x, w, x), 0.0)
     return np.exp(-d2 / (max(float(np.median(d2)), 1e-12) * sigma ** 2))

@@ -1,0 +1,258 @@
+"""Compiled kernels for lwpca's local frames: the optional ``fast`` extra (numba).
+
+A piece's members each express its rows in a frame fitted to three reference markers, row by
+row (:mod:`.local_frames`).  In NumPy that is ~20 passes over the rows and a batched 3 x 3
+``matmul``; these kernels do the fit and the change of frame in one pass over each row, which is
+most of what separates a piece from its linear-algebra floor (issue 15, per-gap cost).
+
+The NumPy code stays the reference and the default where numba is not installed.  The kernels
+follow its formulas operation by operation, so their values agree with it to rounding (the
+order of a few sums differs: ~1e-13 mm, not bit for bit).  ``MARKERFILL_KERNELS=numpy`` in the
+environment selects the reference even where numba is installed.  numba is imported, and the
+kernels compiled or loaded from its on-disk cache, on the first piece that needs them, never
+at start-up.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import contextvars
+import os
+import warnings
+
+import numpy as np
+
+#: environment variable: "numpy" never uses the kernels, "numba" uses them on every fill,
+#: unset (or "auto") on fills of at least :data:`MIN_GAPS` gaps
+ENV = "MARKERFILL_KERNELS"
+
+#: fills of fewer gaps keep the NumPy path: loading numba costs ~0.3 s once per process (~2 s the
+#: first time it compiles the kernels on a machine), the kernels save ~3 ms per gap
+MIN_GAPS = 64
+
+_loaded: object = None  # None: not tried yet; False: unavailable; else the namespace
+_active: contextvars.ContextVar = contextvars.ContextVar("markerfill_lwpca_kernels", default=None)
+
+
+def _mode() -> str:
+    return os.environ.get(ENV, "").strip().lower() or "auto"
+
+
+def load():
+    """The compiled kernels (a namespace), compiled or read from numba's cache on the first call;
+    None where numba is absent, fails to compile, or ``MARKERFILL_KERNELS=numpy``."""
+    global _loaded
+    if _mode() == "numpy":
+        return None
+    if _loaded is None:
+        try:
+            _loaded = _compile()
+        except ImportError:
+            _loaded = False
+        except Exception as exc:  # a numba that cannot compile here: the reference path
+            warnings.warn(f"markerfill: numba kernels unavailable ({exc}); using the NumPy path",
+                          RuntimeWarning, stacklevel=2)
+            _loaded = False
+    return _loaded or None
+
+
+def enabled() -> bool:
+    """Whether numba's kernels can be used here (installed, compiled, not switched off)."""
+    return load() is not None
+
+
+@contextlib.contextmanager
+def for_gaps(n_gaps: int):
+    """Within: :func:`get` gives the kernels where this fill (of ``n_gaps`` gaps) uses them
+    (:data:`ENV`, :data:`MIN_GAPS`), else None.  Decided per fill, from the fill alone, so that
+    the same fill always takes the same path whatever the process filled before."""
+    mode = _mode()
+    use = mode == "numba" or (mode != "numpy" and n_gaps >= MIN_GAPS)
+    token = _active.set(load() if use else None)
+    try:
+        yield _active.get()
+    finally:
+        _active.reset(token)
+
+
+def get():
+    """The kernels the current fill uses (:func:`for_gaps`), or None: the NumPy path."""
+    return _active.get()
+
+
+def describe() -> str:
+    """Which path lwpca's local frames take here, in words (for benchmark reports); imports
+    nothing."""
+    from importlib import metadata
+
+    mode = _mode()
+    try:
+        version = metadata.version("numba")
+    except metadata.PackageNotFoundError:
+        return "lwpca kernels: NumPy (numba not installed)"
+    if mode == "numpy":
+        return f"lwpca kernels: NumPy ({ENV}=numpy; numba {version} installed)"
+    when = "every fill" if mode == "numba" else f"fills of {MIN_GAPS} gaps or more"
+    return f"lwpca kernels: numba {version} on {when}"
+
+
+def _compile():
+    import types
+
+    import numba
+
+    # error_model="numpy": a division by zero gives inf / NaN, as in NumPy (a degenerate triangle), not
+    # an exception; fastmath off: IEEE arithmetic in the order written
+    jit = numba.njit(cache=True, nogil=True, boundscheck=False, fastmath=False, error_model="numpy")
+
+    @jit
+    def plane_fit(both, idx, tx, ty, onto, c_out, rot_out, local):  # pragma: no cover (compiled)
+        """Every member's frame on every row, and the rows in it: ``both`` (N, markers, 3) mm,
+        ``idx`` (M, 3) the members' reference markers, (tx, ty) (3, M) and ``onto`` (M, 3, 3)
+        their templates' axes (:func:`markerfill.bodyframe.template_axes`); writes centroids
+        ``c_out`` (M, N, 1, 3), rotations ``rot_out`` (M, N, 3, 3), NaN where a triangle is
+        degenerate, and ``local`` (M, N, markers, 3) = ``(both - c) @ rot`` (NaN there).  The
+        formulas of :func:`markerfill.bodyframe.plane_frames`, one row at a time.  Returns the
+        number of degenerate rows (0: nothing to mend)."""
+        n_m = idx.shape[0]
+        n_rows, n_mk = both.shape[0], both.shape[1]
+        bad = 0
+        for k in range(n_m):
+            i0, i1, i2 = idx[k, 0], idx[k, 1], idx[k, 2]
+            t0x, t1x, t2x = tx[0, k], tx[1, k], tx[2, k]
+            t0y, t1y, t2y = ty[0, k], ty[1, k], ty[2, k]
+            o00, o01, o02 = onto[k, 0, 0], onto[k, 0, 1], onto[k, 0, 2]
+            o10, o11, o12 = onto[k, 1, 0], onto[k, 1, 1], onto[k, 1, 2]
+            o20, o21, o22 = onto[k, 2, 0], onto[k, 2, 1], onto[k, 2, 2]
+            for n in range(n_rows):
+                cx = (both[n, i0, 0] + both[n, i1, 0] + both[n, i2, 0]) / 3.0
+                cy = (both[n, i0, 1] + both[n, i1, 1] + both[n, i2, 1]) / 3.0
+                cz = (both[n, i0, 2] + both[n, i1, 2] + both[n, i2, 2]) / 3.0
+                a0x, a0y, a0z = both[n, i0, 0] - cx, both[n, i0, 1] - cy, both[n, i0, 2] - cz
+                a1x, a1y, a1z = both[n, i1, 0] - cx, both[n, i1, 1] - cy, both[n, i1, 2] - cz
+                a2x, a2y, a2z = both[n, i2, 0] - cx, both[n, i2, 1] - cy, both[n, i2, 2] - cz
+                u0, u1, u2 = a1x - a0x, a1y - a0y, a1z - a0z
+                v0, v1, v2 = a2x - a0x, a2y - a0y, a2z - a0z
+                n0, n1, n2 = u1 * v2 - u2 * v1, u2 * v0 - u0 * v2, u0 * v1 - u1 * v0
+                nn = np.sqrt(n0 * n0 + n1 * n1 + n2 * n2)
+                n0, n1, n2 = n0 / nn, n1 / nn, n2 / nn
+                un = np.sqrt(u0 * u0 + u1 * u1 + u2 * u2)
+                e10, e11, e12 = u0 / un, u1 / un, u2 / un
+                e20, e21, e22 = n1 * e12 - n2 * e11, n2 * e10 - n0 * e12, n0 * e11 - n1 * e10
+                # the points' in-plane coordinates and the best in-plane angle (cos, sin)
+                p0x, p1x, p2x = (a0x * e10 + a0y * e11 + a0z * e12, a1x * e10 + a1y * e11 + a1z * e12,
+                                 a2x * e10 + a2y * e11 + a2z * e12)
+                p0y, p1y, p2y = (a0x * e20 + a0y * e21 + a0z * e22, a1x * e20 + a1y * e21 + a1z * e22,
+                                 a2x * e20 + a2y * e21 + a2z * e22)
+                cs = (p0x * t0x + p1x * t1x + p2x * t2x) + (p0y * t0y + p1y * t1y + p2y * t2y)
+                sn = (p0x * t0y + p1x * t1y + p2x * t2y) - (p0y * t0x + p1y * t1x + p2y * t2x)
+                r = np.hypot(cs, sn)
+                cs, sn = cs / r, sn / r
+                c00, c01, c02 = cs * e10 - sn * e20, cs * e11 - sn * e21, cs * e12 - sn * e22
+                c10, c11, c12 = sn * e10 + cs * e20, sn * e11 + cs * e21, sn * e12 + cs * e22
+                # R = [col0 col1 n] @ [b1; b2; bn]
+                rot_out[k, n, 0, 0] = c00 * o00 + c10 * o10 + n0 * o20
+                rot_out[k, n, 0, 1] = c00 * o01 + c10 * o11 + n0 * o21
+                rot_out[k, n, 0, 2] = c00 * o02 + c10 * o12 + n0 * o22
+                rot_out[k, n, 1, 0] = c01 * o00 + c11 * o10 + n1 * o20
+                rot_out[k, n, 1, 1] = c01 * o01 + c11 * o11 + n1 * o21
+                rot_out[k, n, 1, 2] = c01 * o02 + c11 * o12 + n1 * o22
+                rot_out[k, n, 2, 0] = c02 * o00 + c12 * o10 + n2 * o20
+                rot_out[k, n, 2, 1] = c02 * o01 + c12 * o11 + n2 * o21
+                r00, r01, r02 = c00 * o00 + c10 * o10 + n0 * o20, c00 * o01 + c10 * o11 + n0 * o21, c00 * o02 + c10 * o12 + n0 * o22
+                r10, r11, r12 = c01 * o00 + c11 * o10 + n1 * o20, c01 * o01 + c11 * o11 + n1 * o21, c01 * o02 + c11 * o12 + n1 * o22
+                r20, r21, r22 = c02 * o00 + c12 * o10 + n2 * o20, c02 * o01 + c12 * o11 + n2 * o21, c02 * o02 + c12 * o12 + n2 * o22
+                rot_out[k, n, 0, 0], rot_out[k, n, 0, 1], rot_out[k, n, 0, 2] = r00, r01, r02
+                rot_out[k, n, 1, 0], rot_out[k, n, 1, 1], rot_out[k, n, 1, 2] = r10, r11, r12
+                rot_out[k, n, 2, 0], rot_out[k, n, 2, 1], rot_out[k, n, 2, 2] = r20, r21, r22
+                c_out[k, n, 0, 0], c_out[k, n, 0, 1], c_out[k, n, 0, 2] = cx, cy, cz
+                if not (abs(r00 + r01 + r02 + r10 + r11 + r12 + r20 + r21 + r22) < 10.0):
+                    bad += 1  # (NaN: a degenerate triangle; a rotation's entries are bounded)
+                for i in range(n_mk):
+                    x0, x1, x2 = both[n, i, 0] - cx, both[n, i, 1] - cy, both[n, i, 2] - cz
+                    local[k, n, i, 0] = x0 * r00 + x1 * r10 + x2 * r20
+                    local[k, n, i, 1] = x0 * r01 + x1 * r11 + x2 * r21
+                    local[k, n, i, 2] = x0 * r02 + x1 * r12 + x2 * r22
+        return bad
+
+    @jit
+    def to_local(both, c, rot, out):  # pragma: no cover (compiled)
+        """``out[k] = (both - c[k]) @ rot[k]`` row by row: ``both`` (N, markers, 3) mm, ``c``
+        (M, N, 1, 3), ``rot`` (M, N, 3, 3), ``out`` (M, N, markers, 3)."""
+        n_m, n_rows, n_mk = out.shape[0], out.shape[1], out.shape[2]
+        for k in range(n_m):
+            for n in range(n_rows):
+                r00, r01, r02 = rot[k, n, 0, 0], rot[k, n, 0, 1], rot[k, n, 0, 2]
+                r10, r11, r12 = rot[k, n, 1, 0], rot[k, n, 1, 1], rot[k, n, 1, 2]
+                r20, r21, r22 = rot[k, n, 2, 0], rot[k, n, 2, 1], rot[k, n, 2, 2]
+                cx, cy, cz = c[k, n, 0, 0], c[k, n, 0, 1], c[k, n, 0, 2]
+                for i in range(n_mk):
+                    x0, x1, x2 = both[n, i, 0] - cx, both[n, i, 1] - cy, both[n, i, 2] - cz
+                    out[k, n, i, 0] = x0 * r00 + x1 * r10 + x2 * r20
+                    out[k, n, i, 1] = x0 * r01 + x1 * r11 + x2 * r21
+                    out[k, n, i, 2] = x0 * r02 + x1 * r12 + x2 * r22
+
+    @jit
+    def take_rows(src, rows, cols, out):  # pragma: no cover (compiled)
+        """``out[i, j] = src[rows[i], cols[j]]``: a 2-D fancy index (a copy: the same bits)."""
+        n_c = cols.shape[0]
+        for i in range(rows.shape[0]):
+            r = rows[i]
+            for j in range(n_c):
+                out[i, j] = src[r, cols[j]]
+
+    @jit
+    def center(local, n_x, mu):  # pragma: no cover (compiled)
+        """De-mean every member's rows (M, N, d) in place by the mean of its first ``n_x`` rows
+        (the training rows), written to ``mu`` (M, d): each column summed row after row and
+        divided by ``n_x``, as ``local[:, :n_x].mean(axis=1)`` sums an outer axis."""
+        n_m, n_rows, d = local.shape
+        for k in range(n_m):
+            for c in range(d):
+                mu[k, c] = 0.0
+            for n in range(n_x):
+                for c in range(d):
+                    mu[k, c] += local[k, n, c]
+            for c in range(d):
+                mu[k, c] /= n_x
+            for n in range(n_rows):
+                for c in range(d):
+                    local[k, n, c] -= mu[k, c]
+
+    @jit
+    def weighted_rows(xc, use, t, out):  # pragma: no cover (compiled)
+        """``out[k, i] = xc[k, use[i]] * t[i]``: the rows that count, scaled by their weight
+        (what the weighted Gram is the product of; the same products as ``xc[:, use] * t``)."""
+        n_m, d = xc.shape[0], xc.shape[2]
+        for k in range(n_m):
+            for i in range(use.shape[0]):
+                r = use[i]
+                w = t[i]
+                for c in range(d):
+                    out[k, i, c] = xc[k, r, c] * w
+
+    @jit
+    def pose_distances(gt, tt2, x, w, out):  # pragma: no cover (compiled)
+        """The squared pose distances of rows ``x`` (rows, d) to a piece's frames from their
+        products ``gt = (t w) @ xᵀ`` (frames, rows) and ``tt2`` (frames,) = Σ w t²:
+        ``out = max(min over frames of (-2 gt + tt2) + Σ w x², 0)``, the arithmetic of
+        :func:`.refine._pose_weights` in NumPy in one pass over the products instead of three
+        (frames outermost: the minimum runs along contiguous rows)."""
+        n_f, n_rows = gt.shape
+        d = x.shape[1]
+        for n in range(n_rows):
+            out[n] = gt[0, n] * -2.0 + tt2[0]
+        for f in range(1, n_f):
+            tf = tt2[f]
+            for n in range(n_rows):
+                v = gt[f, n] * -2.0 + tf
+                out[n] = v if v < out[n] else out[n]  # (finite: the rows are observed)
+        for n in range(n_rows):
+            s = 0.0
+            for a in range(d):
+                s += x[n, a] * w[a] * x[n, a]
+            v = out[n] + s
+            out[n] = v if v > 0.0 else 0.0
+
+    return types.SimpleNamespace(plane_fit=plane_fit, to_local=to_local, take_rows=take_rows, center=center,
+                                 weighted_rows=weighted_rows, pose_distances=pose_distances)

@@ -1,0 +1,176 @@
+"""lwpca's compiled kernels (the ``fast`` extra, numba): each kernel against the NumPy code it
+stands for, and whole fills with and without them (issue 15, per-gap cost)."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+import markerfill
+from markerfill import fill
+from markerfill.bodyframe import plane_frames, template_axes
+from markerfill.methods.lwpca import kernels
+from markerfill.methods.lwpca.local_frames import _to_local
+from markerfill.methods.lwpca.refine import _pose_weights
+from markerfill.synthetic import make_trial, punch_gaps
+
+from conftest import shared_file
+
+pytest.importorskip("numba", reason="numba (the fast extra) is not installed: the kernels are not used")
+
+
+@pytest.fixture
+def kern(monkeypatch):
+    monkeypatch.delenv(kernels.ENV, raising=False)
+    got = kernels.load()
+    assert got is not None
+    return got
+
+
+def _triangles(rng, n_rows=300, n_markers=6):
+    both = rng.normal(size=(n_rows, n_markers, 3)) * 80.0 + np.array([300.0, -200.0, 900.0])
+    idx = np.array([[0, 1, 2], [0, 1, 3], [1, 2, 4]])
+    return both, idx
+
+
+def _numpy_frames(both, idx):
+    tx, ty, onto = template_axes(both[0, idx])
+    coords = np.ascontiguousarray(both[:, idx].transpose(2, 3, 1, 0))
+    cc, rot = plane_frames(coords, None, axes=(tx, ty, onto))
+    c = np.empty((idx.shape[0], both.shape[0], 1, 3))
+    c[:, :, 0] = cc.transpose(1, 2, 0)
+    return (tx, ty, onto), c, rot
+
+
+def _kernel_frames(kern, both, idx, axes, bad=0):
+    tx, ty, onto = axes
+    c, rot = np.empty((idx.shape[0], both.shape[0], 1, 3)), np.empty((idx.shape[0], both.shape[0], 3, 3))
+    local = np.empty((idx.shape[0],) + both.shape)
+    assert kern.plane_fit(both, idx, np.ascontiguousarray(tx[..., 0]), np.ascontiguousarray(ty[..., 0]),
+                          np.ascontiguousarray(onto), c, rot, local) == bad  # the degenerate rows counted
+    return c, rot, local
+
+
+def test_plane_fit_and_change_of_frame_match_the_numpy_reference(kern):
+    both, idx = _triangles(np.random.default_rng(0))
+    axes, c_ref, rot_ref = _numpy_frames(both, idx)
+    c, rot, fused = _kernel_frames(kern, both, idx, axes)
+    np.testing.assert_allclose(c, c_ref, rtol=0, atol=1e-12)
+    np.testing.assert_allclose(rot, rot_ref, rtol=0, atol=1e-14)
+    # proper rotations, row by row
+    np.testing.assert_allclose(rot @ rot.transpose(0, 1, 3, 2), np.broadcast_to(np.eye(3), rot.shape), atol=1e-13)
+    np.testing.assert_allclose(np.linalg.det(rot), 1.0, atol=1e-13)
+    local = np.empty((idx.shape[0],) + both.shape)
+    kern.to_local(both, c, rot, local)
+    np.testing.assert_array_equal(fused, local)  # the fit's own change of frame: the same products
+    np.testing.assert_allclose(local, _to_local(both[None], c_ref, rot_ref), rtol=0, atol=1e-9)  # mm
+
+
+def test_degenerate_triangles_give_nan_not_an_error(kern):
+    both, idx = _triangles(np.random.default_rng(1), n_rows=20)
+    both[5, 1] = both[5, 0]  # two reference markers on one point: no plane
+    with np.errstate(invalid="ignore", divide="ignore"):
+        axes, _, rot_ref = _numpy_frames(both, idx)
+    _, rot, _ = _kernel_frames(kern, both, idx, axes, bad=2)  # row 5 of the first two members
+    bad_ref = ~np.isfinite(rot_ref).all(axis=(2, 3))
+    np.testing.assert_array_equal(~np.isfinite(rot).all(axis=(2, 3)), bad_ref)
+    assert bad_ref[0, 5] and bad_ref[1, 5] and not bad_ref[2, 5]
+
+
+def test_copies_and_weights_are_bit_identical(kern):
+    rng = np.random.default_rng(2)
+    src = rng.normal(size=(500, 30))
+    rows, cols = rng.choice(500, 120), rng.choice(30, 12, replace=False)
+    out = np.empty((120, 12))
+    kern.take_rows(src, rows, cols, out)
+    np.testing.assert_array_equal(out, src[rows[:, None], cols])
+    xc = rng.normal(size=(3, 200, 24))
+    use, t = np.sort(rng.choice(200, 150, replace=False)), rng.uniform(0.1, 1.0, 150)
+    got = np.empty((3, 150, 24))
+    kern.weighted_rows(xc, use, t, got)
+    np.testing.assert_array_equal(got, xc[:, use] * t[:, None])
+
+
+def test_center_is_the_mean_of_the_training_rows(kern):
+    local = np.random.default_rng(3).normal(size=(3, 260, 24)) * 50 + 400
+    n_x = 200
+    mu = np.empty((3, 24))
+    ref_mu = local[:, :n_x].mean(axis=1)
+    ref = local - ref_mu[:, None]
+    kern.center(local, n_x, mu)
+    np.testing.assert_allclose(mu, ref_mu, rtol=1e-15)
+    np.testing.assert_allclose(local, ref, rtol=0, atol=1e-12)
+
+
+def test_pose_weights_match_the_numpy_reference(monkeypatch, kern):
+    rng = np.random.default_rng(4)
+    x, tt = rng.normal(size=(700, 24)) * 30, rng.normal(size=(40, 24)) * 30
+    w = rng.uniform(0, 1, 24)
+    w[6:9] = 0.0  # the gap marker's coordinates
+    with kernels.for_gaps(kernels.MIN_GAPS) as used:
+        assert used is kern
+        fast = _pose_weights(x, tt, w, 1.5, budget=4000)  # in blocks of rows
+    assert kernels.get() is None  # (outside a fill: the NumPy path)
+    ref = _pose_weights(x, tt, w, 1.5, budget=4000)
+    np.testing.assert_allclose(fast, ref, rtol=1e-10, atol=1e-14)
+
+
+def test_the_path_is_chosen_per_fill_from_its_gaps_and_the_environment(monkeypatch):
+    monkeypatch.setenv(kernels.ENV, "numpy")
+    assert not kernels.enabled()
+    with kernels.for_gaps(10 ** 6) as used:
+        assert used is None and kernels.get() is None
+    monkeypatch.setenv(kernels.ENV, "")
+    assert kernels.enabled()
+    with kernels.for_gaps(kernels.MIN_GAPS - 1) as used:
+        assert used is None  # a light fill: numba not worth loading for it
+    with kernels.for_gaps(kernels.MIN_GAPS) as used:
+        assert used is not None and kernels.get() is used
+    assert kernels.get() is None
+    monkeypatch.setenv(kernels.ENV, "numba")
+    with kernels.for_gaps(1) as used:
+        assert used is not None
+
+
+def _both_ways(monkeypatch, gappy, **options):
+    monkeypatch.setenv(kernels.ENV, "numpy")
+    ref, _ = fill(gappy, "lwpca", **options)
+    monkeypatch.setenv(kernels.ENV, "numba")  # (on every fill, whatever its number of gaps)
+    got, _ = fill(gappy, "lwpca", **options)
+    return ref.positions, got.positions
+
+
+def test_fills_agree_with_the_numpy_path_and_keep_observed_samples(monkeypatch):
+    truth = make_trial(n_frames=3000, seed=5)
+    gappy, mask = punch_gaps(truth, 24, 20, 120, rng=5)
+    ref, got = _both_ways(monkeypatch, gappy)
+    observed = ~np.isnan(gappy.positions)
+    assert np.array_equal(got[observed], gappy.positions[observed])  # bit for bit
+    np.testing.assert_array_equal(np.isnan(got), np.isnan(ref))
+    np.testing.assert_allclose(got, ref, rtol=0, atol=1e-6)  # mm
+
+
+def test_real_trial_fills_agree_with_the_numpy_path(monkeypatch):
+    trial = markerfill.load(shared_file("cmu/135_02.c3d"))
+    gappy, mask = punch_gaps(trial, 16, 20, 120, rng=6)
+    ref, got = _both_ways(monkeypatch, gappy)
+    assert np.array_equal(np.isnan(got), np.isnan(ref))
+    assert np.abs(got - ref)[mask[..., None].repeat(3, axis=2) & ~np.isnan(ref)].max() < 1e-6  # mm
+
+
+def test_kernels_are_not_imported_at_start_up():
+    code = "import sys, markerfill; markerfill.fill; print('numba' in sys.modules)"
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert out.stdout.strip() == "False"
+
+
+def test_reports_say_which_path_the_fills_take(monkeypatch):
+    monkeypatch.setenv(kernels.ENV, "numpy")
+    assert "NumPy" in kernels.describe()
+    monkeypatch.delenv(kernels.ENV)
+    assert f"{kernels.MIN_GAPS} gaps or more" in kernels.describe()
+    monkeypatch.setenv(kernels.ENV, "numba")
+    assert "every fill" in kernels.describe()
