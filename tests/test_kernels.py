@@ -118,6 +118,62 @@ def test_pose_weights_match_the_numpy_reference(monkeypatch, kern):
     np.testing.assert_allclose(fast, ref, rtol=1e-10, atol=1e-14)
 
 
+def test_maps_and_predictions_match_the_numpy_reference(kern):
+    from markerfill.methods.lwpca.refine import _KeptRows
+    from markerfill.methods.lwpca.solve import _eigh_pairs, _mapping
+
+    rng = np.random.default_rng(8)
+    n_m, d, jp, n_t = 3, 21, 2, 40
+    a = rng.normal(size=(n_m, 300, d)) @ rng.normal(size=(d, d))  # correlated columns
+    a[:, :, -2:] *= 1e-7  # nearly no energy in two directions: the rank cut and the pseudo-inverse
+    ga = np.einsum("mni,mnj->mij", a, a)
+    keep = np.ones(d, dtype=bool)
+    keep[3 * jp: 3 * jp + 3] = False
+    tcw, mu = rng.normal(size=(n_m, n_t, d)), rng.normal(size=(n_m, d)) * 100
+    gz = ga * (keep[:, None] * keep[None, :])
+    for energy in (0.9, 0.99999, 1.0):
+        maps = _mapping(ga, gz, _KeptRows(ga, keep), energy)
+        c3 = slice(3 * jp, 3 * jp + 3)
+        ref_rj = np.stack([ut @ (tmat @ u[c3].T) for u, ut, tmat in maps])
+        ref_pred = np.stack([tcw[k] @ ref_rj[k] + mu[k, c3] for k in range(n_m)])
+        vals, vecs = _eigh_pairs(ga, gz)
+        rj, pred = np.empty((n_m, d, 3)), np.empty((n_m, n_t, 3))
+        kern.regress(vals, vecs, ga, keep, 3 * jp, energy, tcw, mu, rj, pred)
+        np.testing.assert_allclose(rj, ref_rj, rtol=1e-9, atol=1e-9 * np.abs(ref_rj).max())
+        np.testing.assert_allclose(pred, ref_pred, rtol=1e-9, atol=1e-9 * np.abs(ref_pred).max())
+
+
+@pytest.mark.parametrize("n_b, n_a, inner_b, inner_a", [(3, 4, False, False), (0, 5, True, False),
+                                                         (0, 5, False, False), (2, 0, False, True), (0, 0, True, True)])
+def test_ramp_and_frames_back_match_the_numpy_reference(kern, n_b, n_a, inner_b, inner_a):
+    from markerfill.constraints import ramp_weights
+    from markerfill.methods.lwpca.refine import _ramp_members
+
+    rng = np.random.default_rng(9)
+    n_m, nt = 3, 25
+    pred = rng.normal(size=(n_m, nt + n_b + n_a, 3)) * 20
+    t_edge = pred[:, nt:] + rng.normal(size=(n_m, n_b + n_a, 3))
+    q, _ = np.linalg.qr(rng.normal(size=(n_m * (nt + 5), 3, 3)))
+    rot = q.reshape(n_m, nt + 5, 3, 3)
+    c = rng.normal(size=(n_m, nt + 5, 1, 3)) * 500
+    offs = []
+    for i0, n, inner in ((0, n_b, inner_b), (n_b, n_a, inner_a)):
+        if n:
+            offs.append((t_edge[:, i0: i0 + n] - pred[:, nt + i0: nt + i0 + n]).mean(axis=1))
+        else:
+            offs.append(np.zeros((n_m, 3)) if inner else None)
+    stack = _ramp_members(pred[:, :nt], offs[0], offs[1], 30.0)
+    stack = (np.matmul(stack[:, :, None, :], rot[:, :nt].transpose(0, 1, 3, 2)) + c[:, :nt])[:, :, 0]
+    ref_mean = stack.mean(axis=0)
+    ref_spread = np.sqrt(((stack - ref_mean) ** 2).sum(axis=2).mean(axis=0))
+    use_b, use_a = offs[0] is not None, offs[1] is not None
+    wb, wa = ramp_weights(nt, use_b, use_a, 30.0)
+    mean, spread = np.empty((nt, 3)), np.empty(nt)
+    kern.finish(pred, t_edge, nt, n_b, n_a, wb, wa, use_b, use_a, c, rot, mean, spread)
+    np.testing.assert_allclose(mean, ref_mean, rtol=0, atol=1e-10)
+    np.testing.assert_allclose(spread, ref_spread, rtol=1e-10, atol=1e-10)
+
+
 def test_the_path_is_chosen_per_fill_from_its_gaps_and_the_environment(monkeypatch):
     monkeypatch.setenv(kernels.ENV, "numpy")
     assert not kernels.enabled()

@@ -158,7 +158,7 @@ def run(methods: Sequence[str], *, quick: bool = False, sweeps: dict | None = No
 
 
 # -- the linear-algebra floor of lwpca's pieces ----------------------------------------------
-def _lwpca_modules() -> list:
+def _lwpca_modules(name: str = "_mapping") -> list:
     import importlib
     import pkgutil
 
@@ -166,28 +166,33 @@ def _lwpca_modules() -> list:
     mods = [root]
     for info in pkgutil.iter_modules(getattr(root, "__path__", [])):
         mods.append(importlib.import_module(f"{root.__name__}.{info.name}"))
-    return [m for m in mods if hasattr(m, "_mapping")]
+    return [m for m in mods if hasattr(m, name)]
 
 
 def lwpca_shapes(gappy: Trial, **options) -> tuple[list[tuple[int, int]], float]:
     """The (rows, columns) of every weighted Gram lwpca builds for this fill (one per map), and
-    the fill's time (s).  Recorded by wrapping ``_mapping`` and reading its caller's ``n_use``
-    (the Gram's rows) or, in older trees, ``xu`` (the rows themselves)."""
+    the fill's time (s).  Recorded by wrapping ``_eigh_pairs`` (every map's ``eigh``, whatever
+    path builds the map; in older trees ``_mapping``) and reading the Gram's rows from the
+    piece's frame: ``n_use``, or, in older trees, ``xu`` (the rows themselves)."""
     shapes: list[tuple[int, int]] = []
     patched = []
-    for mod in _lwpca_modules():
-        orig = mod._mapping
+    name = "_eigh_pairs" if _lwpca_modules("_eigh_pairs") else "_mapping"
+    for mod in _lwpca_modules(name):
+        orig = getattr(mod, name)
 
-        def wrapper(ga, gz, gza, energy, _orig=orig):
-            caller = sys._getframe(1).f_locals
+        def wrapper(ga, gz, *rest, _orig=orig):
+            frame = sys._getframe(1)
+            while frame is not None and "n_use" not in frame.f_locals and "xu" not in frame.f_locals:
+                frame = frame.f_back  # (_mapping's eigh: its caller holds the rows)
+            caller = frame.f_locals if frame is not None else {}
             xu = caller.get("xu")
             # rows of the Gram: n_use, or xu's (rows, d) / (members, rows, d) with the Grams stacked
             rows = caller.get("n_use", int(xu.shape[-2]) if xu is not None else -1)
             for _ in range(ga.shape[0] if ga.ndim == 3 else 1):
                 shapes.append((int(rows), int(ga.shape[-1])))
-            return _orig(ga, gz, gza, energy)
+            return _orig(ga, gz, *rest)
 
-        mod._mapping = wrapper
+        setattr(mod, name, wrapper)
         patched.append((mod, orig))
     try:
         with warnings.catch_warnings():
@@ -195,7 +200,7 @@ def lwpca_shapes(gappy: Trial, **options) -> tuple[list[tuple[int, int]], float]
             _, rep = fill(gappy, method="lwpca", **options)
     finally:
         for mod, orig in patched:
-            mod._mapping = orig
+            setattr(mod, name, orig)
     return shapes, rep.seconds
 
 

@@ -222,7 +222,8 @@ def _compile():
     @jit
     def weighted_rows(xc, use, t, out):  # pragma: no cover (compiled)
         """``out[k, i] = xc[k, use[i]] * t[i]``: the rows that count, scaled by their weight
-        (what the weighted Gram is the product of; the same products as ``xc[:, use] * t``)."""
+        (what the weighted Gram is the product of; the same products as ``xc[:, use] * t``).
+        ``out`` may be ``xc`` itself (``use`` ascending: each row is read before it is written)."""
         n_m, d = xc.shape[0], xc.shape[2]
         for k in range(n_m):
             for i in range(use.shape[0]):
@@ -254,5 +255,163 @@ def _compile():
             v = out[n] + s
             out[n] = v if v > 0.0 else 0.0
 
+    @jit
+    def finish(pred, t_edge, nt, n_b, n_a, wb, wa, use_b, use_a, c, rot, mean, spread):  # pragma: no cover
+        """A piece's members' fills, from their predictions in their own frames to the ensemble's
+        mean and spread in the trial's, as :func:`.refine._fill_piece` does in NumPy:
+        ``pred`` (M, nt + n_b + n_a, 3) mm, the piece's rows then its edge rows (n_b before,
+        n_a after); ``t_edge`` (M, n_b + n_a, 3) the edge rows' observed values; each member
+        ramped to meet them (offsets: the edge rows' mean residual, 0 at a cut inside the gap;
+        weights ``wb``, ``wa`` (nt,), applied where ``use_b`` / ``use_a``), turned back by its
+        frames (``c`` (M, >= nt, 1, 3), ``rot`` (M, >= nt, 3, 3)); writes ``mean`` (nt, 3) and
+        ``spread`` (nt,) = the root mean square distance of the members to their mean."""
+        n_m = pred.shape[0]
+        g = np.empty((n_m, nt, 3))
+        for k in range(n_m):
+            ob0 = ob1 = ob2 = 0.0
+            oa0 = oa1 = oa2 = 0.0
+            for i in range(n_b):
+                ob0 += t_edge[k, i, 0] - pred[k, nt + i, 0]
+                ob1 += t_edge[k, i, 1] - pred[k, nt + i, 1]
+                ob2 += t_edge[k, i, 2] - pred[k, nt + i, 2]
+            if n_b:
+                ob0, ob1, ob2 = ob0 / n_b, ob1 / n_b, ob2 / n_b
+            for i in range(n_b, n_b + n_a):
+                oa0 += t_edge[k, i, 0] - pred[k, nt + i, 0]
+                oa1 += t_edge[k, i, 1] - pred[k, nt + i, 1]
+                oa2 += t_edge[k, i, 2] - pred[k, nt + i, 2]
+            if n_a:
+                oa0, oa1, oa2 = oa0 / n_a, oa1 / n_a, oa2 / n_a
+            for r in range(nt):
+                s0, s1, s2 = pred[k, r, 0], pred[k, r, 1], pred[k, r, 2]
+                if use_b:
+                    s0, s1, s2 = s0 + wb[r] * ob0, s1 + wb[r] * ob1, s2 + wb[r] * ob2
+                if use_a:
+                    s0, s1, s2 = s0 + wa[r] * oa0, s1 + wa[r] * oa1, s2 + wa[r] * oa2
+                for b in range(3):
+                    g[k, r, b] = (s0 * rot[k, r, b, 0] + s1 * rot[k, r, b, 1] + s2 * rot[k, r, b, 2]) + c[k, r, 0, b]
+        for r in range(nt):
+            for b in range(3):
+                m = 0.0
+                for k in range(n_m):
+                    m += g[k, r, b]
+                mean[r, b] = m / n_m
+            v = 0.0
+            for k in range(n_m):
+                e0, e1, e2 = g[k, r, 0] - mean[r, 0], g[k, r, 1] - mean[r, 1], g[k, r, 2] - mean[r, 2]
+                v += (e0 * e0 + e1 * e1) + e2 * e2
+            spread[r] = np.sqrt(v / n_m)
+
+    @jit
+    def _pairwise_sum(a, i0, n):  # pragma: no cover (compiled)
+        """``a[i0:i0 + n].sum()`` with NumPy's own order for n <= 128 (eight running sums
+        joined pairwise, then the tail): the same bits as ``np.sum`` over a contiguous row."""
+        if n < 8:
+            s = 0.0
+            for i in range(n):
+                s += a[i0 + i]
+            return s
+        r0, r1, r2, r3 = a[i0], a[i0 + 1], a[i0 + 2], a[i0 + 3]
+        r4, r5, r6, r7 = a[i0 + 4], a[i0 + 5], a[i0 + 6], a[i0 + 7]
+        i = 8
+        while i < n - n % 8:
+            r0 += a[i0 + i]
+            r1 += a[i0 + i + 1]
+            r2 += a[i0 + i + 2]
+            r3 += a[i0 + i + 3]
+            r4 += a[i0 + i + 4]
+            r5 += a[i0 + i + 5]
+            r6 += a[i0 + i + 6]
+            r7 += a[i0 + i + 7]
+            i += 8
+        s = ((r0 + r1) + (r2 + r3)) + ((r4 + r5) + (r6 + r7))
+        while i < n:
+            s += a[i0 + i]
+            i += 1
+        return s
+
+    @jit
+    def _rank(vals, row, energy):  # pragma: no cover (compiled)
+        """The number of leading eigenpairs that hold ``energy`` of one ascending ``eigh``
+        spectrum (negative values as 0), as :func:`.solve._mapping` counts them (0: no energy)."""
+        d = vals.shape[1]
+        lam = np.empty(d)
+        for t in range(d):
+            v = vals[row, d - 1 - t]
+            lam[t] = v if v > 0.0 else 0.0
+        total = _pairwise_sum(lam, 0, d)
+        if not total > 0.0:
+            return 0
+        below = 0
+        run = 0.0
+        for t in range(d):
+            run += lam[t]
+            if run / total < energy - 1e-12:
+                below += 1
+        return min(below + 1, d)
+
+    @jit
+    def regress(vals, vecs, ga, keep, j0, energy, tcw, mu, rj, pred):  # pragma: no cover (compiled)
+        """Every member's map and its prediction of marker j, after the eigendecompositions
+        (:func:`.solve._mapping`, then Eq. 2): ``vals`` (2M, d), ``vecs`` (2M, d, d) of the Grams
+        ``ga`` (M, d, d) (first M) and of their masked forms (last M), ``keep`` (d,) the
+        coordinates that are not marker j's (from ``j0``); writes ``rj`` (M, d, 3), the columns
+        of R = Ũ T Uᵀ that give marker j, and ``pred`` (M, T, 3) = ``tcw @ rj + mu[j]`` for the
+        weighted test rows ``tcw`` (M, T, d) and the members' means ``mu`` (M, d)."""
+        n_m, d = ga.shape[0], ga.shape[1]
+        n_t = tcw.shape[1]
+        for i in range(n_m):
+            k = max(_rank(vals, i, energy), _rank(vals, n_m + i, energy), 1)
+            # U (d, k) and Ũ (d, k): the leading eigenvectors, largest first
+            u = np.empty((d, k))
+            ut = np.empty((d, k))
+            for a in range(d):
+                for b in range(k):
+                    u[a, b] = vecs[i, a, d - 1 - b]
+                    ut[a, b] = vecs[n_m + i, a, d - 1 - b]
+            lz0 = vals[n_m + i, d - 1]
+            lz0 = lz0 if lz0 > 0.0 else 0.0
+            cut = 1e-12 * max(lz0, 1e-300)
+            # T = diag(1/λ̃) Ũᵀ (Ã ᵀA) U, with ÃᵀA = ga * keep (rows of marker j zeroed)
+            left = np.zeros((k, d))  # Ũᵀ ÃᵀA
+            for b in range(k):
+                for c in range(d):
+                    acc = 0.0
+                    for a in range(d):
+                        if keep[a]:
+                            acc += ut[a, b] * ga[i, a, c]
+                    left[b, c] = acc
+            tmat = np.empty((k, k))
+            for b in range(k):
+                lz = vals[n_m + i, d - 1 - b]
+                lz = lz if lz > 0.0 else 0.0
+                inv = 1.0 / max(lz, 1e-300) if lz > cut else 0.0
+                for e in range(k):
+                    acc = 0.0
+                    for c in range(d):
+                        acc += left[b, c] * u[c, e]
+                    tmat[b, e] = inv * acc
+            # rj = Ũ (T U[j]ᵀ)
+            tu = np.empty((k, 3))
+            for b in range(k):
+                for q in range(3):
+                    acc = 0.0
+                    for e in range(k):
+                        acc += tmat[b, e] * u[j0 + q, e]
+                    tu[b, q] = acc
+            for a in range(d):
+                for q in range(3):
+                    acc = 0.0
+                    for b in range(k):
+                        acc += ut[a, b] * tu[b, q]
+                    rj[i, a, q] = acc
+            for r in range(n_t):
+                for q in range(3):
+                    acc = 0.0
+                    for a in range(d):
+                        acc += tcw[i, r, a] * rj[i, a, q]
+                    pred[i, r, q] = acc + mu[i, j0 + q]
+
     return types.SimpleNamespace(plane_fit=plane_fit, to_local=to_local, take_rows=take_rows, center=center,
-                                 weighted_rows=weighted_rows, pose_distances=pose_distances)
+                                 weighted_rows=weighted_rows, pose_distances=pose_distances, finish=finish,
+                                 regress=regress)

@@ -21,7 +21,7 @@ from .fallbacks import _no_map
 from .local_frames import _BodyFrame, _RowFrames, _piece_frames
 from .params import _Params
 from .plan import _segments, _StackedRows
-from .solve import _TINY_WEIGHT, _mapping, reach_frames
+from .solve import _TINY_WEIGHT, _eigh_pairs, _mapping, reach_frames
 
 _POSE_FRAMES = 50  # frames of a gap piece (evenly spaced) that pose distances are measured to
 
@@ -256,9 +256,10 @@ def _fill_piece(m, miss, x_all, r_all, obs, n_frames_row, dist, p, j, a, b, a0, 
         if n_use == use.size:
             xu = xc  # no copy when all rows count
         elif kern is not None:
-            # the rows that count, scaled by their weight, in one pass (the same products)
-            xu = np.empty((g1 - g0, n_use, d))
-            kern.weighted_rows(xc, np.flatnonzero(use), t1, xu)
+            # the rows that count, scaled by their weight and moved to the front in place, in one
+            # pass (the same products; each row is read before any row after it is written)
+            kern.weighted_rows(xc, np.flatnonzero(use), t1, xc)
+            xu = xc[:, :n_use]
         elif g1 - g0 == 1:
             # the rows that count, moved to the front in place (the same values and layout as
             # the copy xc[:, use], without a second array of that size)
@@ -284,12 +285,24 @@ def _fill_piece(m, miss, x_all, r_all, obs, n_frames_row, dist, p, j, a, b, a0, 
     ga = np.concatenate(grams) if len(grams) > 1 else grams[0]
     del mus, tcs, t_edges, grams  # (the parts, once joined: a tiny trial's peak, issue 15)
     ga *= sw[:, None] * sw[None, :]
-    maps = _mapping(ga, ga * (keep[:, None] * keep[None, :]), _KeptRows(ga, keep), p.energy)
     tcw = tc  # the test rows weighted in place (the same products, no second array)
     tcw *= sw
     del tc
+    if kern is not None:
+        # the eigendecompositions as _mapping runs them, then every map and prediction compiled
+        vals, vecs = _eigh_pairs(ga, ga * (keep[:, None] * keep[None, :]))
+        rjs, pred = np.empty((n_members, d, 3)), np.empty((n_members, tcw.shape[1], 3))
+        kern.regress(vals, vecs, ga, keep, 3 * jp, p.energy, tcw, mu, rjs, pred)
+        maps = []
+    else:
+        maps = _mapping(ga, ga * (keep[:, None] * keep[None, :]), _KeptRows(ga, keep), p.energy)
+        rjs = pred = None
     preds = []
     resid = np.nan
+    if rjs is not None:  # the model's weighted error on its own training rows, as below
+        amat = rjs[0] * -(sw * keep)[:, None]
+        amat[c3] += np.eye(3)
+        resid = float(np.sqrt(max(float(np.einsum("ij,ij->", amat, c0 @ amat)), 0.0) / t2.sum()))
     for k, (u, ut, tmat) in enumerate(maps):
         rj = ut @ (tmat @ u[c3].T)  # the three columns of R = Ũ T Uᵀ that give marker j
         preds.append(tcw[k] @ rj + mu[k, c3])
@@ -300,7 +313,16 @@ def _fill_piece(m, miss, x_all, r_all, obs, n_frames_row, dist, p, j, a, b, a0, 
             amat = rj * -(sw * keep)[:, None]
             amat[c3] += np.eye(3)
             resid = float(np.sqrt(max(float(np.einsum("ij,ij->", amat, c0 @ amat)), 0.0) / t2.sum()))
-    pred = np.stack(preds)  # (M, nt + edge rows, 3) in each member's frame
+    if pred is None:
+        pred = np.stack(preds)  # (M, nt + edge rows, 3) in each member's frame
+    if kern is not None and p.ramp and frames is not None and frames[1] is not None:
+        # the ramp, the frames turned back, the ensemble's mean and spread: one compiled pass
+        n_b, n_a = len(edges[0][0]), len(edges[1][0])
+        use_b, use_a = bool(n_b or edges[0][1]), bool(n_a or edges[1][1])
+        wb, wa = ramp_weights(nt, use_b, use_a, p.ramp_decay)
+        mean, spread = np.empty((nt, 3)), np.empty(nt)
+        kern.finish(pred, t_edge, nt, n_b, n_a, wb, wa, use_b, use_a, frames[0], frames[1], mean, spread)
+        return mean, _confidence_model._piece_confidence(spread, resid, _edge_distance(nt, edges))
     stack = pred[:, :nt]
     if p.ramp:
         offs = []
@@ -322,13 +344,19 @@ def _fill_piece(m, miss, x_all, r_all, obs, n_frames_row, dist, p, j, a, b, a0, 
         stack = (stack + c_t[:, :nt])[:, :, 0]
     mean = stack.mean(axis=0)
     spread = np.sqrt(((stack - mean) ** 2).sum(axis=2).mean(axis=0))  # (nt,), 0 with one member
+    return mean, _confidence_model._piece_confidence(spread, resid, _edge_distance(nt, edges))
+
+
+
+def _edge_distance(nt: int, edges) -> np.ndarray:
+    """(nt,) frames from each row of a piece to its nearest observed edge (inf: none)."""
     steps = np.arange(nt, dtype=float)
-    tau = np.full(nt, np.inf)  # frames to the nearest observed edge of the piece
+    tau = np.full(nt, np.inf)
     if edges[0][0]:
         tau = np.minimum(tau, steps + 1.0)
     if edges[1][0]:
         tau = np.minimum(tau, nt - steps)
-    return mean, _confidence_model._piece_confidence(spread, resid, tau)
+    return tau
 
 
 

@@ -53,6 +53,14 @@ def _descending(vals: np.ndarray, vecs: np.ndarray, energy: float) -> tuple[np.n
 
 
 
+def _eigh_pairs(ga: np.ndarray, gz: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """``eigh`` of the Grams ``ga`` (M, d, d) and ``gz`` (M, d, d) in one LAPACK loop: (values
+    (2M, d) ascending, vectors (2M, d, d)), ``ga``'s first.  Every map's eigendecompositions go
+    through here (what ``bench.speed.floor`` records the shapes of)."""
+    return np.linalg.eigh(np.concatenate([ga, gz]))
+
+
+
 def _mapping(ga: np.ndarray, gz: np.ndarray, gza: np.ndarray, energy: float):
     """Eigenspaces U (of ``ga`` = AᵀA) and Ũ (of ``gz`` = ÃᵀÃ), the same k for both, and the
     k x k map T = argmin ||Ã Ũ T - A U|| (Eq. 2), from ``gza`` = ÃᵀA: (U, Ũ, T).
@@ -64,7 +72,7 @@ def _mapping(ga: np.ndarray, gz: np.ndarray, gza: np.ndarray, energy: float):
     if ga.ndim == 2:
         return _mapping(ga[None], gz[None], gza[None], energy)[0]
     m = ga.shape[0]
-    vals, vecs = np.linalg.eigh(np.concatenate([ga, gz]))
+    vals, vecs = _eigh_pairs(ga, gz)
     # :func:`_descending` of all 2M at once (the same values: a row's sum and cumsum are the 1-D
     # ones, and counting the fractions below ``energy`` is searchsorted on a sorted row)
     lam = np.clip(vals[:, ::-1], 0.0, None)
