@@ -1,0 +1,330 @@
+"""numba's compiled kernels for lwpca (:mod:`.kernels` says when they are used; this module is
+imported only then, so that numba is never imported at start-up).  Each function follows the
+NumPy code it stands for operation by operation (its docstring names it); compiled once per
+machine and kept in numba's on-disk cache (module-level functions, so that the cache holds)."""
+
+from __future__ import annotations
+
+import numba
+import numpy as np
+
+# error_model="numpy": a division by zero gives inf / NaN, as in NumPy (a degenerate triangle), not
+# an exception; fastmath off: IEEE arithmetic in the order written
+jit = numba.njit(cache=True, nogil=True, boundscheck=False, fastmath=False, error_model="numpy")
+
+
+@jit
+def plane_fit(both, idx, tx, ty, onto, c_out, rot_out, local):
+    """Every member's frame on every row, and the rows in it: ``both`` (N, markers, 3) mm,
+    ``idx`` (M, 3) the members' reference markers, (tx, ty) (3, M) and ``onto`` (M, 3, 3)
+    their templates' axes (:func:`markerfill.bodyframe.template_axes`); writes centroids
+    ``c_out`` (M, N, 1, 3), rotations ``rot_out`` (M, N, 3, 3), NaN where a triangle is
+    degenerate, and ``local`` (M, N, markers, 3) = ``(both - c) @ rot`` (NaN there).  The
+    formulas of :func:`markerfill.bodyframe.plane_frames`, one row at a time.  Returns the
+    number of degenerate rows (0: nothing to mend)."""
+    n_m = idx.shape[0]
+    n_rows, n_mk = both.shape[0], both.shape[1]
+    bad = 0
+    for k in range(n_m):
+        i0, i1, i2 = idx[k, 0], idx[k, 1], idx[k, 2]
+        t0x, t1x, t2x = tx[0, k], tx[1, k], tx[2, k]
+        t0y, t1y, t2y = ty[0, k], ty[1, k], ty[2, k]
+        o00, o01, o02 = onto[k, 0, 0], onto[k, 0, 1], onto[k, 0, 2]
+        o10, o11, o12 = onto[k, 1, 0], onto[k, 1, 1], onto[k, 1, 2]
+        o20, o21, o22 = onto[k, 2, 0], onto[k, 2, 1], onto[k, 2, 2]
+        for n in range(n_rows):
+            cx = (both[n, i0, 0] + both[n, i1, 0] + both[n, i2, 0]) / 3.0
+            cy = (both[n, i0, 1] + both[n, i1, 1] + both[n, i2, 1]) / 3.0
+            cz = (both[n, i0, 2] + both[n, i1, 2] + both[n, i2, 2]) / 3.0
+            a0x, a0y, a0z = both[n, i0, 0] - cx, both[n, i0, 1] - cy, both[n, i0, 2] - cz
+            a1x, a1y, a1z = both[n, i1, 0] - cx, both[n, i1, 1] - cy, both[n, i1, 2] - cz
+            a2x, a2y, a2z = both[n, i2, 0] - cx, both[n, i2, 1] - cy, both[n, i2, 2] - cz
+            u0, u1, u2 = a1x - a0x, a1y - a0y, a1z - a0z
+            v0, v1, v2 = a2x - a0x, a2y - a0y, a2z - a0z
+            n0, n1, n2 = u1 * v2 - u2 * v1, u2 * v0 - u0 * v2, u0 * v1 - u1 * v0
+            nn = np.sqrt(n0 * n0 + n1 * n1 + n2 * n2)
+            n0, n1, n2 = n0 / nn, n1 / nn, n2 / nn
+            un = np.sqrt(u0 * u0 + u1 * u1 + u2 * u2)
+            e10, e11, e12 = u0 / un, u1 / un, u2 / un
+            e20, e21, e22 = n1 * e12 - n2 * e11, n2 * e10 - n0 * e12, n0 * e11 - n1 * e10
+            # the points' in-plane coordinates and the best in-plane angle (cos, sin)
+            p0x, p1x, p2x = (a0x * e10 + a0y * e11 + a0z * e12, a1x * e10 + a1y * e11 + a1z * e12,
+                             a2x * e10 + a2y * e11 + a2z * e12)
+            p0y, p1y, p2y = (a0x * e20 + a0y * e21 + a0z * e22, a1x * e20 + a1y * e21 + a1z * e22,
+                             a2x * e20 + a2y * e21 + a2z * e22)
+            cs = (p0x * t0x + p1x * t1x + p2x * t2x) + (p0y * t0y + p1y * t1y + p2y * t2y)
+            sn = (p0x * t0y + p1x * t1y + p2x * t2y) - (p0y * t0x + p1y * t1x + p2y * t2x)
+            r = np.hypot(cs, sn)
+            cs, sn = cs / r, sn / r
+            c00, c01, c02 = cs * e10 - sn * e20, cs * e11 - sn * e21, cs * e12 - sn * e22
+            c10, c11, c12 = sn * e10 + cs * e20, sn * e11 + cs * e21, sn * e12 + cs * e22
+            # R = [col0 col1 n] @ [b1; b2; bn]
+            rot_out[k, n, 0, 0] = c00 * o00 + c10 * o10 + n0 * o20
+            rot_out[k, n, 0, 1] = c00 * o01 + c10 * o11 + n0 * o21
+            rot_out[k, n, 0, 2] = c00 * o02 + c10 * o12 + n0 * o22
+            rot_out[k, n, 1, 0] = c01 * o00 + c11 * o10 + n1 * o20
+            rot_out[k, n, 1, 1] = c01 * o01 + c11 * o11 + n1 * o21
+            rot_out[k, n, 1, 2] = c01 * o02 + c11 * o12 + n1 * o22
+            rot_out[k, n, 2, 0] = c02 * o00 + c12 * o10 + n2 * o20
+            rot_out[k, n, 2, 1] = c02 * o01 + c12 * o11 + n2 * o21
+            r00, r01, r02 = c00 * o00 + c10 * o10 + n0 * o20, c00 * o01 + c10 * o11 + n0 * o21, c00 * o02 + c10 * o12 + n0 * o22
+            r10, r11, r12 = c01 * o00 + c11 * o10 + n1 * o20, c01 * o01 + c11 * o11 + n1 * o21, c01 * o02 + c11 * o12 + n1 * o22
+            r20, r21, r22 = c02 * o00 + c12 * o10 + n2 * o20, c02 * o01 + c12 * o11 + n2 * o21, c02 * o02 + c12 * o12 + n2 * o22
+            rot_out[k, n, 0, 0], rot_out[k, n, 0, 1], rot_out[k, n, 0, 2] = r00, r01, r02
+            rot_out[k, n, 1, 0], rot_out[k, n, 1, 1], rot_out[k, n, 1, 2] = r10, r11, r12
+            rot_out[k, n, 2, 0], rot_out[k, n, 2, 1], rot_out[k, n, 2, 2] = r20, r21, r22
+            c_out[k, n, 0, 0], c_out[k, n, 0, 1], c_out[k, n, 0, 2] = cx, cy, cz
+            if not (abs(r00 + r01 + r02 + r10 + r11 + r12 + r20 + r21 + r22) < 10.0):
+                bad += 1  # (NaN: a degenerate triangle; a rotation's entries are bounded)
+            for i in range(n_mk):
+                x0, x1, x2 = both[n, i, 0] - cx, both[n, i, 1] - cy, both[n, i, 2] - cz
+                local[k, n, i, 0] = x0 * r00 + x1 * r10 + x2 * r20
+                local[k, n, i, 1] = x0 * r01 + x1 * r11 + x2 * r21
+                local[k, n, i, 2] = x0 * r02 + x1 * r12 + x2 * r22
+    return bad
+
+
+@jit
+def to_local(both, c, rot, out):
+    """``out[k] = (both - c[k]) @ rot[k]`` row by row: ``both`` (N, markers, 3) mm, ``c``
+    (M, N, 1, 3), ``rot`` (M, N, 3, 3), ``out`` (M, N, markers, 3)."""
+    n_m, n_rows, n_mk = out.shape[0], out.shape[1], out.shape[2]
+    for k in range(n_m):
+        for n in range(n_rows):
+            r00, r01, r02 = rot[k, n, 0, 0], rot[k, n, 0, 1], rot[k, n, 0, 2]
+            r10, r11, r12 = rot[k, n, 1, 0], rot[k, n, 1, 1], rot[k, n, 1, 2]
+            r20, r21, r22 = rot[k, n, 2, 0], rot[k, n, 2, 1], rot[k, n, 2, 2]
+            cx, cy, cz = c[k, n, 0, 0], c[k, n, 0, 1], c[k, n, 0, 2]
+            for i in range(n_mk):
+                x0, x1, x2 = both[n, i, 0] - cx, both[n, i, 1] - cy, both[n, i, 2] - cz
+                out[k, n, i, 0] = x0 * r00 + x1 * r10 + x2 * r20
+                out[k, n, i, 1] = x0 * r01 + x1 * r11 + x2 * r21
+                out[k, n, i, 2] = x0 * r02 + x1 * r12 + x2 * r22
+
+
+@jit
+def take_rows(src, rows, cols, out):
+    """``out[i, j] = src[rows[i], cols[j]]``: a 2-D fancy index (a copy: the same bits)."""
+    n_c = cols.shape[0]
+    for i in range(rows.shape[0]):
+        r = rows[i]
+        for j in range(n_c):
+            out[i, j] = src[r, cols[j]]
+
+
+@jit
+def center(local, n_x, mu):
+    """De-mean every member's rows (M, N, d) in place by the mean of its first ``n_x`` rows
+    (the training rows), written to ``mu`` (M, d): each column summed row after row and
+    divided by ``n_x``, as ``local[:, :n_x].mean(axis=1)`` sums an outer axis."""
+    n_m, n_rows, d = local.shape
+    for k in range(n_m):
+        for c in range(d):
+            mu[k, c] = 0.0
+        for n in range(n_x):
+            for c in range(d):
+                mu[k, c] += local[k, n, c]
+        for c in range(d):
+            mu[k, c] /= n_x
+        for n in range(n_rows):
+            for c in range(d):
+                local[k, n, c] -= mu[k, c]
+
+
+@jit
+def weighted_rows(xc, use, t, out):
+    """``out[k, i] = xc[k, use[i]] * t[i]``: the rows that count, scaled by their weight
+    (what the weighted Gram is the product of; the same products as ``xc[:, use] * t``).
+    ``out`` may be ``xc`` itself (``use`` ascending: each row is read before it is written)."""
+    n_m, d = xc.shape[0], xc.shape[2]
+    for k in range(n_m):
+        for i in range(use.shape[0]):
+            r = use[i]
+            w = t[i]
+            for c in range(d):
+                out[k, i, c] = xc[k, r, c] * w
+
+
+@jit
+def pose_distances(gt, tt2, x, w, out):
+    """The squared pose distances of rows ``x`` (rows, d) to a piece's frames from their
+    products ``gt = (t w) @ xᵀ`` (frames, rows) and ``tt2`` (frames,) = Σ w t²:
+    ``out = max(min over frames of (-2 gt + tt2) + Σ w x², 0)``, the arithmetic of
+    :func:`.refine._pose_weights` in NumPy in one pass over the products instead of three
+    (frames outermost: the minimum runs along contiguous rows)."""
+    n_f, n_rows = gt.shape
+    d = x.shape[1]
+    for n in range(n_rows):
+        out[n] = gt[0, n] * -2.0 + tt2[0]
+    for f in range(1, n_f):
+        tf = tt2[f]
+        for n in range(n_rows):
+            v = gt[f, n] * -2.0 + tf
+            out[n] = v if v < out[n] else out[n]  # (finite: the rows are observed)
+    for n in range(n_rows):
+        s = 0.0
+        for a in range(d):
+            s += x[n, a] * w[a] * x[n, a]
+        v = out[n] + s
+        out[n] = v if v > 0.0 else 0.0
+
+
+@jit
+def finish(pred, t_edge, nt, n_b, n_a, wb, wa, use_b, use_a, c, rot, mean, spread):
+    """A piece's members' fills, from their predictions in their own frames to the ensemble's
+    mean and spread in the trial's, as :func:`.refine._fill_piece` does in NumPy:
+    ``pred`` (M, nt + n_b + n_a, 3) mm, the piece's rows then its edge rows (n_b before,
+    n_a after); ``t_edge`` (M, n_b + n_a, 3) the edge rows' observed values; each member
+    ramped to meet them (offsets: the edge rows' mean residual, 0 at a cut inside the gap;
+    weights ``wb``, ``wa`` (nt,), applied where ``use_b`` / ``use_a``), turned back by its
+    frames (``c`` (M, >= nt, 1, 3), ``rot`` (M, >= nt, 3, 3)); writes ``mean`` (nt, 3) and
+    ``spread`` (nt,) = the root mean square distance of the members to their mean."""
+    n_m = pred.shape[0]
+    g = np.empty((n_m, nt, 3))
+    for k in range(n_m):
+        ob0 = ob1 = ob2 = 0.0
+        oa0 = oa1 = oa2 = 0.0
+        for i in range(n_b):
+            ob0 += t_edge[k, i, 0] - pred[k, nt + i, 0]
+            ob1 += t_edge[k, i, 1] - pred[k, nt + i, 1]
+            ob2 += t_edge[k, i, 2] - pred[k, nt + i, 2]
+        if n_b:
+            ob0, ob1, ob2 = ob0 / n_b, ob1 / n_b, ob2 / n_b
+        for i in range(n_b, n_b + n_a):
+            oa0 += t_edge[k, i, 0] - pred[k, nt + i, 0]
+            oa1 += t_edge[k, i, 1] - pred[k, nt + i, 1]
+            oa2 += t_edge[k, i, 2] - pred[k, nt + i, 2]
+        if n_a:
+            oa0, oa1, oa2 = oa0 / n_a, oa1 / n_a, oa2 / n_a
+        for r in range(nt):
+            s0, s1, s2 = pred[k, r, 0], pred[k, r, 1], pred[k, r, 2]
+            if use_b:
+                s0, s1, s2 = s0 + wb[r] * ob0, s1 + wb[r] * ob1, s2 + wb[r] * ob2
+            if use_a:
+                s0, s1, s2 = s0 + wa[r] * oa0, s1 + wa[r] * oa1, s2 + wa[r] * oa2
+            for b in range(3):
+                g[k, r, b] = (s0 * rot[k, r, b, 0] + s1 * rot[k, r, b, 1] + s2 * rot[k, r, b, 2]) + c[k, r, 0, b]
+    for r in range(nt):
+        for b in range(3):
+            m = 0.0
+            for k in range(n_m):
+                m += g[k, r, b]
+            mean[r, b] = m / n_m
+        v = 0.0
+        for k in range(n_m):
+            e0, e1, e2 = g[k, r, 0] - mean[r, 0], g[k, r, 1] - mean[r, 1], g[k, r, 2] - mean[r, 2]
+            v += (e0 * e0 + e1 * e1) + e2 * e2
+        spread[r] = np.sqrt(v / n_m)
+
+
+@jit
+def _pairwise_sum(a, i0, n):
+    """``a[i0:i0 + n].sum()`` with NumPy's own order for n <= 128 (eight running sums
+    joined pairwise, then the tail): the same bits as ``np.sum`` over a contiguous row."""
+    if n < 8:
+        s = 0.0
+        for i in range(n):
+            s += a[i0 + i]
+        return s
+    r0, r1, r2, r3 = a[i0], a[i0 + 1], a[i0 + 2], a[i0 + 3]
+    r4, r5, r6, r7 = a[i0 + 4], a[i0 + 5], a[i0 + 6], a[i0 + 7]
+    i = 8
+    while i < n - n % 8:
+        r0 += a[i0 + i]
+        r1 += a[i0 + i + 1]
+        r2 += a[i0 + i + 2]
+        r3 += a[i0 + i + 3]
+        r4 += a[i0 + i + 4]
+        r5 += a[i0 + i + 5]
+        r6 += a[i0 + i + 6]
+        r7 += a[i0 + i + 7]
+        i += 8
+    s = ((r0 + r1) + (r2 + r3)) + ((r4 + r5) + (r6 + r7))
+    while i < n:
+        s += a[i0 + i]
+        i += 1
+    return s
+
+
+@jit
+def _rank(vals, row, energy):
+    """The number of leading eigenpairs that hold ``energy`` of one ascending ``eigh``
+    spectrum (negative values as 0), as :func:`.solve._mapping` counts them (0: no energy)."""
+    d = vals.shape[1]
+    lam = np.empty(d)
+    for t in range(d):
+        v = vals[row, d - 1 - t]
+        lam[t] = v if v > 0.0 else 0.0
+    total = _pairwise_sum(lam, 0, d)
+    if not total > 0.0:
+        return 0
+    below = 0
+    run = 0.0
+    for t in range(d):
+        run += lam[t]
+        if run / total < energy - 1e-12:
+            below += 1
+    return min(below + 1, d)
+
+
+@jit
+def regress(vals, vecs, ga, keep, j0, energy, tcw, mu, rj, pred):
+    """Every member's map and its prediction of marker j, after the eigendecompositions
+    (:func:`.solve._mapping`, then Eq. 2): ``vals`` (2M, d), ``vecs`` (2M, d, d) of the Grams
+    ``ga`` (M, d, d) (first M) and of their masked forms (last M), ``keep`` (d,) the
+    coordinates that are not marker j's (from ``j0``); writes ``rj`` (M, d, 3), the columns
+    of R = Ũ T Uᵀ that give marker j, and ``pred`` (M, T, 3) = ``tcw @ rj + mu[j]`` for the
+    weighted test rows ``tcw`` (M, T, d) and the members' means ``mu`` (M, d)."""
+    n_m, d = ga.shape[0], ga.shape[1]
+    n_t = tcw.shape[1]
+    for i in range(n_m):
+        k = max(_rank(vals, i, energy), _rank(vals, n_m + i, energy), 1)
+        # U (d, k) and Ũ (d, k): the leading eigenvectors, largest first
+        u = np.empty((d, k))
+        ut = np.empty((d, k))
+        for a in range(d):
+            for b in range(k):
+                u[a, b] = vecs[i, a, d - 1 - b]
+                ut[a, b] = vecs[n_m + i, a, d - 1 - b]
+        lz0 = vals[n_m + i, d - 1]
+        lz0 = lz0 if lz0 > 0.0 else 0.0
+        cut = 1e-12 * max(lz0, 1e-300)
+        # T = diag(1/λ̃) Ũᵀ (Ã ᵀA) U, with ÃᵀA = ga * keep (rows of marker j zeroed)
+        left = np.zeros((k, d))  # Ũᵀ ÃᵀA
+        for b in range(k):
+            for c in range(d):
+                acc = 0.0
+                for a in range(d):
+                    if keep[a]:
+                        acc += ut[a, b] * ga[i, a, c]
+                left[b, c] = acc
+        tmat = np.empty((k, k))
+        for b in range(k):
+            lz = vals[n_m + i, d - 1 - b]
+            lz = lz if lz > 0.0 else 0.0
+            inv = 1.0 / max(lz, 1e-300) if lz > cut else 0.0
+            for e in range(k):
+                acc = 0.0
+                for c in range(d):
+                    acc += left[b, c] * u[c, e]
+                tmat[b, e] = inv * acc
+        # rj = Ũ (T U[j]ᵀ)
+        tu = np.empty((k, 3))
+        for b in range(k):
+            for q in range(3):
+                acc = 0.0
+                for e in range(k):
+                    acc += tmat[b, e] * u[j0 + q, e]
+                tu[b, q] = acc
+        for a in range(d):
+            for q in range(3):
+                acc = 0.0
+                for b in range(k):
+                    acc += ut[a, b] * tu[b, q]
+                rj[i, a, q] = acc
+        for r in range(n_t):
+            for q in range(3):
+                acc = 0.0
+                for a in range(d):
+                    acc += tcw[i, r, a] * rj[i, a, q]
+                pred[i, r, q] = acc + mu[i, j0 + q]
