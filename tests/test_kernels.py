@@ -45,28 +45,27 @@ def _numpy_frames(both, idx):
     return (tx, ty, onto), c, rot
 
 
-def _kernel_frames(kern, both, idx, axes, bad=0):
-    tx, ty, onto = axes
+def _kernel_frames(kern, both, idx, bad=0):
     c, rot = np.empty((idx.shape[0], both.shape[0], 1, 3)), np.empty((idx.shape[0], both.shape[0], 3, 3))
     local = np.empty((idx.shape[0],) + both.shape)
-    assert kern.plane_fit(both, idx, np.ascontiguousarray(tx[..., 0]), np.ascontiguousarray(ty[..., 0]),
-                          np.ascontiguousarray(onto), c, rot, local) == bad  # the degenerate rows counted
+    assert kern.plane_fit(both, idx, 0, c, rot, local) == bad  # the degenerate rows counted (template: row 0)
     return c, rot, local
 
 
 def test_plane_fit_and_change_of_frame_match_the_numpy_reference(kern):
     both, idx = _triangles(np.random.default_rng(0))
     axes, c_ref, rot_ref = _numpy_frames(both, idx)
-    c, rot, fused = _kernel_frames(kern, both, idx, axes)
+    c, rot, fused = _kernel_frames(kern, both, idx)
     np.testing.assert_allclose(c, c_ref, rtol=0, atol=1e-12)
     np.testing.assert_allclose(rot, rot_ref, rtol=0, atol=1e-14)
     # proper rotations, row by row
     np.testing.assert_allclose(rot @ rot.transpose(0, 1, 3, 2), np.broadcast_to(np.eye(3), rot.shape), atol=1e-13)
     np.testing.assert_allclose(np.linalg.det(rot), 1.0, atol=1e-13)
-    local = np.empty((idx.shape[0],) + both.shape)
-    kern.to_local(both, c, rot, local)
-    np.testing.assert_array_equal(fused, local)  # the fit's own change of frame: the same products
-    np.testing.assert_allclose(local, _to_local(both[None], c_ref, rot_ref), rtol=0, atol=1e-9)  # mm
+    np.testing.assert_allclose(fused, _to_local(both[None], c_ref, rot_ref), rtol=0, atol=1e-9)  # mm
+    c_test, rot_test = np.empty((3, 20, 1, 3)), np.empty((3, 20, 3, 3))
+    assert kern.plane_fit(both, idx, both.shape[0] - 20, c_test, rot_test, np.empty_like(fused)) == 0
+    np.testing.assert_array_equal(rot_test, rot[:, -20:])  # the frames of the last rows alone
+    np.testing.assert_array_equal(c_test, c[:, -20:])
 
 
 def test_degenerate_triangles_give_nan_not_an_error(kern):
@@ -74,7 +73,7 @@ def test_degenerate_triangles_give_nan_not_an_error(kern):
     both[5, 1] = both[5, 0]  # two reference markers on one point: no plane
     with np.errstate(invalid="ignore", divide="ignore"):
         axes, _, rot_ref = _numpy_frames(both, idx)
-    _, rot, _ = _kernel_frames(kern, both, idx, axes, bad=2)  # row 5 of the first two members
+    _, rot, _ = _kernel_frames(kern, both, idx, bad=2)  # row 5 of the first two members
     bad_ref = ~np.isfinite(rot_ref).all(axis=(2, 3))
     np.testing.assert_array_equal(~np.isfinite(rot).all(axis=(2, 3)), bad_ref)
     assert bad_ref[0, 5] and bad_ref[1, 5] and not bad_ref[2, 5]
@@ -230,3 +229,37 @@ def test_reports_say_which_path_the_fills_take(monkeypatch):
     assert f"{kernels.MIN_GAPS} gaps or more" in kernels.describe()
     monkeypatch.setenv(kernels.ENV, "numba")
     assert "every fill" in kernels.describe()
+
+
+@pytest.mark.parametrize("degenerate", [False, True])
+def test_piece_frames_match_the_numpy_path(kern, degenerate):
+    """A piece's members through the compiled path and through NumPy (also where a reference
+    triangle collapses: the NumPy path's general fit mends it in both)."""
+    from markerfill.methods import get_method
+    from markerfill.methods.lwpca.local_frames import _piece_frames
+
+    rng = np.random.default_rng(10)
+    x = rng.normal(size=(200, 6, 3)) * 100.0 + 400.0  # training rows: predictors, then the gap marker 5
+    test = rng.normal(size=(12, 6, 3)) * 100.0 + 400.0
+    for arr in (x, test):  # markers 0 and 1 move rigidly with the gap marker: the first two members' references
+        arr[:, 0] = arr[:, 5] + [30.0, 0.0, 0.0] + rng.normal(size=(arr.shape[0], 3)) * 0.1
+        arr[:, 1] = arr[:, 5] + [0.0, 40.0, 0.0] + rng.normal(size=(arr.shape[0], 3)) * 0.1
+    if degenerate:
+        x[30, 1] = x[30, 0]  # two markers on one point: every triangle with both has no plane
+    p = get_method("lwpca")._params()
+    with np.errstate(invalid="ignore", divide="ignore"):
+        ref = _piece_frames(x, test, 10, 5, np.arange(6), p, {})
+        with kernels.for_gaps(kernels.MIN_GAPS):
+            got = _piece_frames(x, test, 10, 5, np.arange(6), p, {})
+    for a, b in zip(ref[:2], got[:2]):
+        np.testing.assert_allclose(b, a, rtol=0, atol=1e-9)
+    for a, b in zip(ref[2], got[2]):
+        np.testing.assert_allclose(b, a, rtol=0, atol=1e-12)
+    assert np.isfinite(got[0]).all()
+    both = np.concatenate([x, test])
+    c, rot = np.empty((3, both.shape[0], 1, 3)), np.empty((3, both.shape[0], 3, 3))
+    order = [0, 1, 2, 3]  # (sets (0,1,2), (0,1,3), (0,2,3) of the ranks: markers 0 and 1 first)
+    idx = np.array([[0, 1, order[2]], [0, 1, order[3]], [0, order[2], order[3]]])
+    with np.errstate(invalid="ignore", divide="ignore"):
+        bad = kern.plane_fit(both, idx, 0, c, rot, np.empty((3,) + both.shape))
+    assert (bad > 0) == degenerate

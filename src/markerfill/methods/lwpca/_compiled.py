@@ -14,24 +14,45 @@ jit = numba.njit(cache=True, nogil=True, boundscheck=False, fastmath=False, erro
 
 
 @jit
-def plane_fit(both, idx, tx, ty, onto, c_out, rot_out, local):
-    """Every member's frame on every row, and the rows in it: ``both`` (N, markers, 3) mm,
-    ``idx`` (M, 3) the members' reference markers, (tx, ty) (3, M) and ``onto`` (M, 3, 3)
-    their templates' axes (:func:`markerfill.bodyframe.template_axes`); writes centroids
-    ``c_out`` (M, N, 1, 3), rotations ``rot_out`` (M, N, 3, 3), NaN where a triangle is
-    degenerate, and ``local`` (M, N, markers, 3) = ``(both - c) @ rot`` (NaN there).  The
-    formulas of :func:`markerfill.bodyframe.plane_frames`, one row at a time.  Returns the
-    number of degenerate rows (0: nothing to mend)."""
+def _template(p, i0, i1, i2):
+    """A member's template (its reference markers ``i0, i1, i2`` on the row ``p`` (markers, 3)
+    mm) as :func:`markerfill.bodyframe.template_axes` gives it: the points' in-plane coordinates
+    (tx, ty) and the axes [b1; b2; bn] by rows."""
+    cx = (p[i0, 0] + p[i1, 0] + p[i2, 0]) / 3.0
+    cy = (p[i0, 1] + p[i1, 1] + p[i2, 1]) / 3.0
+    cz = (p[i0, 2] + p[i1, 2] + p[i2, 2]) / 3.0
+    q0x, q0y, q0z = p[i0, 0] - cx, p[i0, 1] - cy, p[i0, 2] - cz
+    q1x, q1y, q1z = p[i1, 0] - cx, p[i1, 1] - cy, p[i1, 2] - cz
+    q2x, q2y, q2z = p[i2, 0] - cx, p[i2, 1] - cy, p[i2, 2] - cz
+    u0, u1, u2 = q1x - q0x, q1y - q0y, q1z - q0z
+    v0, v1, v2 = q2x - q0x, q2y - q0y, q2z - q0z
+    n0, n1, n2 = u1 * v2 - u2 * v1, u2 * v0 - u0 * v2, u0 * v1 - u1 * v0
+    nn = np.sqrt(n0 * n0 + n1 * n1 + n2 * n2)
+    n0, n1, n2 = n0 / nn, n1 / nn, n2 / nn
+    un = np.sqrt(u0 * u0 + u1 * u1 + u2 * u2)
+    b10, b11, b12 = u0 / un, u1 / un, u2 / un
+    b20, b21, b22 = n1 * b12 - n2 * b11, n2 * b10 - n0 * b12, n0 * b11 - n1 * b10
+    tx = (q0x * b10 + q0y * b11 + q0z * b12, q1x * b10 + q1y * b11 + q1z * b12, q2x * b10 + q2y * b11 + q2z * b12)
+    ty = (q0x * b20 + q0y * b21 + q0z * b22, q1x * b20 + q1y * b21 + q1z * b22, q2x * b20 + q2y * b21 + q2z * b22)
+    return tx, ty, (b10, b11, b12, b20, b21, b22, n0, n1, n2)
+
+
+@jit
+def plane_fit(both, idx, first, c_out, rot_out, local):
+    """Every member's frame on every row, and the rows in it: ``both`` (N, markers, 3) mm, its
+    first row the template, ``idx`` (M, 3) the members' reference markers; writes ``local``
+    (M, N, markers, 3) = ``(both - c) @ rot`` (NaN where a triangle is degenerate) and the
+    frames of rows ``first`` on: centroids ``c_out`` (M, N - first, 1, 3) and rotations
+    ``rot_out`` (M, N - first, 3, 3).  The
+    formulas of :func:`markerfill.bodyframe.plane_frames` (with :func:`~markerfill.bodyframe.template_axes`),
+    one row at a time.  Returns the number of degenerate rows (0: nothing to mend)."""
     n_m = idx.shape[0]
     n_rows, n_mk = both.shape[0], both.shape[1]
     bad = 0
     for k in range(n_m):
         i0, i1, i2 = idx[k, 0], idx[k, 1], idx[k, 2]
-        t0x, t1x, t2x = tx[0, k], tx[1, k], tx[2, k]
-        t0y, t1y, t2y = ty[0, k], ty[1, k], ty[2, k]
-        o00, o01, o02 = onto[k, 0, 0], onto[k, 0, 1], onto[k, 0, 2]
-        o10, o11, o12 = onto[k, 1, 0], onto[k, 1, 1], onto[k, 1, 2]
-        o20, o21, o22 = onto[k, 2, 0], onto[k, 2, 1], onto[k, 2, 2]
+        (t0x, t1x, t2x), (t0y, t1y, t2y), o = _template(both[0], i0, i1, i2)
+        o00, o01, o02, o10, o11, o12, o20, o21, o22 = o
         for n in range(n_rows):
             cx = (both[n, i0, 0] + both[n, i1, 0] + both[n, i2, 0]) / 3.0
             cy = (both[n, i0, 1] + both[n, i1, 1] + both[n, i2, 1]) / 3.0
@@ -59,21 +80,15 @@ def plane_fit(both, idx, tx, ty, onto, c_out, rot_out, local):
             c00, c01, c02 = cs * e10 - sn * e20, cs * e11 - sn * e21, cs * e12 - sn * e22
             c10, c11, c12 = sn * e10 + cs * e20, sn * e11 + cs * e21, sn * e12 + cs * e22
             # R = [col0 col1 n] @ [b1; b2; bn]
-            rot_out[k, n, 0, 0] = c00 * o00 + c10 * o10 + n0 * o20
-            rot_out[k, n, 0, 1] = c00 * o01 + c10 * o11 + n0 * o21
-            rot_out[k, n, 0, 2] = c00 * o02 + c10 * o12 + n0 * o22
-            rot_out[k, n, 1, 0] = c01 * o00 + c11 * o10 + n1 * o20
-            rot_out[k, n, 1, 1] = c01 * o01 + c11 * o11 + n1 * o21
-            rot_out[k, n, 1, 2] = c01 * o02 + c11 * o12 + n1 * o22
-            rot_out[k, n, 2, 0] = c02 * o00 + c12 * o10 + n2 * o20
-            rot_out[k, n, 2, 1] = c02 * o01 + c12 * o11 + n2 * o21
             r00, r01, r02 = c00 * o00 + c10 * o10 + n0 * o20, c00 * o01 + c10 * o11 + n0 * o21, c00 * o02 + c10 * o12 + n0 * o22
             r10, r11, r12 = c01 * o00 + c11 * o10 + n1 * o20, c01 * o01 + c11 * o11 + n1 * o21, c01 * o02 + c11 * o12 + n1 * o22
             r20, r21, r22 = c02 * o00 + c12 * o10 + n2 * o20, c02 * o01 + c12 * o11 + n2 * o21, c02 * o02 + c12 * o12 + n2 * o22
-            rot_out[k, n, 0, 0], rot_out[k, n, 0, 1], rot_out[k, n, 0, 2] = r00, r01, r02
-            rot_out[k, n, 1, 0], rot_out[k, n, 1, 1], rot_out[k, n, 1, 2] = r10, r11, r12
-            rot_out[k, n, 2, 0], rot_out[k, n, 2, 1], rot_out[k, n, 2, 2] = r20, r21, r22
-            c_out[k, n, 0, 0], c_out[k, n, 0, 1], c_out[k, n, 0, 2] = cx, cy, cz
+            if n >= first:  # (the frames kept: the test rows', to turn their fill back)
+                f = n - first
+                rot_out[k, f, 0, 0], rot_out[k, f, 0, 1], rot_out[k, f, 0, 2] = r00, r01, r02
+                rot_out[k, f, 1, 0], rot_out[k, f, 1, 1], rot_out[k, f, 1, 2] = r10, r11, r12
+                rot_out[k, f, 2, 0], rot_out[k, f, 2, 1], rot_out[k, f, 2, 2] = r20, r21, r22
+                c_out[k, f, 0, 0], c_out[k, f, 0, 1], c_out[k, f, 0, 2] = cx, cy, cz
             if not (abs(r00 + r01 + r02 + r10 + r11 + r12 + r20 + r21 + r22) < 10.0):
                 bad += 1  # (NaN: a degenerate triangle; a rotation's entries are bounded)
             for i in range(n_mk):
@@ -82,24 +97,6 @@ def plane_fit(both, idx, tx, ty, onto, c_out, rot_out, local):
                 local[k, n, i, 1] = x0 * r01 + x1 * r11 + x2 * r21
                 local[k, n, i, 2] = x0 * r02 + x1 * r12 + x2 * r22
     return bad
-
-
-@jit
-def to_local(both, c, rot, out):
-    """``out[k] = (both - c[k]) @ rot[k]`` row by row: ``both`` (N, markers, 3) mm, ``c``
-    (M, N, 1, 3), ``rot`` (M, N, 3, 3), ``out`` (M, N, markers, 3)."""
-    n_m, n_rows, n_mk = out.shape[0], out.shape[1], out.shape[2]
-    for k in range(n_m):
-        for n in range(n_rows):
-            r00, r01, r02 = rot[k, n, 0, 0], rot[k, n, 0, 1], rot[k, n, 0, 2]
-            r10, r11, r12 = rot[k, n, 1, 0], rot[k, n, 1, 1], rot[k, n, 1, 2]
-            r20, r21, r22 = rot[k, n, 2, 0], rot[k, n, 2, 1], rot[k, n, 2, 2]
-            cx, cy, cz = c[k, n, 0, 0], c[k, n, 0, 1], c[k, n, 0, 2]
-            for i in range(n_mk):
-                x0, x1, x2 = both[n, i, 0] - cx, both[n, i, 1] - cy, both[n, i, 2] - cz
-                out[k, n, i, 0] = x0 * r00 + x1 * r10 + x2 * r20
-                out[k, n, i, 1] = x0 * r01 + x1 * r11 + x2 * r21
-                out[k, n, i, 2] = x0 * r02 + x1 * r12 + x2 * r22
 
 
 @jit

@@ -102,6 +102,6 @@ def _compile():
 
     from . import _compiled as c
 
-    return types.SimpleNamespace(plane_fit=c.plane_fit, to_local=c.to_local, take_rows=c.take_rows, center=c.center,
+    return types.SimpleNamespace(plane_fit=c.plane_fit, take_rows=c.take_rows, center=c.center,
                                  weighted_rows=c.weighted_rows, pose_distances=c.pose_distances, finish=c.finish,
                                  regress=c.regress)

@@ -266,8 +266,10 @@ def _piece_frames(x, test, nt, jp, colsu, p, info, both=None, lazy=False, budget
             one_by_one = n_m * both.size > max(limit, stacked or 0)
             by_member = n_m * n_all * 9 > limit  # (the frames' own arrays: their triangles)
             n_x = x.shape[0]
-            with np.errstate(invalid="ignore", divide="ignore"):
-                tx, ty, onto = template_axes(x[0, idx])  # every member's template once (each its own bits)
+            kern = None if one_by_one else _kernels.get()  # (compiled: stacked members of a heavy fill)
+            if kern is None:
+                with np.errstate(invalid="ignore", divide="ignore"):
+                    tx, ty, onto = template_axes(x[0, idx])  # every member's template once (each its own bits)
             x0 = x[0]  # (the first training row: the degenerate triangles' template)
             if not one_by_one or lazy is not None:
                 regather = None  # (stacked members: ``both`` held throughout)
@@ -320,24 +322,22 @@ def _piece_frames(x, test, nt, jp, colsu, p, info, both=None, lazy=False, budget
                     return members
                 got = [rows(k, k + 1) for k in range(n_m)]
                 return np.concatenate([g[0] for g in got]), np.concatenate([g[1] for g in got]), frames
-            kern = _kernels.get()
-            if kern is None:
-                c, rot = fit(0, n_m)
-                frames[0][:], frames[1][:] = c[:, n_x:], rot[:, n_x:]
-                local = _to_local(both[None], c, rot)
-            else:
-                # the compiled fit and change of frame: one pass over each row (the same formulas)
+            if kern is not None:
+                # the compiled fit and change of frame: one pass over each row (the same formulas;
+                # its templates: both's first row, x[0]), the test rows' frames kept
                 both = np.ascontiguousarray(both, dtype=float)
-                c, rot = np.empty((n_m, n_all, 1, 3)), np.empty((n_m, n_all, 3, 3))
                 local = np.empty((n_m,) + both.shape)
-                if kern.plane_fit(both, idx, np.ascontiguousarray(tx[..., 0]), np.ascontiguousarray(ty[..., 0]),
-                                  np.ascontiguousarray(onto), c, rot, local):
-                    # degenerate triangles: the general fit there, then every row in its frame again
-                    _degenerate(c, rot, idx, x0, lambda ref_k: both, False)
-                    kern.to_local(both, c, rot, local)
-                frames[0][:], frames[1][:] = c[:, n_x:], rot[:, n_x:]
-                if lazy is None:  # (for _fill_piece: the whole array, which it de-means and weighs in place)
-                    return _Members.stacked(local[:, :n_x], local[:, n_x:], frames, whole=local)
+                if not kern.plane_fit(both, idx, n_x, frames[0], frames[1], local):
+                    if lazy is None:  # (for _fill_piece: the whole array, which it de-means and weighs in place)
+                        return _Members.stacked(local[:, :n_x], local[:, n_x:], frames, whole=local)
+                    return local[:, :n_x], local[:, n_x:], frames
+                # degenerate triangles (rare): the NumPy path, which mends them with the general fit
+                del local
+                with np.errstate(invalid="ignore", divide="ignore"):
+                    tx, ty, onto = template_axes(x[0, idx])
+            c, rot = fit(0, n_m)
+            frames[0][:], frames[1][:] = c[:, n_x:], rot[:, n_x:]
+            local = _to_local(both[None], c, rot)
             return local[:, :n_x], local[:, n_x:], frames
     elif p.frame == "local":
         order = _rigid_order(x, ref, jp)
