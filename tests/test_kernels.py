@@ -89,8 +89,13 @@ def test_copies_and_weights_are_bit_identical(kern):
     xc = rng.normal(size=(3, 200, 24))
     use, t = np.sort(rng.choice(200, 150, replace=False)), rng.uniform(0.1, 1.0, 150)
     got = np.empty((3, 150, 24))
-    kern.weighted_rows(xc, use, t, got)
-    np.testing.assert_array_equal(got, xc[:, use] * t[:, None])
+    shift = rng.normal(size=(3, 24))
+    shift[0] = 0.0
+    kern.weighted_rows(xc, use, t, shift, got)
+    ref = xc - shift[:, None]
+    np.testing.assert_array_equal(got, ref[:, use] * t[:, None])
+    kern.weighted_rows(xc, use, t, shift, xc)  # in place
+    np.testing.assert_array_equal(xc[:, :150], got)
 
 
 def test_center_is_the_mean_of_the_training_rows(kern):
@@ -99,9 +104,12 @@ def test_center_is_the_mean_of_the_training_rows(kern):
     mu = np.empty((3, 24))
     ref_mu = local[:, :n_x].mean(axis=1)
     ref = local - ref_mu[:, None]
-    kern.center(local, n_x, mu)
-    np.testing.assert_allclose(mu, ref_mu, rtol=1e-15)
-    np.testing.assert_allclose(local, ref, rtol=0, atol=1e-12)
+    raw = local.copy()
+    kern.center(local, n_x, 1, mu)
+    np.testing.assert_array_equal(mu, ref_mu)  # NumPy's sum over an outer axis: row after row
+    np.testing.assert_array_equal(local[0], ref[0])
+    np.testing.assert_array_equal(local[1:, n_x:], ref[1:, n_x:])  # every member's test rows
+    np.testing.assert_array_equal(local[1:, :n_x], raw[1:, :n_x])  # the others' training rows: as they were
 
 
 def test_pose_weights_match_the_numpy_reference(monkeypatch, kern):

@@ -110,10 +110,12 @@ def take_rows(src, rows, cols, out):
 
 
 @jit
-def center(local, n_x, mu):
-    """De-mean every member's rows (M, N, d) in place by the mean of its first ``n_x`` rows
-    (the training rows), written to ``mu`` (M, d): each column summed row after row and
-    divided by ``n_x``, as ``local[:, :n_x].mean(axis=1)`` sums an outer axis."""
+def center(local, n_x, n_full, mu):
+    """The mean of every member's first ``n_x`` rows (M, N, d) (the training rows), written to
+    ``mu`` (M, d): each column summed row after row and divided by ``n_x``, as
+    ``local[:, :n_x].mean(axis=1)`` sums an outer axis; the rows de-meaned in place: every
+    member's test rows (``n_x`` on), the training rows of the first ``n_full`` members only (the
+    others are de-meaned as they are weighed, :func:`weighted_rows`: one pass fewer)."""
     n_m, n_rows, d = local.shape
     for k in range(n_m):
         for c in range(d):
@@ -123,23 +125,25 @@ def center(local, n_x, mu):
                 mu[k, c] += local[k, n, c]
         for c in range(d):
             mu[k, c] /= n_x
-        for n in range(n_rows):
+        for n in range(0 if k < n_full else n_x, n_rows):
             for c in range(d):
                 local[k, n, c] -= mu[k, c]
 
 
 @jit
-def weighted_rows(xc, use, t, out):
-    """``out[k, i] = xc[k, use[i]] * t[i]``: the rows that count, scaled by their weight
-    (what the weighted Gram is the product of; the same products as ``xc[:, use] * t``).
-    ``out`` may be ``xc`` itself (``use`` ascending: each row is read before it is written)."""
+def weighted_rows(xc, use, t, shift, out):
+    """``out[k, i] = (xc[k, use[i]] - shift[k]) * t[i]``: the rows that count, de-meaned
+    (``shift`` (M, d): a member's mean, 0 where its rows are de-meaned already) and scaled by
+    their weight (what the weighted Gram is the product of; the same operations as de-meaning,
+    then ``xc[:, use] * t``).  ``out`` may be ``xc`` itself (``use`` ascending: each row is read
+    before it is written)."""
     n_m, d = xc.shape[0], xc.shape[2]
     for k in range(n_m):
         for i in range(use.shape[0]):
             r = use[i]
             w = t[i]
             for c in range(d):
-                out[k, i, c] = xc[k, r, c] * w
+                out[k, i, c] = (xc[k, r, c] - shift[k, c]) * w
 
 
 @jit

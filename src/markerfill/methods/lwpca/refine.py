@@ -229,10 +229,11 @@ def _fill_piece(m, miss, x_all, r_all, obs, n_frames_row, dist, p, j, a, b, a0, 
             members.rows = None  # the gathered rows and their frames, no longer needed (memory)
         t_edges.append(tl[:, nt:, jp].copy())  # the edge rows' observed marker j, in each frame
         if kern is not None:
-            # every member's training and test rows de-meaned in place, in one pass (the same sums)
+            # the members' means (the same sums); their test rows and the first member's training
+            # rows (the pose weights') de-meaned in place, the others' as they are weighed below
             flat = whole.reshape(n_members, -1, d)
             mu = np.empty((n_members, d))
-            kern.center(flat, n_x, mu)
+            kern.center(flat, n_x, 1, mu)
             xc, tc = flat[:, :n_x], flat[:, n_x:]
         else:
             xc = xl.reshape(g1 - g0, -1, d)
@@ -253,13 +254,16 @@ def _fill_piece(m, miss, x_all, r_all, obs, n_frames_row, dist, p, j, a, b, a0, 
                 return None
             t1 = trow if n_use == use.size else trow[use]
             t2 = t1 ** 2
-        if n_use == use.size:
-            xu = xc  # no copy when all rows count
-        elif kern is not None:
-            # the rows that count, scaled by their weight and moved to the front in place, in one
-            # pass (the same products; each row is read before any row after it is written)
-            kern.weighted_rows(xc, np.flatnonzero(use), t1, xc)
+        if kern is not None:
+            # the rows that count, de-meaned, scaled by their weight and moved to the front in
+            # place, in one pass (the same operations; each row is read before any row after it
+            # is written)
+            shift = mu.copy()
+            shift[0] = 0.0  # (the first member's rows: de-meaned already)
+            kern.weighted_rows(xc, np.flatnonzero(use), t1, shift, xc)
             xu = xc[:, :n_use]
+        elif n_use == use.size:
+            xu = xc  # no copy when all rows count
         elif g1 - g0 == 1:
             # the rows that count, moved to the front in place (the same values and layout as
             # the copy xc[:, use], without a second array of that size)
@@ -271,7 +275,7 @@ def _fill_piece(m, miss, x_all, r_all, obs, n_frames_row, dist, p, j, a, b, a0, 
         # Grams of A_w = T X S and Ã_w = T Z S (Z: X with marker j zeroed) from C = (T X)ᵀ (T X):
         # the rows scaled by their weight in place (no weighted copy: issue 15, memory), the
         # product of a matrix with its own transpose (BLAS syrk: half the work of a general one)
-        if kern is None or n_use == use.size:
+        if kern is None:
             xu *= t1[:, None]
         grams.append(np.stack([xk.T @ xk for xk in xu]) if xu.shape[0] > 1 else (xu[0].T @ xu[0])[None])
         if g0 == 0:
