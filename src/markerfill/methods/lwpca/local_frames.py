@@ -35,7 +35,12 @@ def _rigid_order(x: np.ndarray, ref: np.ndarray, j: int) -> np.ndarray:
         v *= v
         dist = v if dist is None else dist + v
     np.sqrt(dist, out=dist)
-    return idx[np.argsort(dist.std(axis=0), kind="stable")]
+    # the standard deviation over rows as np.std computes it (the mean, the squared deviations,
+    # their mean, the root: the same ufuncs on the same bits) without its generic machinery
+    dev = dist - np.add.reduce(dist, axis=0, keepdims=True) / dist.shape[0]
+    np.multiply(dev, dev, out=dev)
+    spread = np.sqrt(np.add.reduce(dev, axis=0) / dist.shape[0])
+    return idx[np.argsort(spread, kind="stable")]
 
 
 

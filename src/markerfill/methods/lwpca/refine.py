@@ -412,4 +412,14 @@ def _pose_weights(x: np.ndarray, tt: np.ndarray, w: np.ndarray, sigma: float, bu
         g += tt2[None, :]
         near[r0: r0 + block] = g.min(axis=1)
     d2 = near if kern is not None else np.maximum(near + np.einsum("ij,j,ij->i", x, w, x), 0.0)
-    return np.exp(-d2 / (max(float(np.median(d2)), 1e-12) * sigma ** 2))
+    return np.exp(-d2 / (max(_median(d2), 1e-12) * sigma ** 2))
+
+
+
+def _median(v: np.ndarray) -> float:
+    """``np.median`` of a finite 1-D array, its arithmetic (the middle value, or the mean of the
+    two middle values) without its generic machinery: the same bits, a third of the time."""
+    n = v.size
+    lo, hi = (n - 1) // 2, n // 2
+    part = np.partition(v, [lo, hi] if lo != hi else hi)
+    return float(part[hi]) if lo == hi else float((part[lo] + part[hi]) / 2.0)
