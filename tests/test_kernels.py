@@ -117,7 +117,7 @@ def test_pose_weights_match_the_numpy_reference(monkeypatch, kern):
     x, tt = rng.normal(size=(700, 24)) * 30, rng.normal(size=(40, 24)) * 30
     w = rng.uniform(0, 1, 24)
     w[6:9] = 0.0  # the gap marker's coordinates
-    with kernels.for_gaps(kernels.MIN_GAPS) as used:
+    with kernels.for_fill(kernels.MIN_GAPS, kernels.MIN_FRAMES) as used:
         assert used is kern
         fast = _pose_weights(x, tt, w, 1.5, budget=4000)  # in blocks of rows
     assert kernels.get() is None  # (outside a fill: the NumPy path)
@@ -184,17 +184,19 @@ def test_ramp_and_frames_back_match_the_numpy_reference(kern, n_b, n_a, inner_b,
 def test_the_path_is_chosen_per_fill_from_its_gaps_and_the_environment(monkeypatch):
     monkeypatch.setenv(kernels.ENV, "numpy")
     assert not kernels.enabled()
-    with kernels.for_gaps(10 ** 6) as used:
+    with kernels.for_fill(10 ** 6, 10 ** 6) as used:
         assert used is None and kernels.get() is None
     monkeypatch.setenv(kernels.ENV, "")
     assert kernels.enabled()
-    with kernels.for_gaps(kernels.MIN_GAPS - 1) as used:
+    with kernels.for_fill(kernels.MIN_GAPS - 1, 10 ** 6) as used:
         assert used is None  # a light fill: numba not worth loading for it
-    with kernels.for_gaps(kernels.MIN_GAPS) as used:
+    with kernels.for_fill(10 ** 6, kernels.MIN_FRAMES - 1) as used:
+        assert used is None  # a short trial: its pieces have few rows
+    with kernels.for_fill(kernels.MIN_GAPS, kernels.MIN_FRAMES) as used:
         assert used is not None and kernels.get() is used
     assert kernels.get() is None
     monkeypatch.setenv(kernels.ENV, "numba")
-    with kernels.for_gaps(1) as used:
+    with kernels.for_fill(1, 1) as used:
         assert used is not None
 
 
@@ -234,7 +236,7 @@ def test_reports_say_which_path_the_fills_take(monkeypatch):
     monkeypatch.setenv(kernels.ENV, "numpy")
     assert "NumPy" in kernels.describe()
     monkeypatch.delenv(kernels.ENV)
-    assert f"{kernels.MIN_GAPS} gaps or more" in kernels.describe()
+    assert f"{kernels.MIN_GAPS} gaps or more on {kernels.MIN_FRAMES} frames" in kernels.describe()
     monkeypatch.setenv(kernels.ENV, "numba")
     assert "every fill" in kernels.describe()
 
@@ -257,7 +259,7 @@ def test_piece_frames_match_the_numpy_path(kern, degenerate):
     p = get_method("lwpca")._params()
     with np.errstate(invalid="ignore", divide="ignore"):
         ref = _piece_frames(x, test, 10, 5, np.arange(6), p, {})
-        with kernels.for_gaps(kernels.MIN_GAPS):
+        with kernels.for_fill(kernels.MIN_GAPS, kernels.MIN_FRAMES):
             got = _piece_frames(x, test, 10, 5, np.arange(6), p, {})
     for a, b in zip(ref[:2], got[:2]):
         np.testing.assert_allclose(b, a, rtol=0, atol=1e-9)

@@ -11,7 +11,8 @@ The NumPy code stays the reference, and the path taken without numba.  The kerne
 formulas operation by operation; sums and products run in another order, so their values
 agree with it to rounding (~1e-9 mm on a fill), not bit for bit, and every discrete choice
 (neighbours, ranks, rows) is made by the same code on the same bits.  A fill uses them when it
-has :data:`MIN_GAPS` gaps or more (below, loading numba costs more than they save), decided
+has :data:`MIN_GAPS` gaps or more on a trial of :data:`MIN_FRAMES` frames or more (below, loading
+numba, ~0.5 s a process, costs more than they save: a short trial's pieces have few rows), decided
 from the fill alone; ``MARKERFILL_KERNELS=numpy`` / ``numba`` overrides.  numba is imported on
 the first fill that uses them, never at start-up.
 """
@@ -24,12 +25,15 @@ import os
 import warnings
 
 #: environment variable: "numpy" never uses the kernels, "numba" uses them on every fill,
-#: unset (or "auto") on fills of at least :data:`MIN_GAPS` gaps
+#: unset (or "auto") on heavy fills (:data:`MIN_GAPS`, :data:`MIN_FRAMES`)
 ENV = "MARKERFILL_KERNELS"
 
-#: fills of fewer gaps keep the NumPy path: loading numba costs ~0.3 s once per process (~2 s the
-#: first time it compiles the kernels on a machine), the kernels save ~3 ms per gap
+#: fills of fewer gaps keep the NumPy path: loading numba costs ~0.5 s once per process (~5 s the
+#: first time it compiles the kernels on a machine), the kernels save ~3 ms per gap of a long trial
 MIN_GAPS = 64
+#: ... on trials of fewer frames too (~1.5 us saved per training row of a piece; a piece of a
+#: short trial has few): PlugInC3D (281 frames, 104 gaps) took 0.72 s, 1.26 s with the kernels
+MIN_FRAMES = 2000
 
 _loaded: object = None  # None: not tried yet; False: unavailable; else the namespace
 _active: contextvars.ContextVar = contextvars.ContextVar("markerfill_lwpca_kernels", default=None)
@@ -63,12 +67,13 @@ def enabled() -> bool:
 
 
 @contextlib.contextmanager
-def for_gaps(n_gaps: int):
-    """Within: :func:`get` gives the kernels where this fill (of ``n_gaps`` gaps) uses them
-    (:data:`ENV`, :data:`MIN_GAPS`), else None.  Decided per fill, from the fill alone, so that
-    the same fill always takes the same path whatever the process filled before."""
+def for_fill(n_gaps: int, n_frames: int):
+    """Within: :func:`get` gives the kernels where this fill (of ``n_gaps`` gaps on a trial of
+    ``n_frames`` frames) uses them (:data:`ENV`, :data:`MIN_GAPS`, :data:`MIN_FRAMES`), else
+    None.  Decided per fill, from the fill alone, so that the same fill always takes the same
+    path whatever the process filled before."""
     mode = _mode()
-    use = mode == "numba" or (mode != "numpy" and n_gaps >= MIN_GAPS)
+    use = mode == "numba" or (mode != "numpy" and n_gaps >= MIN_GAPS and n_frames >= MIN_FRAMES)
     token = _active.set(load() if use else None)
     try:
         yield _active.get()
@@ -77,7 +82,7 @@ def for_gaps(n_gaps: int):
 
 
 def get():
-    """The kernels the current fill uses (:func:`for_gaps`), or None: the NumPy path."""
+    """The kernels the current fill uses (:func:`for_fill`), or None: the NumPy path."""
     return _active.get()
 
 
@@ -93,7 +98,7 @@ def describe() -> str:
         return "lwpca kernels: NumPy (numba not installed)"
     if mode == "numpy":
         return f"lwpca kernels: NumPy ({ENV}=numpy; numba {version} installed)"
-    when = "every fill" if mode == "numba" else f"fills of {MIN_GAPS} gaps or more"
+    when = "every fill" if mode == "numba" else f"fills of {MIN_GAPS} gaps or more on {MIN_FRAMES} frames or more"
     return f"lwpca kernels: numba {version} on {when}"
 
 

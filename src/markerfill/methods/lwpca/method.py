@@ -183,7 +183,7 @@ class LWPCA(FillMethod):
         return int(math.ceil(3 * self.sigma_t)) if math.isfinite(self.sigma_t) else 60
 
     def fill(self, trial: Trial, gaps: Sequence[Gap], training: Sequence[Trial] = ()) -> Filled:
-        with _kernels.for_gaps(len(gaps)):  # (compiled kernels on heavy fills, where installed)
+        with _kernels.for_fill(len(gaps), trial.n_frames):  # (compiled kernels on heavy fills, where installed)
             return self._fill(trial, gaps, training)
 
     def fill_pieces(self, trial: Trial, gaps: Sequence[Gap],
@@ -193,7 +193,7 @@ class LWPCA(FillMethod):
         result: each window's fill goes through buffers of its own rows (the acceptance step's
         re-run of a few failed pieces, issue 15: memory)."""
         store = _PieceStore(gaps)
-        with _kernels.for_gaps(len(gaps)):
+        with _kernels.for_fill(len(gaps), trial.n_frames):
             self._fill(trial, gaps, training, store)
         return store.values, store.errors
 
