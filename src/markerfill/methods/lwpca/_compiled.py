@@ -14,27 +14,41 @@ jit = numba.njit(cache=True, nogil=True, boundscheck=False, fastmath=False, erro
 
 
 @jit
-def _template(p, i0, i1, i2):
-    """A member's template (its reference markers ``i0, i1, i2`` on the row ``p`` (markers, 3)
-    mm) as :func:`markerfill.bodyframe.template_axes` gives it: the points' in-plane coordinates
-    (tx, ty) and the axes [b1; b2; bn] by rows."""
+def _triangle(p, i0, i1, i2):
+    """The triangle of markers ``i0, i1, i2`` on the row ``p`` (markers, 3) mm, as
+    :func:`markerfill.bodyframe.plane_frames` sets it up: its centroid, its points about it, the
+    unit normal n and the in-plane axes e1 (along the first edge) and e2 = n x e1."""
     cx = (p[i0, 0] + p[i1, 0] + p[i2, 0]) / 3.0
     cy = (p[i0, 1] + p[i1, 1] + p[i2, 1]) / 3.0
     cz = (p[i0, 2] + p[i1, 2] + p[i2, 2]) / 3.0
-    q0x, q0y, q0z = p[i0, 0] - cx, p[i0, 1] - cy, p[i0, 2] - cz
-    q1x, q1y, q1z = p[i1, 0] - cx, p[i1, 1] - cy, p[i1, 2] - cz
-    q2x, q2y, q2z = p[i2, 0] - cx, p[i2, 1] - cy, p[i2, 2] - cz
-    u0, u1, u2 = q1x - q0x, q1y - q0y, q1z - q0z
-    v0, v1, v2 = q2x - q0x, q2y - q0y, q2z - q0z
+    q0 = (p[i0, 0] - cx, p[i0, 1] - cy, p[i0, 2] - cz)
+    q1 = (p[i1, 0] - cx, p[i1, 1] - cy, p[i1, 2] - cz)
+    q2 = (p[i2, 0] - cx, p[i2, 1] - cy, p[i2, 2] - cz)
+    u0, u1, u2 = q1[0] - q0[0], q1[1] - q0[1], q1[2] - q0[2]
+    v0, v1, v2 = q2[0] - q0[0], q2[1] - q0[1], q2[2] - q0[2]
     n0, n1, n2 = u1 * v2 - u2 * v1, u2 * v0 - u0 * v2, u0 * v1 - u1 * v0
     nn = np.sqrt(n0 * n0 + n1 * n1 + n2 * n2)
     n0, n1, n2 = n0 / nn, n1 / nn, n2 / nn
     un = np.sqrt(u0 * u0 + u1 * u1 + u2 * u2)
-    b10, b11, b12 = u0 / un, u1 / un, u2 / un
-    b20, b21, b22 = n1 * b12 - n2 * b11, n2 * b10 - n0 * b12, n0 * b11 - n1 * b10
-    tx = (q0x * b10 + q0y * b11 + q0z * b12, q1x * b10 + q1y * b11 + q1z * b12, q2x * b10 + q2y * b11 + q2z * b12)
-    ty = (q0x * b20 + q0y * b21 + q0z * b22, q1x * b20 + q1y * b21 + q1z * b22, q2x * b20 + q2y * b21 + q2z * b22)
-    return tx, ty, (b10, b11, b12, b20, b21, b22, n0, n1, n2)
+    e10, e11, e12 = u0 / un, u1 / un, u2 / un
+    e2 = (n1 * e12 - n2 * e11, n2 * e10 - n0 * e12, n0 * e11 - n1 * e10)
+    return (cx, cy, cz), (q0, q1, q2), (n0, n1, n2), (e10, e11, e12), e2
+
+
+@jit
+def _in_plane(q, e):
+    """The points ``q`` (three (x, y, z)) along the axis ``e``."""
+    return (q[0][0] * e[0] + q[0][1] * e[1] + q[0][2] * e[2], q[1][0] * e[0] + q[1][1] * e[1] + q[1][2] * e[2],
+            q[2][0] * e[0] + q[2][1] * e[1] + q[2][2] * e[2])
+
+
+@jit
+def _template(p, i0, i1, i2):
+    """A member's template (its reference markers ``i0, i1, i2`` on the row ``p`` (markers, 3)
+    mm) as :func:`markerfill.bodyframe.template_axes` gives it: the points' in-plane coordinates
+    (tx, ty) and the axes [b1; b2; bn] by rows."""
+    _, q, n, b1, b2 = _triangle(p, i0, i1, i2)
+    return _in_plane(q, b1), _in_plane(q, b2), (b1[0], b1[1], b1[2], b2[0], b2[1], b2[2], n[0], n[1], n[2])
 
 
 @jit
@@ -54,25 +68,12 @@ def plane_fit(both, idx, first, c_out, rot_out, local):
         (t0x, t1x, t2x), (t0y, t1y, t2y), o = _template(both[0], i0, i1, i2)
         o00, o01, o02, o10, o11, o12, o20, o21, o22 = o
         for n in range(n_rows):
-            cx = (both[n, i0, 0] + both[n, i1, 0] + both[n, i2, 0]) / 3.0
-            cy = (both[n, i0, 1] + both[n, i1, 1] + both[n, i2, 1]) / 3.0
-            cz = (both[n, i0, 2] + both[n, i1, 2] + both[n, i2, 2]) / 3.0
-            a0x, a0y, a0z = both[n, i0, 0] - cx, both[n, i0, 1] - cy, both[n, i0, 2] - cz
-            a1x, a1y, a1z = both[n, i1, 0] - cx, both[n, i1, 1] - cy, both[n, i1, 2] - cz
-            a2x, a2y, a2z = both[n, i2, 0] - cx, both[n, i2, 1] - cy, both[n, i2, 2] - cz
-            u0, u1, u2 = a1x - a0x, a1y - a0y, a1z - a0z
-            v0, v1, v2 = a2x - a0x, a2y - a0y, a2z - a0z
-            n0, n1, n2 = u1 * v2 - u2 * v1, u2 * v0 - u0 * v2, u0 * v1 - u1 * v0
-            nn = np.sqrt(n0 * n0 + n1 * n1 + n2 * n2)
-            n0, n1, n2 = n0 / nn, n1 / nn, n2 / nn
-            un = np.sqrt(u0 * u0 + u1 * u1 + u2 * u2)
-            e10, e11, e12 = u0 / un, u1 / un, u2 / un
-            e20, e21, e22 = n1 * e12 - n2 * e11, n2 * e10 - n0 * e12, n0 * e11 - n1 * e10
+            (cx, cy, cz), q, (n0, n1, n2), e1, e2 = _triangle(both[n], i0, i1, i2)
+            e10, e11, e12 = e1
+            e20, e21, e22 = e2
             # the points' in-plane coordinates and the best in-plane angle (cos, sin)
-            p0x, p1x, p2x = (a0x * e10 + a0y * e11 + a0z * e12, a1x * e10 + a1y * e11 + a1z * e12,
-                             a2x * e10 + a2y * e11 + a2z * e12)
-            p0y, p1y, p2y = (a0x * e20 + a0y * e21 + a0z * e22, a1x * e20 + a1y * e21 + a1z * e22,
-                             a2x * e20 + a2y * e21 + a2z * e22)
+            p0x, p1x, p2x = _in_plane(q, e1)
+            p0y, p1y, p2y = _in_plane(q, e2)
             cs = (p0x * t0x + p1x * t1x + p2x * t2x) + (p0y * t0y + p1y * t1y + p2y * t2y)
             sn = (p0x * t0y + p1x * t1y + p2x * t2y) - (p0y * t0x + p1y * t1x + p2y * t2x)
             r = np.hypot(cs, sn)
