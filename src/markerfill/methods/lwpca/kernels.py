@@ -44,7 +44,7 @@ def _mode() -> str:
 
 
 def load():
-    """The compiled kernels (a namespace), compiled or read from numba's cache on the first call;
+    """The compiled kernels (the module :mod:`._compiled`), imported on the first call;
     None where numba is absent, fails to compile, or ``MARKERFILL_KERNELS=numpy``."""
     global _loaded
     if _mode() == "numpy":
@@ -103,10 +103,6 @@ def describe() -> str:
 
 
 def _compile():
-    import types
+    from . import _compiled  # (numba imported here; the kernels compiled or read from its cache when first called)
 
-    from . import _compiled as c
-
-    return types.SimpleNamespace(plane_fit=c.plane_fit, take_rows=c.take_rows, center=c.center,
-                                 weighted_rows=c.weighted_rows, pose_distances=c.pose_distances, finish=c.finish,
-                                 regress=c.regress)
+    return _compiled

@@ -271,10 +271,21 @@ def _piece_frames(x, test, nt, jp, colsu, p, info, both=None, lazy=False, budget
             one_by_one = n_m * both.size > max(limit, stacked or 0)
             by_member = n_m * n_all * 9 > limit  # (the frames' own arrays: their triangles)
             n_x = x.shape[0]
+            # the test rows' frames (to turn the fill back), filled in as each member is fitted
+            frames = (np.empty((n_m, n_all - n_x, 1, 3)), np.empty((n_m, n_all - n_x, 3, 3)))
             kern = None if one_by_one else _kernels.get()  # (compiled: stacked members of a heavy fill)
-            if kern is None:
-                with np.errstate(invalid="ignore", divide="ignore"):
-                    tx, ty, onto = template_axes(x[0, idx])  # every member's template once (each its own bits)
+            if kern is not None:
+                # the compiled fit and change of frame: one pass over each row (the same formulas;
+                # its templates: both's first row, x[0]), the test rows' frames kept
+                both = np.ascontiguousarray(both, dtype=float)
+                local = np.empty((n_m,) + both.shape)
+                if not kern.plane_fit(both, idx, n_x, frames[0], frames[1], local):
+                    if lazy is None:  # (for _fill_piece: the whole array, which it de-means and weighs in place)
+                        return _Members.stacked(local[:, :n_x], local[:, n_x:], frames, whole=local)
+                    return local[:, :n_x], local[:, n_x:], frames
+                del local  # degenerate triangles (rare): the NumPy path below, which mends them
+            with np.errstate(invalid="ignore", divide="ignore"):
+                tx, ty, onto = template_axes(x[0, idx])  # every member's template once (each its own bits)
             x0 = x[0]  # (the first training row: the degenerate triangles' template)
             if not one_by_one or lazy is not None:
                 regather = None  # (stacked members: ``both`` held throughout)
@@ -309,8 +320,6 @@ def _piece_frames(x, test, nt, jp, colsu, p, info, both=None, lazy=False, budget
                             regather is not None)
                 return c, rot
 
-            # the test rows' frames (to turn the fill back), filled in as each member is fitted
-            frames = (np.empty((n_m, n_all - n_x, 1, 3)), np.empty((n_m, n_all - n_x, 3, 3)))
             if one_by_one:
                 # member by member: one member's frames and (rows, markers, 3) at a time (issue 15: memory)
                 def rows(k0, k1):
@@ -327,19 +336,6 @@ def _piece_frames(x, test, nt, jp, colsu, p, info, both=None, lazy=False, budget
                     return members
                 got = [rows(k, k + 1) for k in range(n_m)]
                 return np.concatenate([g[0] for g in got]), np.concatenate([g[1] for g in got]), frames
-            if kern is not None:
-                # the compiled fit and change of frame: one pass over each row (the same formulas;
-                # its templates: both's first row, x[0]), the test rows' frames kept
-                both = np.ascontiguousarray(both, dtype=float)
-                local = np.empty((n_m,) + both.shape)
-                if not kern.plane_fit(both, idx, n_x, frames[0], frames[1], local):
-                    if lazy is None:  # (for _fill_piece: the whole array, which it de-means and weighs in place)
-                        return _Members.stacked(local[:, :n_x], local[:, n_x:], frames, whole=local)
-                    return local[:, :n_x], local[:, n_x:], frames
-                # degenerate triangles (rare): the NumPy path, which mends them with the general fit
-                del local
-                with np.errstate(invalid="ignore", divide="ignore"):
-                    tx, ty, onto = template_axes(x[0, idx])
             c, rot = fit(0, n_m)
             frames[0][:], frames[1][:] = c[:, n_x:], rot[:, n_x:]
             local = _to_local(both[None], c, rot)

@@ -204,20 +204,18 @@ class _StackedRows:
         c3 = (3 * cols[:, None] + np.arange(3)).ravel()
         kern = _kernels.get()
         if kern is not None and not self.lean:
-            # the compiled copy, part by part (the same values and layout as the fancy index)
+            # the compiled copy, part by part (the same values and layout as the fancy index),
+            # where the chunks' rows come first (as a piece asks for them)
             out = np.empty((at.size, c3.size))
             if self._flat is None:
                 kern.take_rows(self.whole().reshape(self.shape[0], -1), at, c3, out)
-            else:
-                k = self._n_train
-                n_first = int(np.count_nonzero(at < k))
-                if n_first and at[:n_first].max() >= k:  # (rows of the chunks not first: mixed)
-                    kern = None
-                else:
-                    if n_first:
-                        kern.take_rows(self._train, at[:n_first], c3, out[:n_first])
-                    kern.take_rows(self._flat, self._frame_of[at[n_first:] - k], c3, out[n_first:])
-            if kern is not None:
+                return out.reshape(at.size, cols.size, 3)
+            k = self._n_train
+            n_first = int(np.count_nonzero(at < k))
+            if not n_first or at[:n_first].max() < k:
+                if n_first:
+                    kern.take_rows(self._train, at[:n_first], c3, out[:n_first])
+                kern.take_rows(self._flat, self._frame_of[at[n_first:] - k], c3, out[n_first:])
                 return out.reshape(at.size, cols.size, 3)
         if self._flat is None:
             flat = self.whole().reshape(self.shape[0], -1)

@@ -297,28 +297,19 @@ def _fill_piece(m, miss, x_all, r_all, obs, n_frames_row, dist, p, j, a, b, a0, 
         vals, vecs = _eigh_pairs(ga, ga * (keep[:, None] * keep[None, :]))
         rjs, pred = np.empty((n_members, d, 3)), np.empty((n_members, tcw.shape[1], 3))
         kern.regress(vals, vecs, ga, keep, 3 * jp, p.energy, tcw, mu, rjs, pred)
-        maps = []
     else:
         maps = _mapping(ga, ga * (keep[:, None] * keep[None, :]), _KeptRows(ga, keep), p.energy)
-        rjs = pred = None
-    preds = []
-    resid = np.nan
-    if rjs is not None:  # the model's weighted error on its own training rows, as below
-        amat = rjs[0] * -(sw * keep)[:, None]
-        amat[c3] += np.eye(3)
-        resid = float(np.sqrt(max(float(np.einsum("ij,ij->", amat, c0 @ amat)), 0.0) / t2.sum()))
-    for k, (u, ut, tmat) in enumerate(maps):
-        rj = ut @ (tmat @ u[c3].T)  # the three columns of R = Ũ T Uᵀ that give marker j
-        preds.append(tcw[k] @ rj + mu[k, c3])
-        if k == 0:  # the model's weighted error on its own training rows (for the confidence)
-            # T res = T X A with A = E_j - S_keep R_j (E_j: marker j's coordinates), so
-            # Σ |T res|² = trace(Aᵀ C A) from the member's Gram C = (T X)ᵀ (T X): the rows need not
-            # be kept until the map is known (issue 15, memory)
-            amat = rj * -(sw * keep)[:, None]
-            amat[c3] += np.eye(3)
-            resid = float(np.sqrt(max(float(np.einsum("ij,ij->", amat, c0 @ amat)), 0.0) / t2.sum()))
-    if pred is None:
-        pred = np.stack(preds)  # (M, nt + edge rows, 3) in each member's frame
+        # the three columns of R = Ũ T Uᵀ that give marker j, and each member's prediction
+        # (M, nt + edge rows, 3) in its own frame
+        rjs = np.stack([ut @ (tmat @ u[c3].T) for u, ut, tmat in maps])
+        pred = np.stack([tcw[k] @ rjs[k] + mu[k, c3] for k in range(n_members)])
+    # the model's weighted error on its own training rows (for the confidence), first member:
+    # T res = T X A with A = E_j - S_keep R_j (E_j: marker j's coordinates), so
+    # Σ |T res|² = trace(Aᵀ C A) from the member's Gram C = (T X)ᵀ (T X): the rows need not
+    # be kept until the map is known (issue 15, memory)
+    amat = rjs[0] * -(sw * keep)[:, None]
+    amat[c3] += np.eye(3)
+    resid = float(np.sqrt(max(float(np.einsum("ij,ij->", amat, c0 @ amat)), 0.0) / t2.sum()))
     if kern is not None and p.ramp and frames is not None and frames[1] is not None:
         # the ramp, the frames turned back, the ensemble's mean and spread: one compiled pass
         n_b, n_a = len(edges[0][0]), len(edges[1][0])
