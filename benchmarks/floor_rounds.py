@@ -12,19 +12,9 @@ every round and the medians.
 from __future__ import annotations
 
 import argparse
-import json
-import os
 import statistics
-import subprocess
-import sys
 
-FLOOR = r"""
-import json
-from threadpoolctl import threadpool_limits
-from markerfill.bench import speed
-with threadpool_limits(1):
-    print(json.dumps(speed.floor([8, 512], repeats=3)))
-"""
+from speed_compare import FLOOR, _run  # (the same snippet and subprocess as speed_compare --floor)
 
 
 def main() -> None:
@@ -36,9 +26,7 @@ def main() -> None:
     results: dict[str, list[tuple[float, float, float, float]]] = {name: [] for name, _ in trees}
     for r in range(args.rounds):
         for name, src in trees:
-            env = dict(os.environ, PYTHONPATH=src, OMP_NUM_THREADS="1", OPENBLAS_NUM_THREADS="1", MKL_NUM_THREADS="1")
-            out = subprocess.run([sys.executable, "-c", FLOOR], env=env, capture_output=True, text=True, check=True)
-            a, b = json.loads(out.stdout.strip().splitlines()[-1])
+            a, b = _run(src, FLOOR, "8,512", 3)
             span = b["gaps"] - a["gaps"]
             per = (b["seconds"] - a["seconds"]) / span * 1e3
             floor = (b["floor_s"] - a["floor_s"]) / span * 1e3
