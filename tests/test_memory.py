@@ -347,8 +347,11 @@ class _WholeArrays:
     def rows(self, p0, p1):
         return self.arr[p0:p1]
 
-    def write_into(self, out):
-        out[...] = self.arr
+    def write_into(self, out, keep=None):
+        if keep is None:
+            out[...] = self.arr
+        else:  # (where ``out`` keeps its own values: the whole frames' fills)
+            np.copyto(out, self.arr, where=~keep.reshape(*keep.shape, *([1] * (self.arr.ndim - 2))))
 
     def put_into(self, gaps, arrays):
         for g, v in zip(gaps, arrays):

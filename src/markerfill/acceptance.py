@@ -652,15 +652,23 @@ def _fewer_predictors(trial_mm, pieces, method, training, ctx: np.ndarray | None
         drop_tables()
     in_place = (ctx is not None and ctx.dtype == np.float64 == pos.dtype and ctx.shape == pos.shape
                 and ctx.flags.c_contiguous and ctx.flags.writeable)
+    # the markers no method reads (unlabelled points, model outputs) NaN too: lwpca then needs no
+    # copy of its own to hide them (the same fill: every method reads the fillable markers alone)
+    hide = drop | ~trial_mm.fillable
     if in_place:
-        flat, at = ctx.reshape(-1, 3), miss.reshape(-1)
-        aside = flat[at]  # the fills (and what else ctx holds at missing samples)
+        flat = ctx.reshape(-1, 3)
+        # the fills (what ctx holds at missing samples other than NaN), kept aside: only those
+        # (most of a heavily missing trial's missing samples hold none; memory)
+        at = miss.copy()
+        at &= ~np.isnan(ctx).all(axis=2)
+        at = at.reshape(-1)
+        aside = flat[at]
         np.copyto(ctx, pos, where=miss[:, :, None])
         positions = ctx.view()
         positions.flags.writeable = False
     else:
         positions = pos.copy()
-    for c in np.flatnonzero(drop):
+    for c in np.flatnonzero(hide):
         (ctx if in_place else positions)[:, c] = np.nan
     reduced = trial_mm._copy_with(positions=positions, residuals=None)  # no method reads residuals
     try:  # a method may re-solve its own way (``auto``: the candidates its gaps chose)
@@ -677,8 +685,8 @@ def _fewer_predictors(trial_mm, pieces, method, training, ctx: np.ndarray | None
         return None, None
     finally:
         del reduced, positions
-        if in_place:  # ctx as it was
-            for c in np.flatnonzero(drop):
+        if in_place:  # ctx as it was (at the missing samples: NaN, as pos, but for the fills)
+            for c in np.flatnonzero(hide):
                 ctx[:, c] = pos[:, c]
             flat[at] = aside
     return _PieceValues(gaps, values), (None if errors is None else _PieceValues(gaps, errors))

@@ -37,7 +37,6 @@ from dataclasses import dataclass, field
 from typing import Sequence
 
 import numpy as np
-from numpy.lib.stride_tricks import sliding_window_view
 from scipy.linalg import cho_factor, cho_solve
 
 from ..gaps import Gap, gap_mask, runs as _runs
@@ -65,6 +64,7 @@ FRAME_DEFAULTS = dict(
 
 _MIN_COLUMNS = 8  # fewer complete training columns than this: regression ill-posed -> bridge
 _MAX_FRAME_MASKS = 24  # more missing frames in one window: one span mask (bounded cost, same accuracy)
+_BRIDGE_BLOCK = 1 << 13  # values per block of the PCHIP bridge's temporaries, at most (memory)
 
 
 @dataclass
@@ -95,10 +95,13 @@ def _groups(whole: np.ndarray, runs: Sequence[tuple[int, int]], margin: int) -> 
 
 
 def _columns(trial: Trial) -> tuple[np.ndarray, np.ndarray]:
-    """(frames, 3·labelled markers) coordinate matrix and the labelled marker indices."""
+    """(frames, 3·markers) coordinate matrix of the labelled markers and their indices; a view
+    of every marker (all indices) where the others hold no sample (a caller's copy with them
+    NaN: columns never observed, as good as absent; no second copy, issue 15: memory)."""
     markers = np.flatnonzero(trial.fillable)
-    if markers.size == trial.n_markers:  # every marker labelled: a view, no copy
-        return trial.positions.reshape(trial.n_frames, -1), markers
+    pos = trial.positions
+    if markers.size == trial.n_markers or all(np.isnan(pos[:, j]).all() for j in np.flatnonzero(~trial.fillable)):
+        return pos.reshape(trial.n_frames, -1), np.arange(trial.n_markers)
     data = trial.positions.take(markers, axis=1).reshape(trial.n_frames, -1)  # (C-ordered: one copy)
     return data, markers
 
@@ -112,61 +115,118 @@ def _start_range(n_frames: int, length: int, centre: int, reach: int) -> tuple[i
     return (first, last) if last >= first else None
 
 
-def _source_gram(src: np.ndarray, length: int, first: int, last: int) -> tuple[np.ndarray, int]:
+def _source_gram(src: np.ndarray, length: int, first: int, last: int,
+                 hidden: np.ndarray | None = None) -> tuple[np.ndarray, int]:
     """Sum of a aᵀ over every complete coordinate column ``a`` of every window (starts first..last).
 
     Columns observed wherever any column is (the usual case: only whole frames missing) share the
     windows' validity, and their sum is built from lagged products in O(length·frames·columns)
     instead of O(length²·windows·columns).  Columns with gaps of their own are cut into windows
-    explicitly; a column with one missing sample is dropped from that window alone.
+    explicitly; a column with one missing sample is dropped from that window alone.  ``hidden``
+    (src's rows,): rows read as missing whatever ``src`` holds there (the trial's own whole
+    frames: no masked copy of it; issue 15, memory).
     """
     seg = src[first : last + length]
     finite = np.isfinite(seg)
+    if hidden is not None:
+        finite &= ~hidden[first : last + length, None]
     seen_row = finite.any(axis=1)
     regular = (finite == seen_row[:, None]).all(axis=0)
+    del finite
     n_starts = last - first + 1
-    gram = np.zeros((length, length))
+    # the Gram's rows and one spare row: band[i, lag] = G[i, i + lag] is written through a view
+    # with a row stride one longer (entries with i + lag >= length land in the lower triangle,
+    # overwritten below, or in the spare row): no (length, length) index arrays (memory)
+    buf = np.zeros(length * (length + 1))
+    gram = buf[: length * length].reshape(length, length)
     n_cols = 0
+    budget = max(1 << 10, min(1 << 16, src.size // 16))  # values per temporary block (memory)
     if regular.any():
-        # the regular columns with their missing rows zeroed, padded with length - 1 zero rows
-        # (written into the padded array: one copy of the columns, not two; issue 15, memory)
+        # the regular columns with their missing rows zeroed, padded with length - 1 zero rows,
+        # a block of columns at a time (the band is a sum over columns), and for each a block
+        # of lags at a time: the temporaries are blocks, not (frames, columns) or (frames,
+        # length) arrays (issue 15, memory; take's "clip" mode writes into ``out`` directly,
+        # "raise" through a buffer of its size)
         cols_r = np.flatnonzero(regular)
-        xpad = np.zeros((seg.shape[0] + length - 1, cols_r.size))
-        x = xpad[: seg.shape[0]]
-        np.take(seg, cols_r, axis=1, out=x)
-        x[~seen_row] = 0.0
+        rows_pad = seg.shape[0] + length - 1
         holes = np.concatenate([[0], np.cumsum(~seen_row)])
         valid = (holes[length : length + n_starts] - holes[:n_starts] == 0).astype(float)
         n_cols += int(valid.sum()) * int(regular.sum())
-        # lagged products prod[t, lag] = Σ_c x[t, c] x[t + lag, c], all lags in one batched product
-        lagged = sliding_window_view(xpad, length, axis=0)  # (frames, columns, lag)
-        prod = np.matmul(x[:, None, :], lagged)[:, 0, :]
-        # band[i, lag] = Σ_s valid[s] · prod[s + i, lag] = G[i, i + lag]
-        band = sliding_window_view(prod, n_starts, axis=0) @ valid  # (i, lag, start) · (start,)
-        rows, lags = np.nonzero(np.arange(length)[:, None] + np.arange(length)[None, :] < length)
-        gram[rows, rows + lags] = band[rows, lags]
-        gram[rows + lags, rows] = band[rows, lags]
+        band = _strided(buf, (length, length), (length + 1, 1))
+        width = max(1, min(cols_r.size, budget // rows_pad))
+        step = max(1, min(length, budget // max(seg.shape[0], 1)))
+        for c0 in range(0, cols_r.size, width):
+            at = cols_r[c0: c0 + width]
+            if c0 == 0 or at.size < width:
+                xpad = np.zeros((rows_pad, at.size))  # (its padding rows stay zero)
+            x = xpad[: seg.shape[0]]
+            np.take(seg, at, axis=1, out=x, mode="clip")
+            x[~seen_row] = 0.0
+            lagged = _windows(xpad, length)  # (frames, columns, lag)
+            for l0 in range(0, length, step):
+                # lagged products prod[t, lag] = Σ_c x[t, c] x[t + lag, c] over the block's columns
+                prod = np.matmul(x[:, None, :], lagged[:, :, l0: l0 + step])[:, 0, :]
+                # band[i, lag] += Σ_s valid[s] · prod[s + i, lag]  (i, lag, start) · (start,)
+                band[:, l0: l0 + step] += _windows(np.ascontiguousarray(prod), n_starts) @ valid
+        del xpad, x, lagged, prod
+        _mirror_upper(gram, budget)
     if not regular.all():
         # the complete windows (start, column), a block of columns and then of windows at a time,
         # each block's (windows, length) matrix gathered straight from the windows' view and
         # added to the Gram: the trial's windows are never held at once (issue 15: memory; the
         # same sum, in another order, so equal up to rounding)
         irregular = np.flatnonzero(~regular)
-        budget = max(1 << 12, min(1 << 16, src.size // 8))  # values per block
         per_col = max(1, budget // max(3 * seg.shape[0], 1))  # (its window starts: two int64 each)
         per_row = max(64, budget // length)
         for c0 in range(0, irregular.size, per_col):
-            part = seg[:, irregular[c0: c0 + per_col]]
+            part = np.take(seg, irregular[c0: c0 + per_col], axis=1)  # (C-ordered, as _windows needs)
             holes = np.zeros((part.shape[0] + 1, part.shape[1]), dtype=np.int32)
-            np.cumsum(~np.isfinite(part), axis=0, out=holes[1:])
+            gone = ~np.isfinite(part)
+            if hidden is not None:
+                gone |= hidden[first : last + length, None]
+            np.cumsum(gone, axis=0, out=holes[1:])
+            del gone
             starts, which = np.nonzero(holes[length:] - holes[: holes.shape[0] - length] == 0)
             del holes
-            views = sliding_window_view(part, length, axis=0)  # (starts, columns, length), a view
+            views = _windows(part, length)  # (starts, columns, length), a view
             for r0 in range(0, starts.size, per_row):
                 cols = views[starts[r0: r0 + per_row], which[r0: r0 + per_row]]  # C-ordered
                 gram += cols.T @ cols
             n_cols += starts.size
     return gram, n_cols
+
+
+def _strided(base: np.ndarray, shape: tuple, strides: tuple) -> np.ndarray:
+    """A view of C-contiguous ``base``'s buffer with ``strides`` in items, bounds checked by
+    numpy.  (numpy's ``as_strided``, and ``sliding_window_view`` through it, leave a little
+    memory behind on every call: thousands of calls on a short trial added a third of its
+    positions to the peak; issue 15.)"""
+    if not base.flags.c_contiguous:  # (the buffer is read as laid out: strides of another order would mislead)
+        raise ValueError("_strided needs a C-contiguous array")
+    item = base.itemsize
+    return np.ndarray(shape, dtype=base.dtype, buffer=base, strides=tuple(k * item for k in strides))
+
+
+def _windows(a: np.ndarray, length: int) -> np.ndarray:
+    """The (rows - length + 1, columns, length) view of C-contiguous 2-D ``a`` whose [t, c, k]
+    is a[t + k, c]: ``sliding_window_view(a, length, axis=0)``, read only."""
+    rows, cols = a.shape
+    view = _strided(a, (rows - length + 1, cols, length), (cols, 1, cols))
+    view.flags.writeable = False
+    return view
+
+
+def _mirror_upper(a: np.ndarray, budget: int) -> None:
+    """The lower triangle of square ``a`` set to its upper triangle's transpose, in place, a
+    block of rows at a time (temporaries of a block's size: memory)."""
+    n = a.shape[0]
+    step = max(1, min(n, budget // max(n, 1)))
+    for r0 in range(0, n, step):
+        r1 = min(n, r0 + step)
+        a[r0:r1, :r0] = a[:r0, r0:r1].T
+        block = a[r0:r1, r0:r1]
+        low = np.tril_indices(r1 - r0, -1)
+        block[low] = block.T[low]
 
 
 def _top_eigen(gram: np.ndarray, energy: float, k: int | None, limit: int) -> tuple[np.ndarray, np.ndarray]:
@@ -193,14 +253,14 @@ def _predictor(gram, w, obs, miss, p) -> np.ndarray:
     paper's ``H = T (Tᵀ Ṽ1ᵀ Ṽ1 T)⁻¹ Tᵀ``; ``s`` = mean observed diagonal of ``Q G Q``), solved
     by lstsq on the stacked system, never by normal equations; the result is unmasked by 1/Q2.
     """
-    gm = gram * np.outer(w, w)
     n_obs = int(obs.sum())
     ridge = float(p["ridge"])
     if ridge > 0 and p["k"] is None and p["energy"] >= 1.0:
         try:
-            return _predictor_all(gm, w, obs, miss, ridge)
+            return _predictor_all(gram, w, obs, miss, ridge)
         except np.linalg.LinAlgError:  # ridge too small to make it positive definite: eigh path
             pass
+    gm = gram * np.outer(w, w)
     vals, v = _top_eigen(gm, p["energy"], p["k"], limit=n_obs)
     if v.shape[1] == 0:
         return np.zeros((int(miss.sum()), n_obs))
@@ -221,19 +281,20 @@ def _predictor(gram, w, obs, miss, p) -> np.ndarray:
     return pred * (1.0 / w[miss])[:, None] * w[obs][None, :]
 
 
-def _predictor_all(gm, w, obs, miss, ridge) -> np.ndarray:
+def _predictor_all(gram, w, obs, miss, ridge) -> np.ndarray:
     """The same predictor when every eigenvector is kept (``energy = 1``, ``k = None``).
 
     Then Ṽ1 spans the observed frames, Ṽ1 T = V1, and the regularised coefficients give, by the
     push-through identity, ``V2 Λ V1ᵀ (V1 Λ V1ᵀ + s I)⁻¹ = (QGQ)21 ((QGQ)11 + s I)⁻¹``: one
     Cholesky solve of a matrix made positive definite by the ridge, instead of two eigh and a lstsq.
+    Only the two blocks of the masked Gram ``Q G Q`` it reads are formed (the same products).
     """
-    g11 = gm[np.ix_(obs, obs)]
+    g11 = gram[np.ix_(obs, obs)] * np.outer(w[obs], w[obs])
     scale = ridge * np.trace(g11) / g11.shape[0]
     if not scale > 0:
         return np.zeros((int(miss.sum()), g11.shape[0]))
     factor = cho_factor(g11 + scale * np.eye(g11.shape[0]))  # Cholesky: SPD by the ridge
-    pred = cho_solve(factor, gm[np.ix_(obs, miss)]).T
+    pred = cho_solve(factor, gram[np.ix_(obs, miss)] * np.outer(w[obs], w[miss])).T
     return pred * (1.0 / w[miss])[:, None] * w[obs][None, :]
 
 
@@ -256,8 +317,11 @@ def _solve_group(gram: np.ndarray, g: _Group, p: dict) -> np.ndarray:
         # one temporal mask per missing frame (Eq. 7 without the marker index)
         dist = np.abs(rows[None, :] - miss_rows[:, None])
     else:
-        # one mask for the whole run: distance to the nearest missing frame, 0 inside
-        dist = np.abs(rows[:, None] - miss_rows[None, :]).min(axis=1)[None, :]
+        # one mask for the whole run: distance to the nearest missing frame, 0 inside (the
+        # missing rows either side of each row found by searchsorted: no (rows, missing) table)
+        right = np.minimum(np.searchsorted(miss_rows, rows), miss_rows.size - 1)
+        left = np.maximum(right - 1, 0)
+        dist = np.minimum(np.abs(rows - miss_rows[left]), np.abs(rows - miss_rows[right]))[None, :]
     masks = np.maximum(np.exp(-(dist**2) / sigma**2), 1e-8)  # floor keeps 1/Q finite
     preds = np.stack([_predictor(gram, w, obs, miss, p) for w in masks])
     n = preds.shape[0]
@@ -288,14 +352,17 @@ def _solve_group(gram: np.ndarray, g: _Group, p: dict) -> np.ndarray:
     return np.tensordot(alpha, preds, axes=1)
 
 
-def _bridge(data: np.ndarray, rows: np.ndarray, columns: np.ndarray | None = None) -> np.ndarray:
+def _bridge(data: np.ndarray, rows: np.ndarray, columns: np.ndarray | None = None,
+            hidden: np.ndarray | None = None) -> np.ndarray:
     """PCHIP through each column's observed samples at ``rows``, holding the first/last observed
     sample beyond them (PCHIP's cubic extrapolation runs off); NaN for a column with none.
     ``columns``: only these columns of ``data``, one result column each (read in place, not
-    copied out first: issue 15, memory)."""
+    copied out first: issue 15, memory).  ``hidden`` (data's rows,): rows read as missing."""
     src = np.arange(data.shape[1]) if columns is None else np.asarray(columns)
     out = np.full((rows.size, src.size), np.nan)
     seen = np.isfinite(data) if columns is None else np.isfinite(data)[:, src]
+    if hidden is not None:
+        seen &= ~hidden[:, None]
     # one interpolator per set of columns observed at the same rows (a marker's x, y, z; markers
     # missing together), not per column: PCHIP works column by column on a 2-D y, same values
     # (on the patterns packed 8 rows to a byte: the same groups, in the same order, from a
@@ -314,19 +381,28 @@ def _bridge(data: np.ndarray, rows: np.ndarray, columns: np.ndarray | None = Non
             k0 = max(int(np.searchsorted(ok, rows.min(), "right")) - 2, 0) if rows.size else 0
             k1 = min(int(np.searchsorted(ok, rows.max(), "left")) + 2, ok.size) if rows.size else ok.size
             near = ok[k0: max(k1, k0 + 2)]
-            inside = pchip_at(near, data[np.ix_(near, at)], rows)  # (scipy's PCHIP, bit for bit)
-            before, after = (rows < ok[0])[:, None], (rows > ok[-1])[:, None]
-            out[:, cols] = np.where(before, data[ok[0], at], np.where(after, data[ok[-1], at], inside))
+            knots = data[np.ix_(near, at)]
+            # a block of rows at a time, of a 64th of the data at most: PCHIP's temporaries are
+            # (rows, columns) each, a dozen at once (a short trial's peak memory: issue 15);
+            # each value depends on the knots and its own row alone
+            step = max(1, min(_BRIDGE_BLOCK, max(256, data.size // 64)) // at.size)
+            for r0 in range(0, rows.size, step):
+                q = rows[r0: r0 + step]
+                inside = pchip_at(near, knots, q)  # (scipy's PCHIP, bit for bit)
+                before, after = (q < ok[0])[:, None], (q > ok[-1])[:, None]
+                out[r0: r0 + step, cols] = np.where(before, data[ok[0], at],
+                                                    np.where(after, data[ok[-1], at], inside))
     return out
 
 
-def _prefill(data: np.ndarray, lo: int, hi: int, obs_rows: np.ndarray, columns: np.ndarray) -> np.ndarray:
+def _prefill(data: np.ndarray, lo: int, hi: int, obs_rows: np.ndarray, columns: np.ndarray,
+             hidden: np.ndarray | None = None) -> np.ndarray:
     """The window's observed rows of ``data``'s ``columns`` (indices) with any other missing
     sample bridged from its own column (the window's rows taken first: no copy of the columns)."""
     block = data[lo + obs_rows][:, columns]
     bad = np.flatnonzero(~np.isfinite(block).all(axis=0))
     if bad.size:
-        block[:, bad] = _bridge(data, lo + obs_rows, columns[bad])
+        block[:, bad] = _bridge(data, lo + obs_rows, columns[bad], hidden)
     return block
 
 
@@ -383,49 +459,69 @@ def _fill_whole_frames(trial_mm, runs, training=(), out=None, **params):
         target[a : b + 1] = True
     # every whole-frame row inside a window is part of its pattern (requested or not)
     whole = unseen | target
-    sources = [_columns(tr)[0] for tr in training]
+    # (source, rows read as missing): the trial itself with its whole-frame rows hidden, not a
+    # copy with them NaN (issue 15: memory); a whole-frame row's partial samples (a coordinate
+    # or a point of a marker) are no observation
+    sources = [(_columns(tr)[0], None) for tr in training]
     if p["use_self"]:
-        # (data itself where every whole-frame row is unobserved already: no copy)
-        sources.append(np.where(whole[:, None], np.nan, data) if (target & ~unseen).any() else data)
+        sources.append((data, whole))
+    # every window reads the whole-frame rows as missing (hidden), so ``out`` may be the very
+    # array ``data`` views (a caller's own copy: no other), written window by window
+    labelled = trial_mm.fillable[markers]
     for g in _groups(whole, runs, int(p["margin"])):
         info["groups"] += 1
-        obs_rows = np.flatnonzero(~g.missing)
         miss_rows = np.flatnonzero(g.missing)
         want = target[g.lo + miss_rows]
-        est = None
-        reason = "fewer than 2 observed frames in the window"
-        if obs_rows.size >= 2:
-            gram, n_cols = _gram(sources, g, p, len(training))
-            reason = f"{n_cols} complete training columns (< {_MIN_COLUMNS})"
-            if n_cols >= _MIN_COLUMNS:
-                pred = _solve_group(gram, g, p)
-                block = _prefill(data, g.lo, g.hi, obs_rows, np.flatnonzero(alive))
-                mean = block.mean(axis=0)
-                est = np.full((miss_rows.size, data.shape[1]), np.nan)
-                est[:, alive] = pred @ (block - mean) + mean
-                reason = "non-finite regression output"
-                if not np.isfinite(est[want][:, alive]).all():
-                    est = None
-                else:
-                    # guard: a column whose estimate strays from its own PCHIP bridge by more
-                    # than 3x the column's excursion over the window (>= 10 mm) takes the bridge;
-                    # this catches blow-ups where the column's own gaps had to be prefilled
-                    bridge = _bridge(data, g.lo + miss_rows)
-                    excursion = 3.0 * np.maximum(np.ptp(block, axis=0), 10.0)
-                    stray = np.zeros(data.shape[1], dtype=bool)
-                    stray[alive] = (np.abs(est[:, alive] - bridge[:, alive]) > excursion).any(axis=0)
-                    if stray.any():
-                        est[:, stray] = bridge[:, stray]
-                        info["guarded_columns"] = info.get("guarded_columns", 0) + int(stray.sum())
-        if est is None:
-            info["bridged"] += 1
-            info.setdefault("bridge_reasons", []).append(f"rows {g.lo}-{g.hi}: {reason}")
-            est = _bridge(data, g.lo + miss_rows)
-        else:
-            info.setdefault("alpha", []).append(g.info.get("alpha"))
+        est = _estimate_group(data, alive, sources, g, p, len(training), want, info, whole)
         rows = g.lo + miss_rows[want]
-        out[rows[:, None], markers[None, :]] = est[want].reshape(rows.size, markers.size, 3)
+        out[rows[:, None], markers[labelled][None, :]] = est[want].reshape(rows.size, markers.size, 3)[:, labelled]
+        del est  # (before the next window's arrays: a window's arrays go with its function's frame)
     return out, info
+
+
+def _estimate_group(data, alive, sources, g: _Group, p: dict, n_train: int, want: np.ndarray,
+                    info: dict, whole: np.ndarray) -> np.ndarray:
+    """One window's estimates (missing rows, columns) mm: the regression (Eq. 11-14) where it
+    is well posed and finite, each column guarded by its PCHIP bridge, else the bridge."""
+    obs_rows = np.flatnonzero(~g.missing)
+    miss_rows = np.flatnonzero(g.missing)
+    reason = "fewer than 2 observed frames in the window"
+    if obs_rows.size >= 2:
+        gram, n_cols = _gram(sources, g, p, n_train)
+        reason = f"{n_cols} complete training columns (< {_MIN_COLUMNS})"
+        if n_cols >= _MIN_COLUMNS:
+            pred = _solve_group(gram, g, p)
+            del gram
+            block = _prefill(data, g.lo, g.hi, obs_rows, np.flatnonzero(alive), whole)
+            mean = block.mean(axis=0)
+            vals = pred @ (block - mean)
+            vals += mean
+            del pred
+            if alive.all():  # (no copy into a NaN array where every column is alive)
+                est = vals
+            else:
+                est = np.full((miss_rows.size, data.shape[1]), np.nan)
+                est[:, alive] = vals
+            del vals
+            reason = "non-finite regression output"
+            if np.isfinite(est[want][:, alive]).all():
+                # guard: a column whose estimate strays from its own PCHIP bridge by more
+                # than 3x the column's excursion over the window (>= 10 mm) takes the bridge;
+                # this catches blow-ups where the column's own gaps had to be prefilled
+                bridge = _bridge(data, g.lo + miss_rows, hidden=whole)
+                excursion = 3.0 * np.maximum(np.ptp(block, axis=0), 10.0)
+                stray = np.zeros(data.shape[1], dtype=bool)
+                off = est - bridge if alive.all() else est[:, alive] - bridge[:, alive]
+                stray[alive] = (np.abs(off, out=off) > excursion).any(axis=0)
+                del off
+                if stray.any():
+                    est[:, stray] = bridge[:, stray]
+                    info["guarded_columns"] = info.get("guarded_columns", 0) + int(stray.sum())
+                info.setdefault("alpha", []).append(g.info.get("alpha"))
+                return est
+    info["bridged"] += 1
+    info.setdefault("bridge_reasons", []).append(f"rows {g.lo}-{g.hi}: {reason}")
+    return _bridge(data, g.lo + miss_rows, hidden=whole)
 
 
 def _gram(sources, g: _Group, p: dict, n_train: int) -> tuple[np.ndarray, int]:
@@ -438,25 +534,50 @@ def _gram(sources, g: _Group, p: dict, n_train: int) -> tuple[np.ndarray, int]:
     """
     length = g.length
     obs = ~g.missing
-    parts = [np.zeros((length, length)), np.zeros((length, length))]
+    # the two groups' sums, each made when its first source comes (a (length, length) matrix
+    # weighs more than a short trial's positions: no zero matrices beside them; issue 15, memory)
+    parts: list[np.ndarray | None] = [None, None]
     counts = [0, 0]
-    for i, src in enumerate(sources):
+    for i, (src, hidden) in enumerate(sources):
         span = _start_range(src.shape[0], length, g.lo, int(p["reach"]))
         if span is None:
             continue
-        part, count = _source_gram(src, length, *span)
-        parts[i >= n_train] += part
-        counts[i >= n_train] += count
+        part, count = _source_gram(src, length, *span, hidden=hidden)
+        k = int(i >= n_train)
+        if parts[k] is None:
+            parts[k] = part  # (0 + part: the same values)
+        else:
+            parts[k] += part
+        counts[k] += count
+        del part
     weights = [1.0, float(p["self_weight"])]
-    gram = np.zeros((length, length))
-    for part, count, weight in zip(parts, counts, weights):
-        if count:
-            gram += part * (weight / count)
-    if not gram.any() and counts[1]:  # self_weight = 0 and no training columns
-        gram = parts[1] / counts[1]
-    # de-meaning is linear, a -> P a with P = I - 1 wᵀ (w = observed rows / their count)
-    centre = np.eye(length) - np.outer(np.ones(length), obs / obs.sum())
-    return centre @ gram @ centre.T, counts[0] + counts[1]
+    if counts[1] and not weights[1] and not (counts[0] and parts[0].any()):
+        gram = parts[1]  # self_weight = 0 and no training columns: the trial's own, unweighted
+        gram /= counts[1]
+    else:  # Σ part · weight / count, scaled in place (the same products and sum as into zeros)
+        scaled = []
+        for part, count, weight in zip(parts, counts, weights):
+            if count and part is not None:
+                part *= weight / count
+                scaled.append(part)
+        gram = scaled[0] if scaled else np.zeros((length, length))
+        if len(scaled) == 2:
+            gram += scaled[1]
+        del scaled
+    del parts
+    # de-meaning is linear, a -> P a with P = I - 1 wᵀ (w = observed rows / their count), so
+    # P G Pᵀ = G - (u 1ᵀ + 1 uᵀ) + (wᵀ u) 1 1ᵀ with u = G w: written over G a block of rows at a
+    # time, (u_i + u_j) the same both ways (exactly symmetric), instead of two dense products
+    # with P (three more such matrices: a short trial's peak memory; issue 15)
+    w = obs / obs.sum()
+    u = gram @ w
+    c = float(w @ u)
+    step = max(1, (1 << 10) // length)  # (rows per block: a block's temporary, not the Gram's size)
+    for r0 in range(0, length, step):
+        rows = gram[r0: r0 + step]
+        rows -= u[r0: r0 + step, None] + u[None, :]
+        rows += c
+    return gram, counts[0] + counts[1]
 
 
 @register

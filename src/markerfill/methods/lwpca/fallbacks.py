@@ -88,7 +88,11 @@ def _fill_whole_frames(trial: Trial, frame_runs, training, info, out: np.ndarray
     if frames_fill is not None:
         try:
             info["whole frames"] = "lwpca-frames (Eq. 11-14)"
-            frames_fill(trial, list(frame_runs), list(training), out=out)
+            # the predictors' copy when it is ``out`` (the unlabelled points NaN there: the
+            # frame regressor then reads it whole instead of copying the labelled columns out)
+            source = (trial._copy_with(positions=out, residuals=None, extras=trial.extras)  # (no arrays copied)
+                      if out.shape == trial.positions.shape else trial)
+            frames_fill(source, list(frame_runs), list(training), out=out)
             return
         except Exception as exc:  # noqa: BLE001 - fall back rather than fail the whole fill
             info["whole frames"] = f"lwpca-frames failed ({exc}); linear interpolation instead"

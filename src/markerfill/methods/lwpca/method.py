@@ -216,7 +216,7 @@ class LWPCA(FillMethod):
         if not target.any():
             return Filled.empty(trial) if store is None else Filled(np.empty((0, n_markers, 3)))
         fillable = trial.fillable
-        if not fillable.all():
+        if not fillable.all() and not all(np.isnan(pos[:, j]).all() for j in np.flatnonzero(~fillable)):
             pos = pos.copy()
             pos[:, ~fillable] = np.nan  # unlabelled points never serve as predictors
 
@@ -252,7 +252,7 @@ class LWPCA(FillMethod):
         if some_whole:
             wt = target & whole[:, None]
             if store is not None:
-                store.put(0, np.where(wt[:, :, None], pos, np.nan))
+                store.put_where(wt, pos)
             elif not refined:
                 out.positions[wt] = pos[wt]
             target &= ~whole[:, None]
@@ -294,10 +294,21 @@ class LWPCA(FillMethod):
             gap_pos.put_into(store.gaps, store.values)
             gap_conf.put_into(store.gaps, store.errors)
         elif refined:  # the output, once the pieces' arrays are gone: the buffers written in
-            out = Filled.empty(trial)
-            gap_pos.write_into(out.positions)
-            if wt is not None:
-                out.positions[wt] = pos[wt]
+            if pos is not trial.positions and pos.dtype == np.float64:
+                # the predictors' own copy becomes the output (NaN but at the whole frames'
+                # fills, as the new array would have them): no third trial-sized array beside
+                # it and the trial (issue 15: memory); the same values
+                if wt is None:
+                    pos.fill(np.nan)
+                else:
+                    np.copyto(pos, np.nan, where=~wt[:, :, None])
+                out = Filled(pos)
+                gap_pos.write_into(out.positions, keep=wt)
+            else:
+                out = Filled.empty(trial)
+                gap_pos.write_into(out.positions)
+                if wt is not None:
+                    out.positions[wt] = pos[wt]
             confidence = np.full((n_frames, n_markers), np.nan)
             gap_conf.write_into(confidence)
         info = {k: (v if isinstance(v, str) else "; ".join(sorted(set(v)))) for k, v in info.items() if not k.startswith("_")}
@@ -365,12 +376,16 @@ class _GapRows:
             raise IndexError(f"rows {r0}-{r1 - 1} of marker {marker} are not inside one run of missing samples")
         return buf[r0 - first: r1 - first]
 
-    def write_into(self, out: np.ndarray) -> None:
-        """Every run's buffer into ``out`` (frames, markers, ...), freed as it goes."""
+    def write_into(self, out: np.ndarray, keep: np.ndarray | None = None) -> None:
+        """Every run's buffer into ``out`` (frames, markers, ...), freed as it goes; ``keep``
+        (frames, markers): where ``out`` keeps its own values."""
         for m, parts in self._by.items():
             while parts:
                 first, stop, buf = parts.pop()
-                out[first: stop, m] = buf
+                if keep is None:
+                    out[first: stop, m] = buf
+                else:
+                    np.copyto(out[first: stop, m], buf, where=~keep[first: stop, m].reshape(-1, *([1] * (buf.ndim - 1))))
                 del buf
 
     def put_into(self, gaps: Sequence[Gap], arrays: Sequence[np.ndarray]) -> None:
@@ -418,3 +433,11 @@ class _PieceStore:
                 if errors is not None:
                     src = errors[a - row: b - row, g.marker]
                     np.copyto(e[a - g.first: b - g.first], src, where=~np.isnan(src))
+
+    def put_where(self, mask: np.ndarray, positions: np.ndarray) -> None:
+        """``positions`` (frames, markers, 3) where ``mask`` (frames, markers) holds and they are
+        not NaN, into the gaps: ``put(0, np.where(mask[..., None], positions, nan))`` without
+        that trial-sized array (issue 15: memory)."""
+        for g, v in zip(self.gaps, self.values):
+            src = positions[g.first: g.stop, g.marker]
+            np.copyto(v, src, where=mask[g.first: g.stop, g.marker, None] & ~np.isnan(src))
