@@ -659,21 +659,28 @@ def _fewer_predictors(trial_mm, pieces, method, training, ctx: np.ndarray | None
         flat = ctx.reshape(-1, 3)
         # the fills (what ctx holds at missing samples other than NaN), kept aside: only those
         # (most of a heavily missing trial's missing samples hold none; memory)
-        at = miss.copy()
-        at &= ~np.isnan(ctx).all(axis=2)
-        at = at.reshape(-1)
-        aside = flat[at]
+        empty = np.isnan(ctx[..., 0])  # (coordinate by coordinate: (frames, markers) temporaries)
+        empty &= np.isnan(ctx[..., 1])
+        empty &= np.isnan(ctx[..., 2])
+        at = miss & ~empty
+        del empty
+        aside = flat[at.reshape(-1)]
+        at = np.packbits(at)  # (their places, 8 to a byte while the method runs: a short trial's peak)
         np.copyto(ctx, pos, where=miss[:, :, None])
         positions = ctx.view()
-        positions.flags.writeable = False
+        # a method with ``fill_pieces`` may write its own estimates at the missing samples of
+        # this scratch (lwpca: the whole frames' fills, as predictors; no copy of its own);
+        # anything else reads it only
+        positions.flags.writeable = scratch = hasattr(method, "fill_pieces") and not hasattr(method, "refill")
     else:
-        positions = pos.copy()
+        positions, scratch = pos.copy(), False
     for c in np.flatnonzero(hide):
         (ctx if in_place else positions)[:, c] = np.nan
-    reduced = trial_mm._copy_with(positions=positions, residuals=None)  # no method reads residuals
+    # (no method reads residuals; extras shared, read only: a C3D's parameters, as heavy as a short trial)
+    reduced = trial_mm._copy_with(positions=positions, residuals=None, extras=trial_mm.extras)
     try:  # a method may re-solve its own way (``auto``: the candidates its gaps chose)
         if hasattr(method, "fill_pieces") and not hasattr(method, "refill"):
-            values, errors = method.fill_pieces(reduced, gaps, training)
+            values, errors = method.fill_pieces(reduced, gaps, training, scratch=scratch)
         else:
             got = getattr(method, "refill", method.fill)(reduced, gaps, training)
             full = np.asarray(got.positions, dtype=float)
@@ -686,9 +693,11 @@ def _fewer_predictors(trial_mm, pieces, method, training, ctx: np.ndarray | None
     finally:
         del reduced, positions
         if in_place:  # ctx as it was (at the missing samples: NaN, as pos, but for the fills)
+            if scratch:  # (what the method wrote there)
+                np.copyto(ctx, pos, where=miss[:, :, None])
             for c in np.flatnonzero(hide):
                 ctx[:, c] = pos[:, c]
-            flat[at] = aside
+            flat[np.unpackbits(at, count=miss.size).view(bool)] = aside
     return _PieceValues(gaps, values), (None if errors is None else _PieceValues(gaps, errors))
 
 

@@ -320,10 +320,12 @@ class Trial:
 
     def mm_view(self) -> "Trial":
         """The trial in millimetres for reading only: in mm already, it shares ``positions`` and
-        ``residuals`` as read-only views (no copy; a write raises), else it is :meth:`in_mm`'s copy."""
+        ``residuals`` as read-only views (no copy; a write raises) and ``extras`` (a C3D file's
+        parameters weigh as much as a short trial's positions: read them only), else it is
+        :meth:`in_mm`'s copy."""
         if self.unit != "mm":
             return self.in_mm()
-        shared = {}
+        shared: dict[str, Any] = {"extras": self.extras}
         for name in ("positions", "residuals"):
             value = getattr(self, name)
             if value is not None:

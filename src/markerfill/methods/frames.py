@@ -116,7 +116,7 @@ def _start_range(n_frames: int, length: int, centre: int, reach: int) -> tuple[i
 
 
 def _source_gram(src: np.ndarray, length: int, first: int, last: int,
-                 hidden: np.ndarray | None = None) -> tuple[np.ndarray, int]:
+                 hidden: np.ndarray | None = None) -> tuple[np.ndarray | None, int]:
     """Sum of a aᵀ over every complete coordinate column ``a`` of every window (starts first..last).
 
     Columns observed wherever any column is (the usual case: only whole frames missing) share the
@@ -124,7 +124,7 @@ def _source_gram(src: np.ndarray, length: int, first: int, last: int,
     instead of O(length²·windows·columns).  Columns with gaps of their own are cut into windows
     explicitly; a column with one missing sample is dropped from that window alone.  ``hidden``
     (src's rows,): rows read as missing whatever ``src`` holds there (the trial's own whole
-    frames: no masked copy of it; issue 15, memory).
+    frames: no masked copy of it; issue 15, memory).  (None, 0) where no window is complete.
     """
     seg = src[first : last + length]
     finite = np.isfinite(seg)
@@ -136,12 +136,22 @@ def _source_gram(src: np.ndarray, length: int, first: int, last: int,
     n_starts = last - first + 1
     # the Gram's rows and one spare row: band[i, lag] = G[i, i + lag] is written through a view
     # with a row stride one longer (entries with i + lag >= length land in the lower triangle,
-    # overwritten below, or in the spare row): no (length, length) index arrays (memory)
-    buf = np.zeros(length * (length + 1))
-    gram = buf[: length * length].reshape(length, length)
+    # overwritten below, or in the spare row): no (length, length) index arrays (memory); made
+    # when a first window is found (none: None, no such matrix for a window the regression
+    # cannot use)
+    buf = gram = None
+
+    def new_gram() -> np.ndarray:
+        nonlocal buf, gram
+        buf = np.zeros(length * (length + 1))
+        gram = buf[: length * length].reshape(length, length)
+        return gram
+
     n_cols = 0
     budget = max(1 << 10, min(1 << 16, src.size // 16))  # values per temporary block (memory)
-    if regular.any():
+    holes = np.concatenate([[0], np.cumsum(~seen_row)])
+    valid = (holes[length : length + n_starts] - holes[:n_starts] == 0).astype(float)
+    if regular.any() and valid.any():
         # the regular columns with their missing rows zeroed, padded with length - 1 zero rows,
         # a block of columns at a time (the band is a sum over columns), and for each a block
         # of lags at a time: the temporaries are blocks, not (frames, columns) or (frames,
@@ -149,12 +159,13 @@ def _source_gram(src: np.ndarray, length: int, first: int, last: int,
         # "raise" through a buffer of its size)
         cols_r = np.flatnonzero(regular)
         rows_pad = seg.shape[0] + length - 1
-        holes = np.concatenate([[0], np.cumsum(~seen_row)])
-        valid = (holes[length : length + n_starts] - holes[:n_starts] == 0).astype(float)
         n_cols += int(valid.sum()) * int(regular.sum())
+        gram = new_gram()
+        assert buf is not None
         band = _strided(buf, (length, length), (length + 1, 1))
         width = max(1, min(cols_r.size, budget // rows_pad))
         step = max(1, min(length, budget // max(seg.shape[0], 1)))
+        prods: dict = {}
         for c0 in range(0, cols_r.size, width):
             at = cols_r[c0: c0 + width]
             if c0 == 0 or at.size < width:
@@ -164,11 +175,16 @@ def _source_gram(src: np.ndarray, length: int, first: int, last: int,
             x[~seen_row] = 0.0
             lagged = _windows(xpad, length)  # (frames, columns, lag)
             for l0 in range(0, length, step):
+                n = min(step, length - l0)
+                if n not in prods:  # (a buffer and its windows per block width: one or two)
+                    buf_n = np.empty((seg.shape[0], 1, n))
+                    prods[n] = (buf_n, _windows(buf_n.reshape(seg.shape[0], n), n_starts))
+                prod, windows = prods[n]
                 # lagged products prod[t, lag] = Σ_c x[t, c] x[t + lag, c] over the block's columns
-                prod = np.matmul(x[:, None, :], lagged[:, :, l0: l0 + step])[:, 0, :]
+                np.matmul(x[:, None, :], lagged[:, :, l0: l0 + n], out=prod)
                 # band[i, lag] += Σ_s valid[s] · prod[s + i, lag]  (i, lag, start) · (start,)
-                band[:, l0: l0 + step] += _windows(np.ascontiguousarray(prod), n_starts) @ valid
-        del xpad, x, lagged, prod
+                band[:, l0: l0 + n] += windows @ valid
+        del xpad, x, lagged, prods
         _mirror_upper(gram, budget)
     if not regular.all():
         # the complete windows (start, column), a block of columns and then of windows at a time,
@@ -189,6 +205,8 @@ def _source_gram(src: np.ndarray, length: int, first: int, last: int,
             starts, which = np.nonzero(holes[length:] - holes[: holes.shape[0] - length] == 0)
             del holes
             views = _windows(part, length)  # (starts, columns, length), a view
+            if starts.size and gram is None:
+                gram = new_gram()
             for r0 in range(0, starts.size, per_row):
                 cols = views[starts[r0: r0 + per_row], which[r0: r0 + per_row]]  # C-ordered
                 gram += cols.T @ cols
@@ -198,9 +216,9 @@ def _source_gram(src: np.ndarray, length: int, first: int, last: int,
 
 def _strided(base: np.ndarray, shape: tuple, strides: tuple) -> np.ndarray:
     """A view of C-contiguous ``base``'s buffer with ``strides`` in items, bounds checked by
-    numpy.  (numpy's ``as_strided``, and ``sliding_window_view`` through it, leave a little
-    memory behind on every call: thousands of calls on a short trial added a third of its
-    positions to the peak; issue 15.)"""
+    numpy.  (numpy's ``as_strided`` and ``sliding_window_view``, and setting a view's
+    ``writeable`` flag, leave a little memory behind on every call: thousands of calls on a
+    short trial added a third of its positions to the peak; issue 15.)"""
     if not base.flags.c_contiguous:  # (the buffer is read as laid out: strides of another order would mislead)
         raise ValueError("_strided needs a C-contiguous array")
     item = base.itemsize
@@ -209,11 +227,10 @@ def _strided(base: np.ndarray, shape: tuple, strides: tuple) -> np.ndarray:
 
 def _windows(a: np.ndarray, length: int) -> np.ndarray:
     """The (rows - length + 1, columns, length) view of C-contiguous 2-D ``a`` whose [t, c, k]
-    is a[t + k, c]: ``sliding_window_view(a, length, axis=0)``, read only."""
+    is a[t + k, c]: ``sliding_window_view(a, length, axis=0)``'s values (writeable: read it
+    only, its windows overlap)."""
     rows, cols = a.shape
-    view = _strided(a, (rows - length + 1, cols, length), (cols, 1, cols))
-    view.flags.writeable = False
-    return view
+    return _strided(a, (rows - length + 1, cols, length), (cols, 1, cols))
 
 
 def _mirror_upper(a: np.ndarray, budget: int) -> None:
@@ -323,7 +340,9 @@ def _solve_group(gram: np.ndarray, g: _Group, p: dict) -> np.ndarray:
         left = np.maximum(right - 1, 0)
         dist = np.minimum(np.abs(rows - miss_rows[left]), np.abs(rows - miss_rows[right]))[None, :]
     masks = np.maximum(np.exp(-(dist**2) / sigma**2), 1e-8)  # floor keeps 1/Q finite
-    preds = np.stack([_predictor(gram, w, obs, miss, p) for w in masks])
+    preds = np.empty((masks.shape[0], miss_rows.size, rows.size - miss_rows.size))
+    for k, w in enumerate(masks):  # (written in place: no list of them beside the stack; memory)
+        preds[k] = _predictor(gram, w, obs, miss, p)
     n = preds.shape[0]
     if n == 1:
         g.info["alpha"] = [1.0]
@@ -342,7 +361,9 @@ def _solve_group(gram: np.ndarray, g: _Group, p: dict) -> np.ndarray:
         if floor > 0:
             dvals = np.maximum(dvals, floor)
             whiten = dvecs.T / np.sqrt(dvals)[:, None]  # W = whitenᵀ whiten
-            design = np.stack([(whiten @ (pg @ f1)).ravel() for pg in preds], axis=1)
+            design = np.empty((whiten.shape[0] * f1.shape[1], n))
+            for k, pg in enumerate(preds):  # (column by column: no list beside it; memory)
+                design[:, k] = (whiten @ (pg @ f1)).ravel()
             target = (whiten @ f2).ravel()
             # weighted least squares by lstsq (SVD), not normal equations: the predictors are collinear
             sol, *_ = np.linalg.lstsq(design, target, rcond=1e-8)
@@ -489,7 +510,7 @@ def _estimate_group(data, alive, sources, g: _Group, p: dict, n_train: int, want
     if obs_rows.size >= 2:
         gram, n_cols = _gram(sources, g, p, n_train)
         reason = f"{n_cols} complete training columns (< {_MIN_COLUMNS})"
-        if n_cols >= _MIN_COLUMNS:
+        if n_cols >= _MIN_COLUMNS and gram is not None:
             pred = _solve_group(gram, g, p)
             del gram
             block = _prefill(data, g.lo, g.hi, obs_rows, np.flatnonzero(alive), whole)
@@ -510,10 +531,16 @@ def _estimate_group(data, alive, sources, g: _Group, p: dict, n_train: int, want
                 # this catches blow-ups where the column's own gaps had to be prefilled
                 bridge = _bridge(data, g.lo + miss_rows, hidden=whole)
                 excursion = 3.0 * np.maximum(np.ptp(block, axis=0), 10.0)
+                # (by blocks of rows against every column, dead ones at an infinite excursion
+                # and NaN estimates: no column copies; the same comparisons)
+                limit = np.full(data.shape[1], np.inf)
+                limit[alive] = excursion
                 stray = np.zeros(data.shape[1], dtype=bool)
-                off = est - bridge if alive.all() else est[:, alive] - bridge[:, alive]
-                stray[alive] = (np.abs(off, out=off) > excursion).any(axis=0)
-                del off
+                step = max(1, (1 << 12) // data.shape[1])
+                for r0 in range(0, est.shape[0], step):
+                    off = est[r0: r0 + step] - bridge[r0: r0 + step]
+                    stray |= (np.abs(off, out=off) > limit).any(axis=0)
+                stray &= alive
                 if stray.any():
                     est[:, stray] = bridge[:, stray]
                     info["guarded_columns"] = info.get("guarded_columns", 0) + int(stray.sum())
@@ -524,9 +551,10 @@ def _estimate_group(data, alive, sources, g: _Group, p: dict, n_train: int, want
     return _bridge(data, g.lo + miss_rows, hidden=whole)
 
 
-def _gram(sources, g: _Group, p: dict, n_train: int) -> tuple[np.ndarray, int]:
+def _gram(sources, g: _Group, p: dict, n_train: int) -> tuple[np.ndarray | None, int]:
     """Window Gram matrix over the complete columns of the training sources, each column
-    de-meaned by its mean over the window's observed frames (as the test column is).
+    de-meaned by its mean over the window's observed frames (as the test column is); (None, 0)
+    where no column is complete.
 
     ``sources[:n_train]`` are training trials, the rest the gappy trial itself; each group is
     averaged over its columns and the trial's own group weighs ``self_weight`` times the
@@ -543,6 +571,8 @@ def _gram(sources, g: _Group, p: dict, n_train: int) -> tuple[np.ndarray, int]:
         if span is None:
             continue
         part, count = _source_gram(src, length, *span, hidden=hidden)
+        if part is None:
+            continue
         k = int(i >= n_train)
         if parts[k] is None:
             parts[k] = part  # (0 + part: the same values)
@@ -560,7 +590,9 @@ def _gram(sources, g: _Group, p: dict, n_train: int) -> tuple[np.ndarray, int]:
             if count and part is not None:
                 part *= weight / count
                 scaled.append(part)
-        gram = scaled[0] if scaled else np.zeros((length, length))
+        if not scaled:  # no complete window anywhere: nothing to regress on (the caller bridges)
+            return None, 0
+        gram = scaled[0]
         if len(scaled) == 2:
             gram += scaled[1]
         del scaled

@@ -91,10 +91,11 @@ class PCAR2(FillMethod):
         return out
 
     def fill_pieces(self, trial: Trial, gaps: Sequence[Gap],
-                    training: Sequence[Trial] = ()) -> tuple[list[np.ndarray], None]:
+                    training: Sequence[Trial] = (), *, scratch: bool = False) -> tuple[list[np.ndarray], None]:
         """The fill of the gaps alone, as :meth:`fill` gives it there: per gap its values
         (length, 3) mm, NaN where not filled (no estimated error: None).  No trial-sized result
-        (the acceptance step's re-run of a few failed pieces, issue 15: memory)."""
+        (the acceptance step's re-run of a few failed pieces, issue 15: memory).  ``scratch``:
+        as lwpca's (this method writes nothing into the trial)."""
         values = [np.full((g.length, 3), np.nan) for g in gaps]
 
         def write(j, rows, vals):

@@ -186,19 +186,21 @@ class LWPCA(FillMethod):
         with _kernels.for_fill(len(gaps), trial.n_frames):  # (compiled kernels on heavy fills, where installed)
             return self._fill(trial, gaps, training)
 
-    def fill_pieces(self, trial: Trial, gaps: Sequence[Gap],
-                    training: Sequence[Trial] = ()) -> tuple[list[np.ndarray], list[np.ndarray]]:
+    def fill_pieces(self, trial: Trial, gaps: Sequence[Gap], training: Sequence[Trial] = (), *,
+                    scratch: bool = False) -> tuple[list[np.ndarray], list[np.ndarray]]:
         """The fill of the gaps alone, as :meth:`fill` gives it there: per gap its values
         (length, 3) mm and estimated error (length,) mm, NaN where not filled.  No trial-sized
         result: each window's fill goes through buffers of its own rows (the acceptance step's
-        re-run of a few failed pieces, issue 15: memory)."""
+        re-run of a few failed pieces, issue 15: memory).  ``scratch``: the trial's positions
+        are the caller's scratch (writeable), which the fill may write at the trial's missing
+        samples (the whole frames' estimates) instead of copying them: the same fill."""
         store = _PieceStore(gaps)
         with _kernels.for_fill(len(gaps), trial.n_frames):
-            self._fill(trial, gaps, training, store)
+            self._fill(trial, gaps, training, store, scratch=scratch)
         return store.values, store.errors
 
     def _fill(self, trial: Trial, gaps: Sequence[Gap], training: Sequence[Trial] = (),
-              store: "_PieceStore | None" = None) -> Filled:
+              store: "_PieceStore | None" = None, scratch: bool = False) -> Filled:
         self.validate()
         p = self._params()
         info: dict = {}
@@ -232,7 +234,7 @@ class LWPCA(FillMethod):
         del miss
         some_whole = bool(whole.any() and not whole.all())
         if some_whole:
-            if pos is trial.positions:
+            if pos is trial.positions and not (scratch and pos.flags.writeable):
                 pos = pos.copy()
             frame_runs = [(int(a), int(b)) for a, b in runs(whole)]
             # written straight into the predictors' copy (whole rows: every labelled marker is
@@ -292,6 +294,7 @@ class LWPCA(FillMethod):
             del chunks, o_pos, o_conf  # before the next window's arrays (peak memory)
         if refined and store is not None:
             gap_pos.put_into(store.gaps, store.values)
+            del gap_pos  # (its buffers before the errors' arrays)
             gap_conf.put_into(store.gaps, store.errors)
         elif refined:  # the output, once the pieces' arrays are gone: the buffers written in
             if pos is not trial.positions and pos.dtype == np.float64:
@@ -418,8 +421,22 @@ class _PieceStore:
 
     def __init__(self, gaps: Sequence[Gap]):
         self.gaps = list(gaps)
-        self.values = [np.full((g.length, 3), np.nan) for g in self.gaps]
-        self.errors = [np.full(g.length, np.nan) for g in self.gaps]
+        self._values: list[np.ndarray] | None = None
+        self._errors: list[np.ndarray] | None = None
+
+    # (made when first written: after the pieces' buffers are gone where the whole fill goes
+    # to them, not beside them; a short trial's peak memory, issue 15)
+    @property
+    def values(self) -> list[np.ndarray]:
+        if self._values is None:
+            self._values = [np.full((g.length, 3), np.nan) for g in self.gaps]
+        return self._values
+
+    @property
+    def errors(self) -> list[np.ndarray]:
+        if self._errors is None:
+            self._errors = [np.full(g.length, np.nan) for g in self.gaps]
+        return self._errors
 
     def put(self, row: int, values: np.ndarray, errors: np.ndarray | None = None) -> None:
         """Trial rows ``row``.. of a fill (rows, markers, 3) and its errors (rows, markers), NaN =
