@@ -353,3 +353,77 @@ def test_bridge_of_some_columns_equals_the_bridge_of_their_copy():
     data[150:, 7] = np.nan
     cols, rows = np.array([2, 5, 7]), np.arange(40, 190)
     assert np.allclose(_bridge(data, rows, cols), _bridge(data[:, cols], rows), rtol=0, atol=1e-12, equal_nan=True)
+
+
+def test_windows_view_is_sliding_window_view_and_needs_c_order():
+    from numpy.lib.stride_tricks import sliding_window_view
+
+    from markerfill.methods.frames import _strided, _windows
+
+    a = np.arange(60.0).reshape(12, 5)
+    np.testing.assert_array_equal(_windows(a, 4), sliding_window_view(a, 4, axis=0))
+    with pytest.raises(ValueError, match="C-contiguous"):
+        _strided(np.asfortranarray(a), (2, 2), (1, 1))
+    with pytest.raises(ValueError, match="C-contiguous"):
+        _windows(a[:, [0, 2]], 3)  # (a fancy index along columns is laid out in Fortran order)
+
+
+def test_gram_with_hidden_rows_is_the_gram_of_the_masked_copy():
+    """Rows hidden by mask give the bits of the same rows NaN (no masked copy of the trial);
+    a window with no complete column gives no Gram at all."""
+    from markerfill.methods.frames import _source_gram
+
+    rng = np.random.default_rng(5)
+    src = np.cumsum(rng.normal(size=(300, 20)), axis=0)
+    src[200:230, 3:6] = np.nan  # irregular columns too
+    hidden = np.zeros(300, bool)
+    hidden[100:112] = True
+    masked = src.copy()
+    masked[hidden] = np.nan
+    got, n_got = _source_gram(src, 40, 0, 260, hidden=hidden)
+    want, n_want = _source_gram(masked, 40, 0, 260)
+    assert n_got == n_want > 0
+    assert got.tobytes() == want.tobytes()
+    assert np.array_equal(got, got.T)
+    hidden[::30] = True  # every window of 40 frames holds a hidden row
+    assert _source_gram(src, 40, 0, 260, hidden=hidden) == (None, 0)
+
+
+def test_mirror_upper_and_rank_one_centring():
+    """The lower triangle mirrored from the upper in blocks; the de-meaning P G Pᵀ by rank-one
+    terms equals the dense product up to rounding and is exactly symmetric."""
+    from markerfill.methods.frames import _Group, _gram, _mirror_upper
+
+    rng = np.random.default_rng(6)
+    a = rng.normal(size=(37, 37))
+    want = np.triu(a) + np.triu(a, 1).T
+    _mirror_upper(a, budget=64)
+    assert a.tobytes() == want.tobytes()
+    src = np.cumsum(rng.normal(size=(400, 12)), axis=0)
+    missing = np.zeros(50, bool)
+    missing[20:26] = True
+    g = _Group(100, 149, missing)
+    p = {**FRAME_DEFAULTS}
+    got, n = _gram([(src, None)], g, p, 0)
+    assert n > 0 and np.array_equal(got, got.T)
+    from markerfill.methods.frames import _source_gram, _start_range
+
+    raw, count = _source_gram(src, 50, *_start_range(400, 50, 100, int(p["reach"])))
+    raw *= p["self_weight"] / count
+    obs = ~missing
+    centre = np.eye(50) - np.outer(np.ones(50), obs / obs.sum())
+    np.testing.assert_allclose(got, centre @ raw @ centre.T, rtol=1e-9, atol=1e-9 * np.abs(raw).max())
+
+
+def test_bridge_with_hidden_rows_is_the_bridge_of_the_masked_copy():
+    from markerfill.methods.frames import _bridge
+
+    rng = np.random.default_rng(7)
+    data = np.cumsum(rng.normal(size=(200, 9)), axis=0)
+    data[50:80, 2] = np.nan
+    hidden = np.zeros(200, bool)
+    hidden[120:140] = True
+    masked = data.copy()
+    masked[hidden] = np.nan
+    rows = np.arange(110, 150)
+    assert _bridge(data, rows, hidden=hidden).tobytes() == _bridge(masked, rows).tobytes()

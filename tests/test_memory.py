@@ -74,12 +74,18 @@ def heavy():
     return trial
 
 
-@pytest.mark.parametrize("method", ["lwpca", "pca-r2"])
-def test_fewer_predictors_reads_the_context_in_place(heavy, method):
+@pytest.mark.parametrize("case, method", [("heavy", "lwpca"), ("heavy", "pca-r2"), ("whole_frames", "lwpca")])
+def test_fewer_predictors_reads_the_context_in_place(case, method, request):
     """The re-run on the checks' context gives the values of the re-run on a copy, leaves the
-    context as it was, and costs most of a positions array less."""
+    context as it was (lwpca writes its whole frames' estimates into it as its scratch, and they
+    are taken out again), and costs most of a positions array less."""
     meth = get_method(method)
-    trial = heavy.mm_view()
+    trial = request.getfixturevalue(case)
+    if case == "whole_frames":  # (a marker seen in 40 % of the frames: one the re-run drops)
+        pos = trial.positions.copy()
+        pos[200:1400, 0] = np.nan
+        trial = markerfill.Trial.from_array(pos, trial.labels, rate=trial.rate)
+    trial = trial.mm_view()
     seen = (~trial.missing).mean(axis=0)
     gaps = [g for g in find_gaps(trial) if seen[g.marker] >= acceptance.WELL_OBSERVED][:3]
     assert gaps
@@ -130,26 +136,32 @@ def whole_frames(short):
 
 def test_whole_frame_regressor_peak(whole_frames):
     """The frame regressor (Eq. 11-14) reads the trial's columns in place and sums its windows'
-    Gram block by block: 10.3x before issue 15's memory work, ~2.4x after."""
+    Gram block by block: 10.3x before issue 15's memory work, ~2.4x after, ~1.37x once its
+    blocks are blocks of columns and lags too (its output, 1x, included)."""
     from markerfill.methods.frames import fill_whole_frames
 
     est, peak = _peak(fill_whole_frames, whole_frames, [(300, 339), (900, 939), (1500, 1539)])
     assert np.isfinite(est[300:340]).all() and np.isnan(est[:300]).all()
-    assert peak < 3.0 * whole_frames.positions.nbytes
+    assert peak < 2.0 * whole_frames.positions.nbytes
 
 
 def test_lwpca_peak_with_whole_frame_gaps(whole_frames):
     """lwpca with whole frames missing writes the regressor's estimates straight into its
-    predictors' copy (12.8x before, ~3.9x after: that copy, the output, the regressor's lagged
-    products)."""
+    predictors' copy, which then becomes the output (12.8x before, ~3.9x after, ~2.59x with the
+    regressor's blocks and that copy as the output)."""
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         _, peak = _peak(markerfill.fill, whole_frames, "lwpca")
-    assert peak < 4.5 * whole_frames.positions.nbytes
+    assert peak < 3.0 * whole_frames.positions.nbytes
 
 
 # -- the tiny c3d-org trials (77-580 KB of positions): arrays that do not scale with the frames
 TINY = ["c3d-org/sample09/PlugInC3D.c3d", "c3d-org/sample10/TYPE-2.C3D", "c3d-org/sample02/pc_real.c3d"]
+#: ... and those whose lwpca peak was above 3x until the frame regressor's and the re-run's
+#: (docs/speed.md, "Ninth stop"): 114 markers, 52 % missing, unlabelled points; whole frames
+#: (60-70 % missing, a 188-frame window with no complete column); 35 % missing
+TINY_MORE = ["c3d-org/sample04/sub_labels.c3d", "c3d-org/sample06/MACsample.c3d",
+             "c3d-org/sample10/type-2a.c3d", "c3d-org/sample28/dynamic.C3D"]
 
 
 def _tiny(relative: str):
@@ -171,7 +183,7 @@ def test_tiny_trial_fill_peak(relative, method):
     assert peak < 3.0 * trial.positions.nbytes
 
 
-@pytest.mark.parametrize("relative", TINY)
+@pytest.mark.parametrize("relative", TINY + TINY_MORE)
 def test_tiny_trial_lwpca_peak(relative):
     """lwpca <= 3x on the c3d-org trials, the output included: ~2.72x, ~2.74x, ~2.95x (was 3.6x,
     4.1x, 4.4x before issue 15's memory work; 2.75x, 2.97x, 3.86x before the re-run's).  On

@@ -68,11 +68,6 @@ STATS_MIN_PER_MARKER = 256
 CANDIDATES = 16
 CANDIDATE_FRAMES = 96
 
-#: A trial's statistics run in blocks of at most 1/this of its positions' values (the blocks
-#: hold about five values per pair and frame: a sixth of the positions or less, so that a short
-#: trial with many markers keeps its peak memory; issue 15); the sums do not depend on it
-_BLOCK_SHARE = 32
-
 # -- presets ----------------------------------------------------------------------------------
 # Each preset is a list of marker groups; every pair inside a group becomes an edge.  Groups of
 # 3+ are body segments (markers on one bone), groups of 2 are links across a joint.
@@ -330,7 +325,7 @@ def candidate_pairs(positions: np.ndarray, k: int = CANDIDATES, frames: int = CA
     # (the sample's rows read in place: no copy of them, which on a short trial is all of it; a
     # long trial's frame sample, :class:`_Rows`, read from its trial)
     src, at = (positions.pos, positions.rows[rows]) if isinstance(positions, _Rows) else (positions, rows)
-    mean, std, count = distance_stats(src, rows=at, budget=positions.size // _BLOCK_SHARE)
+    mean, std, count = distance_stats(src, rows=at, budget=positions.size // 8)
     known = count >= 8
     rough = np.where(known, std, np.inf)
     np.fill_diagonal(rough, np.inf)
@@ -584,7 +579,7 @@ def _trial_stats(trial: Trial, training=(), pairs=None):
     sample = _sampled(pos)
     if callable(pairs):  # pairs chosen from the sample (inference's candidates)
         pairs = pairs(sample)
-    mean, std, count = _stats_of(sample, pairs=pairs, budget=pos.size // _BLOCK_SHARE)
+    mean, std, count = _stats_of(sample, pairs=pairs, budget=pos.size // 8)
     lacking = count < MIN_COMMON_FRAMES
     if pairs is not None:
         lacking &= pairs | pairs.T | np.eye(len(labels), dtype=bool)

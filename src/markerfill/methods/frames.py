@@ -148,7 +148,7 @@ def _source_gram(src: np.ndarray, length: int, first: int, last: int,
         return gram
 
     n_cols = 0
-    budget = max(1 << 10, min(1 << 16, src.size // 16))  # values per temporary block (memory)
+    budget = max(1 << 12, min(1 << 16, src.size // 8))  # values per temporary block (memory)
     holes = np.concatenate([[0], np.cumsum(~seen_row)])
     valid = (holes[length : length + n_starts] - holes[:n_starts] == 0).astype(float)
     if regular.any() and valid.any():
