@@ -56,7 +56,6 @@ def test_mm_view_shares_read_only_in_mm_and_converts_otherwise():
     assert np.shares_memory(view.positions, trial.positions) and not view.positions.flags.writeable
     with pytest.raises(ValueError):
         view.positions[0, 0, 0] = 0.0
-    assert view.extras is trial.extras  # (shared, read only: a C3D's parameters are heavy)
     metres = Trial(trial.positions / 1000.0, trial.labels, trial.rate, unit="m")
     np.testing.assert_allclose(metres.mm_view().positions, trial.positions)
     assert metres.in_mm().unit == "mm" and metres.unit == "m"

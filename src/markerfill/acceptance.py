@@ -652,6 +652,9 @@ def _fewer_predictors(trial_mm, pieces, method, training, ctx: np.ndarray | None
         drop_tables()
     in_place = (ctx is not None and ctx.dtype == np.float64 == pos.dtype and ctx.shape == pos.shape
                 and ctx.flags.c_contiguous and ctx.flags.writeable)
+    # a method may re-solve its own way (``auto``: the candidates its gaps chose); one with
+    # ``fill_pieces`` (lwpca, pca-r2) returns the pieces alone
+    by_pieces = hasattr(method, "fill_pieces") and not hasattr(method, "refill")
     # the markers no method reads (unlabelled points, model outputs) NaN too: lwpca then needs no
     # copy of its own to hide them (the same fill: every method reads the fillable markers alone)
     hide = drop | ~trial_mm.fillable
@@ -671,15 +674,14 @@ def _fewer_predictors(trial_mm, pieces, method, training, ctx: np.ndarray | None
         # a method with ``fill_pieces`` may write its own estimates at the missing samples of
         # this scratch (lwpca: the whole frames' fills, as predictors; no copy of its own);
         # anything else reads it only
-        positions.flags.writeable = scratch = hasattr(method, "fill_pieces") and not hasattr(method, "refill")
+        positions.flags.writeable = scratch = by_pieces
     else:
         positions, scratch = pos.copy(), False
     for c in np.flatnonzero(hide):
         (ctx if in_place else positions)[:, c] = np.nan
-    # (no method reads residuals; extras shared, read only: a C3D's parameters, as heavy as a short trial)
-    reduced = trial_mm._copy_with(positions=positions, residuals=None, extras=trial_mm.extras)
-    try:  # a method may re-solve its own way (``auto``: the candidates its gaps chose)
-        if hasattr(method, "fill_pieces") and not hasattr(method, "refill"):
+    reduced = trial_mm._copy_with(positions=positions, residuals=None)  # no method reads residuals
+    try:
+        if by_pieces:
             values, errors = method.fill_pieces(reduced, gaps, training, scratch=scratch)
         else:
             got = getattr(method, "refill", method.fill)(reduced, gaps, training)

@@ -251,6 +251,12 @@ class Trial:
             ok &= np.array([k == "marker" for k in kinds], dtype=bool)
         return ok
 
+    def carried_empty(self) -> bool:
+        """True when no marker outside :attr:`fillable` holds a sample (all NaN: a method's own
+        copy with them hidden, or a trial without any): its positions can serve as predictors
+        as they are, with no copy that hides them."""
+        return all(np.isnan(self.positions[:, j]).all() for j in np.flatnonzero(~self.fillable))
+
     @property
     def missing(self) -> np.ndarray:
         """Boolean (frames, markers): True where a sample is missing (any coordinate NaN);
@@ -320,12 +326,10 @@ class Trial:
 
     def mm_view(self) -> "Trial":
         """The trial in millimetres for reading only: in mm already, it shares ``positions`` and
-        ``residuals`` as read-only views (no copy; a write raises) and ``extras`` (a C3D file's
-        parameters weigh as much as a short trial's positions: read them only), else it is
-        :meth:`in_mm`'s copy."""
+        ``residuals`` as read-only views (no copy; a write raises), else it is :meth:`in_mm`'s copy."""
         if self.unit != "mm":
             return self.in_mm()
-        shared: dict[str, Any] = {"extras": self.extras}
+        shared = {}
         for name in ("positions", "residuals"):
             value = getattr(self, name)
             if value is not None:

@@ -99,9 +99,8 @@ def _columns(trial: Trial) -> tuple[np.ndarray, np.ndarray]:
     of every marker (all indices) where the others hold no sample (a caller's copy with them
     NaN: columns never observed, as good as absent; no second copy, issue 15: memory)."""
     markers = np.flatnonzero(trial.fillable)
-    pos = trial.positions
-    if markers.size == trial.n_markers or all(np.isnan(pos[:, j]).all() for j in np.flatnonzero(~trial.fillable)):
-        return pos.reshape(trial.n_frames, -1), np.arange(trial.n_markers)
+    if markers.size == trial.n_markers or trial.carried_empty():
+        return trial.positions.reshape(trial.n_frames, -1), np.arange(trial.n_markers)
     data = trial.positions.take(markers, axis=1).reshape(trial.n_frames, -1)  # (C-ordered: one copy)
     return data, markers
 
@@ -134,19 +133,9 @@ def _source_gram(src: np.ndarray, length: int, first: int, last: int,
     regular = (finite == seen_row[:, None]).all(axis=0)
     del finite
     n_starts = last - first + 1
-    # the Gram's rows and one spare row: band[i, lag] = G[i, i + lag] is written through a view
-    # with a row stride one longer (entries with i + lag >= length land in the lower triangle,
-    # overwritten below, or in the spare row): no (length, length) index arrays (memory); made
-    # when a first window is found (none: None, no such matrix for a window the regression
-    # cannot use)
-    buf = gram = None
-
-    def new_gram() -> np.ndarray:
-        nonlocal buf, gram
-        buf = np.zeros(length * (length + 1))
-        gram = buf[: length * length].reshape(length, length)
-        return gram
-
+    # the Gram is made when a first window is found (none: None, no such matrix for a window the
+    # regression cannot use; :func:`_zero_gram`)
+    gram = None
     n_cols = 0
     budget = max(1 << 12, min(1 << 16, src.size // 8))  # values per temporary block (memory)
     holes = np.concatenate([[0], np.cumsum(~seen_row)])
@@ -160,8 +149,7 @@ def _source_gram(src: np.ndarray, length: int, first: int, last: int,
         cols_r = np.flatnonzero(regular)
         rows_pad = seg.shape[0] + length - 1
         n_cols += int(valid.sum()) * int(regular.sum())
-        gram = new_gram()
-        assert buf is not None
+        gram, buf = _zero_gram(length)
         band = _strided(buf, (length, length), (length + 1, 1))
         width = max(1, min(cols_r.size, budget // rows_pad))
         step = max(1, min(length, budget // max(seg.shape[0], 1)))
@@ -206,12 +194,21 @@ def _source_gram(src: np.ndarray, length: int, first: int, last: int,
             del holes
             views = _windows(part, length)  # (starts, columns, length), a view
             if starts.size and gram is None:
-                gram = new_gram()
+                gram, _ = _zero_gram(length)
             for r0 in range(0, starts.size, per_row):
                 cols = views[starts[r0: r0 + per_row], which[r0: r0 + per_row]]  # C-ordered
                 gram += cols.T @ cols
             n_cols += starts.size
     return gram, n_cols
+
+
+def _zero_gram(length: int) -> tuple[np.ndarray, np.ndarray]:
+    """A zero (length, length) Gram and the buffer it is the start of: its rows and one spare
+    row, so that the band ``band[i, lag] = G[i, i + lag]`` can be written through a view with a
+    row stride one longer (entries with i + lag >= length land in the lower triangle, mirrored
+    over afterwards, or in the spare row): no (length, length) index arrays (memory)."""
+    buf = np.zeros(length * (length + 1))
+    return buf[: length * length].reshape(length, length), buf
 
 
 def _strided(base: np.ndarray, shape: tuple, strides: tuple) -> np.ndarray:

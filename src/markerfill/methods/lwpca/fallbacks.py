@@ -78,7 +78,9 @@ def _rigid_fallback(m, x_all, obs, dist, rows_frames, p, j, a, b, a0, b0, cand, 
 def _fill_whole_frames(trial: Trial, frame_runs, training, info, out: np.ndarray) -> None:
     """Whole-frame gaps: handed to ``methods.frames.fill_whole_frames`` when it exists; the
     estimates are written into ``out`` (frames, markers, 3) mm at the runs' rows, for the
-    labelled markers (those of ``trial.fillable``), NaN where there is none."""
+    labelled markers (those of ``trial.fillable``), NaN where there is none.  ``out`` is the
+    caller's copy of the trial's positions (the unlabelled points may be NaN in it), which the
+    regressor reads."""
     rows = np.concatenate([np.arange(a, b + 1) for a, b in frame_runs])
     labelled = np.flatnonzero(trial.fillable)
     try:
@@ -88,11 +90,9 @@ def _fill_whole_frames(trial: Trial, frame_runs, training, info, out: np.ndarray
     if frames_fill is not None:
         try:
             info["whole frames"] = "lwpca-frames (Eq. 11-14)"
-            # the predictors' copy when it is ``out`` (the unlabelled points NaN there: the
-            # frame regressor then reads it whole instead of copying the labelled columns out)
-            source = (trial._copy_with(positions=out, residuals=None, extras=trial.extras)  # (no arrays copied)
-                      if out.shape == trial.positions.shape else trial)
-            frames_fill(source, list(frame_runs), list(training), out=out)
+            # read from ``out`` itself, the predictors' copy (the unlabelled points NaN there: the
+            # frame regressor reads it whole instead of copying the labelled columns out)
+            frames_fill(trial._copy_with(positions=out, residuals=None), list(frame_runs), list(training), out=out)
             return
         except Exception as exc:  # noqa: BLE001 - fall back rather than fail the whole fill
             info["whole frames"] = f"lwpca-frames failed ({exc}); linear interpolation instead"

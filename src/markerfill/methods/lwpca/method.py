@@ -218,7 +218,7 @@ class LWPCA(FillMethod):
         if not target.any():
             return Filled.empty(trial) if store is None else Filled(np.empty((0, n_markers, 3)))
         fillable = trial.fillable
-        if not fillable.all() and not all(np.isnan(pos[:, j]).all() for j in np.flatnonzero(~fillable)):
+        if not fillable.all() and not trial.carried_empty():
             pos = pos.copy()
             pos[:, ~fillable] = np.nan  # unlabelled points never serve as predictors
 
