@@ -13,17 +13,22 @@ import numpy as np
 jit = numba.njit(cache=True, nogil=True, boundscheck=False, fastmath=False, error_model="numpy")
 
 
-@jit
-def _triangle(p, i0, i1, i2):
-    """The triangle of markers ``i0, i1, i2`` on the row ``p`` (markers, 3) mm, as
+#: helpers inlined into their callers in numba's own IR: LLVM keeps a call to a function that
+#: returns tuples, and a call inside a loop stops the loop's vectorisation
+inline = numba.njit(inline="always", boundscheck=False, fastmath=False, error_model="numpy")
+
+
+@inline
+def _triangle_at(a0, a1, a2, b0, b1, b2, d0, d1, d2):
+    """The triangle of the points (a0, a1, a2), (b0, b1, b2), (d0, d1, d2) mm, as
     :func:`markerfill.bodyframe.plane_frames` sets it up: its centroid, its points about it, the
     unit normal n and the in-plane axes e1 (along the first edge) and e2 = n x e1."""
-    cx = (p[i0, 0] + p[i1, 0] + p[i2, 0]) / 3.0
-    cy = (p[i0, 1] + p[i1, 1] + p[i2, 1]) / 3.0
-    cz = (p[i0, 2] + p[i1, 2] + p[i2, 2]) / 3.0
-    q0 = (p[i0, 0] - cx, p[i0, 1] - cy, p[i0, 2] - cz)
-    q1 = (p[i1, 0] - cx, p[i1, 1] - cy, p[i1, 2] - cz)
-    q2 = (p[i2, 0] - cx, p[i2, 1] - cy, p[i2, 2] - cz)
+    cx = (a0 + b0 + d0) / 3.0
+    cy = (a1 + b1 + d1) / 3.0
+    cz = (a2 + b2 + d2) / 3.0
+    q0 = (a0 - cx, a1 - cy, a2 - cz)
+    q1 = (b0 - cx, b1 - cy, b2 - cz)
+    q2 = (d0 - cx, d1 - cy, d2 - cz)
     u0, u1, u2 = q1[0] - q0[0], q1[1] - q0[1], q1[2] - q0[2]
     v0, v1, v2 = q2[0] - q0[0], q2[1] - q0[1], q2[2] - q0[2]
     n0, n1, n2 = u1 * v2 - u2 * v1, u2 * v0 - u0 * v2, u0 * v1 - u1 * v0
@@ -35,20 +40,73 @@ def _triangle(p, i0, i1, i2):
     return (cx, cy, cz), (q0, q1, q2), (n0, n1, n2), (e10, e11, e12), e2
 
 
-@jit
+@inline
 def _in_plane(q, e):
     """The points ``q`` (three (x, y, z)) along the axis ``e``."""
     return (q[0][0] * e[0] + q[0][1] * e[1] + q[0][2] * e[2], q[1][0] * e[0] + q[1][1] * e[1] + q[1][2] * e[2],
             q[2][0] * e[0] + q[2][1] * e[1] + q[2][2] * e[2])
 
 
-@jit
+@inline
 def _template(p, i0, i1, i2):
     """A member's template (its reference markers ``i0, i1, i2`` on the row ``p`` (markers, 3)
-    mm) as :func:`markerfill.bodyframe.template_axes` gives it: the points' in-plane coordinates
-    (tx, ty) and the axes [b1; b2; bn] by rows."""
-    _, q, n, b1, b2 = _triangle(p, i0, i1, i2)
-    return _in_plane(q, b1), _in_plane(q, b2), (b1[0], b1[1], b1[2], b2[0], b2[1], b2[2], n[0], n[1], n[2])
+    mm) as :func:`markerfill.bodyframe.template_axes` gives it, as one tuple: the points'
+    in-plane coordinates (tx, ty), then the axes [b1; b2; bn] by rows."""
+    _, q, n, b1, b2 = _triangle_at(p[i0, 0], p[i0, 1], p[i0, 2], p[i1, 0], p[i1, 1], p[i1, 2],
+                                   p[i2, 0], p[i2, 1], p[i2, 2])
+    (t0x, t1x, t2x), (t0y, t1y, t2y) = _in_plane(q, b1), _in_plane(q, b2)
+    return (t0x, t1x, t2x, t0y, t1y, t2y, b1[0], b1[1], b1[2], b2[0], b2[1], b2[2], n[0], n[1], n[2])
+
+
+@inline
+def _frame_at(pts, r, tm):
+    """The frame of row ``r`` of ``pts`` (9, rows): its three reference points' coordinates) for
+    the template ``tm`` (:func:`_template`): the rotation R (its entries by rows) and the centroid,
+    the formulas of :func:`markerfill.bodyframe.plane_frames` (the in-plane angle's length as
+    sqrt(cos² + sin²), not hypot: hypot's guard against overflow is moot at these sizes, and its
+    call would not vectorise; it agrees to an ulp)."""
+    c, q, n, e1, e2 = _triangle_at(pts[0, r], pts[1, r], pts[2, r], pts[3, r], pts[4, r], pts[5, r],
+                                   pts[6, r], pts[7, r], pts[8, r])
+    t0x, t1x, t2x, t0y, t1y, t2y, o00, o01, o02, o10, o11, o12, o20, o21, o22 = tm
+    # the points' in-plane coordinates and the best in-plane angle (cos, sin)
+    p0x, p1x, p2x = _in_plane(q, e1)
+    p0y, p1y, p2y = _in_plane(q, e2)
+    cs = (p0x * t0x + p1x * t1x + p2x * t2x) + (p0y * t0y + p1y * t1y + p2y * t2y)
+    sn = (p0x * t0y + p1x * t1y + p2x * t2y) - (p0y * t0x + p1y * t1x + p2y * t2x)
+    h = np.sqrt(cs * cs + sn * sn)
+    cs, sn = cs / h, sn / h
+    c00, c01, c02 = cs * e1[0] - sn * e2[0], cs * e1[1] - sn * e2[1], cs * e1[2] - sn * e2[2]
+    c10, c11, c12 = sn * e1[0] + cs * e2[0], sn * e1[1] + cs * e2[1], sn * e1[2] + cs * e2[2]
+    # R = [col0 col1 n] @ [b1; b2; bn]
+    return ((c00 * o00 + c10 * o10 + n[0] * o20, c00 * o01 + c10 * o11 + n[0] * o21,
+             c00 * o02 + c10 * o12 + n[0] * o22, c01 * o00 + c11 * o10 + n[1] * o20,
+             c01 * o01 + c11 * o11 + n[1] * o21, c01 * o02 + c11 * o12 + n[1] * o22),
+            (c02 * o00 + c12 * o10 + n[2] * o20, c02 * o01 + c12 * o11 + n[2] * o21,
+             c02 * o02 + c12 * o12 + n[2] * o22, c[0], c[1], c[2]))
+
+
+# the frames of a block of rows, in two loops of six outputs each (each computing the whole
+# frame): LLVM vectorises a loop over rows only up to a few arrays written (beyond, the checks
+# that they do not overlap are too many), and the frame's divisions and square roots, four rows
+# at a time, are most of its cost
+@jit
+def _frames_first(pts, n, tm, fr):
+    """Rows 0-1 of R (``fr[0:6]``) of the first ``n`` rows of ``pts`` (:func:`_frame_at`)."""
+    f0, f1, f2, f3, f4, f5 = fr[0], fr[1], fr[2], fr[3], fr[4], fr[5]
+    for r in range(n):
+        f0[r], f1[r], f2[r], f3[r], f4[r], f5[r] = _frame_at(pts, r, tm)[0]
+
+
+@jit
+def _frames_second(pts, n, tm, fr):
+    """Row 2 of R and the centroid (``fr[6:12]``) of the first ``n`` rows of ``pts``."""
+    f6, f7, f8, f9, f10, f11 = fr[6], fr[7], fr[8], fr[9], fr[10], fr[11]
+    for r in range(n):
+        f6[r], f7[r], f8[r], f9[r], f10[r], f11[r] = _frame_at(pts, r, tm)[1]
+
+
+#: rows per block of :func:`plane_fit` (its scratch arrays, 21 values a row, stay in cache)
+_BLOCK_ROWS = 256
 
 
 @jit
@@ -59,44 +117,42 @@ def plane_fit(both, idx, first, c_out, rot_out, local):
     frames of rows ``first`` on: centroids ``c_out`` (M, N - first, 1, 3) and rotations
     ``rot_out`` (M, N - first, 3, 3).  The
     formulas of :func:`markerfill.bodyframe.plane_frames` (with :func:`~markerfill.bodyframe.template_axes`),
-    one row at a time.  Returns the number of degenerate rows (0: nothing to mend)."""
+    by blocks of rows: the frames of a block (:func:`_frames_first`, :func:`_frames_second`),
+    then its rows in them.  Returns the number of degenerate rows (0: nothing to mend)."""
     n_m = idx.shape[0]
     n_rows, n_mk = both.shape[0], both.shape[1]
+    pts = np.empty((9, _BLOCK_ROWS))
+    fr = np.empty((12, _BLOCK_ROWS))
     bad = 0
     for k in range(n_m):
         i0, i1, i2 = idx[k, 0], idx[k, 1], idx[k, 2]
-        (t0x, t1x, t2x), (t0y, t1y, t2y), o = _template(both[0], i0, i1, i2)
-        o00, o01, o02, o10, o11, o12, o20, o21, o22 = o
-        for n in range(n_rows):
-            (cx, cy, cz), q, (n0, n1, n2), e1, e2 = _triangle(both[n], i0, i1, i2)
-            e10, e11, e12 = e1
-            e20, e21, e22 = e2
-            # the points' in-plane coordinates and the best in-plane angle (cos, sin)
-            p0x, p1x, p2x = _in_plane(q, e1)
-            p0y, p1y, p2y = _in_plane(q, e2)
-            cs = (p0x * t0x + p1x * t1x + p2x * t2x) + (p0y * t0y + p1y * t1y + p2y * t2y)
-            sn = (p0x * t0y + p1x * t1y + p2x * t2y) - (p0y * t0x + p1y * t1x + p2y * t2x)
-            r = np.hypot(cs, sn)
-            cs, sn = cs / r, sn / r
-            c00, c01, c02 = cs * e10 - sn * e20, cs * e11 - sn * e21, cs * e12 - sn * e22
-            c10, c11, c12 = sn * e10 + cs * e20, sn * e11 + cs * e21, sn * e12 + cs * e22
-            # R = [col0 col1 n] @ [b1; b2; bn]
-            r00, r01, r02 = c00 * o00 + c10 * o10 + n0 * o20, c00 * o01 + c10 * o11 + n0 * o21, c00 * o02 + c10 * o12 + n0 * o22
-            r10, r11, r12 = c01 * o00 + c11 * o10 + n1 * o20, c01 * o01 + c11 * o11 + n1 * o21, c01 * o02 + c11 * o12 + n1 * o22
-            r20, r21, r22 = c02 * o00 + c12 * o10 + n2 * o20, c02 * o01 + c12 * o11 + n2 * o21, c02 * o02 + c12 * o12 + n2 * o22
-            if n >= first:  # (the frames kept: the test rows', to turn their fill back)
-                f = n - first
-                rot_out[k, f, 0, 0], rot_out[k, f, 0, 1], rot_out[k, f, 0, 2] = r00, r01, r02
-                rot_out[k, f, 1, 0], rot_out[k, f, 1, 1], rot_out[k, f, 1, 2] = r10, r11, r12
-                rot_out[k, f, 2, 0], rot_out[k, f, 2, 1], rot_out[k, f, 2, 2] = r20, r21, r22
-                c_out[k, f, 0, 0], c_out[k, f, 0, 1], c_out[k, f, 0, 2] = cx, cy, cz
-            if not (abs(r00 + r01 + r02 + r10 + r11 + r12 + r20 + r21 + r22) < 10.0):
-                bad += 1  # (NaN: a degenerate triangle; a rotation's entries are bounded)
-            for i in range(n_mk):
-                x0, x1, x2 = both[n, i, 0] - cx, both[n, i, 1] - cy, both[n, i, 2] - cz
-                local[k, n, i, 0] = x0 * r00 + x1 * r10 + x2 * r20
-                local[k, n, i, 1] = x0 * r01 + x1 * r11 + x2 * r21
-                local[k, n, i, 2] = x0 * r02 + x1 * r12 + x2 * r22
+        tm = _template(both[0], i0, i1, i2)
+        for r0 in range(0, n_rows, _BLOCK_ROWS):
+            nb = min(_BLOCK_ROWS, n_rows - r0)
+            for r in range(nb):
+                for a in range(3):
+                    pts[a, r] = both[r0 + r, i0, a]
+                    pts[3 + a, r] = both[r0 + r, i1, a]
+                    pts[6 + a, r] = both[r0 + r, i2, a]
+            _frames_first(pts, nb, tm, fr)
+            _frames_second(pts, nb, tm, fr)
+            for r in range(nb):
+                n = r0 + r
+                r00, r01, r02, r10, r11, r12 = fr[0, r], fr[1, r], fr[2, r], fr[3, r], fr[4, r], fr[5, r]
+                r20, r21, r22, cx, cy, cz = fr[6, r], fr[7, r], fr[8, r], fr[9, r], fr[10, r], fr[11, r]
+                if n >= first:  # (the frames kept: the test rows', to turn their fill back)
+                    f = n - first
+                    rot_out[k, f, 0, 0], rot_out[k, f, 0, 1], rot_out[k, f, 0, 2] = r00, r01, r02
+                    rot_out[k, f, 1, 0], rot_out[k, f, 1, 1], rot_out[k, f, 1, 2] = r10, r11, r12
+                    rot_out[k, f, 2, 0], rot_out[k, f, 2, 1], rot_out[k, f, 2, 2] = r20, r21, r22
+                    c_out[k, f, 0, 0], c_out[k, f, 0, 1], c_out[k, f, 0, 2] = cx, cy, cz
+                if not (abs(r00 + r01 + r02 + r10 + r11 + r12 + r20 + r21 + r22) < 10.0):
+                    bad += 1  # (NaN: a degenerate triangle; a rotation's entries are bounded)
+                for i in range(n_mk):
+                    x0, x1, x2 = both[n, i, 0] - cx, both[n, i, 1] - cy, both[n, i, 2] - cz
+                    local[k, n, i, 0] = x0 * r00 + x1 * r10 + x2 * r20
+                    local[k, n, i, 1] = x0 * r01 + x1 * r11 + x2 * r21
+                    local[k, n, i, 2] = x0 * r02 + x1 * r12 + x2 * r22
     return bad
 
 
