@@ -44,6 +44,7 @@ from .constraints import (STEP_FACTOR, GroundedRanges, apply_constraints, check_
                           observed_ranges, split_gap, spread_in_place, unobserved_runs)
 from .gaps import Gap, runs
 from .hermite import end_slope, inner_slope
+from .trial import copy_samples
 
 __all__ = ["Accepted", "Piece", "accept", "short_piece", "whole_frames_limit", "ERROR_BOUND_MM", "LEAVE_BOUND_MM", "MIN_PIECE",
            "WELL_OBSERVED"]
@@ -154,12 +155,12 @@ def accept(trial_mm, values: np.ndarray, gaps: Sequence[Gap], method, training=(
         out.moved = apply_constraints(pos, values, gaps, constraints, ranges)
     ok = hard_guard(values) & miss
     refused = miss & ~ok & ~_all_nan(values)  # given, but non-finite or out of range
-    np.copyto(values, np.nan, where=~ok[:, :, None])  # what the hard guard refuses is never written
+    copy_samples(values, np.nan, ~ok)  # what the hard guard refuses is never written
     # the context the checks see (observed samples and the fills so far) is ``values`` itself with
     # the observed samples written in (no third array of the trial's size: issue 15, memory); they
     # are taken out again before it is returned
     ctx = values
-    np.copyto(ctx, pos, where=~miss[:, :, None])
+    copy_samples(ctx, pos, ~miss)
     grounded = GroundedRanges(pos, usable, observed=obs) if checks else None
     # frames where enough markers are observed for a fill to follow (one column: unobserved_runs)
     enough_seen = (obs.sum(axis=1) >= MIN_OBSERVED_MARKERS)[:, None]
@@ -226,7 +227,7 @@ def accept(trial_mm, values: np.ndarray, gaps: Sequence[Gap], method, training=(
                 values[rows, g.marker] = np.nan  # (a fallback's fill is in place already)
             if conf is not None and p.model != method.name and not (p.model or "").endswith("(fewer predictors)"):
                 conf[rows, g.marker] = np.nan
-    np.copyto(values, np.nan, where=~miss[:, :, None])  # (a boolean index would build index arrays)
+    copy_samples(values, np.nan, ~miss)  # (a boolean index would build index arrays)
     return out
 
 
@@ -669,7 +670,7 @@ def _fewer_predictors(trial_mm, pieces, method, training, ctx: np.ndarray | None
         del empty
         aside = flat[at.reshape(-1)]
         at = np.packbits(at)  # (their places, 8 to a byte while the method runs: a short trial's peak)
-        np.copyto(ctx, pos, where=miss[:, :, None])
+        copy_samples(ctx, pos, miss)
         positions = ctx.view()
         # a method with ``fill_pieces`` may write its own estimates at the missing samples of
         # this scratch (lwpca: the whole frames' fills, as predictors; no copy of its own);
@@ -696,7 +697,7 @@ def _fewer_predictors(trial_mm, pieces, method, training, ctx: np.ndarray | None
         del reduced, positions
         if in_place:  # ctx as it was (at the missing samples: NaN, as pos, but for the fills)
             if scratch:  # (what the method wrote there)
-                np.copyto(ctx, pos, where=miss[:, :, None])
+                copy_samples(ctx, pos, miss)
             for c in np.flatnonzero(hide):
                 ctx[:, c] = pos[:, c]
             flat[np.unpackbits(at, count=miss.size).view(bool)] = aside

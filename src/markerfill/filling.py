@@ -18,7 +18,7 @@ import numpy as np
 from .acceptance import ERROR_BOUND_MM, Piece, accept
 from .gaps import Gap, find_gaps, gap_mask
 from .methods.base import EDGE_POLICIES, FillMethod, get_method
-from .trial import Trial, strip_prefix
+from .trial import Trial, copy_samples, strip_prefix
 
 __all__ = ["fill", "FillReport", "align_training", "AlignedTraining", "default_method", "DEFAULT"]
 
@@ -416,11 +416,11 @@ def fill(
     target &= np.isfinite(values).all(axis=2)
     if (values.dtype == trial.positions.dtype and values.shape == trial.positions.shape
             and values.flags.writeable and not np.may_share_memory(values, trial.positions)):
-        np.copyto(values, trial.positions, where=~target[:, :, None])
+        copy_samples(values, trial.positions, ~target)
         out = trial._copy_with(positions=values)
     else:
         out = trial.copy()
-        np.copyto(out.positions, values, where=target[:, :, None])  # (no copy of the written values: memory)
+        copy_samples(out.positions, values, target)  # (no copy of the written values: memory)
     if out.residuals is not None:
         out.residuals[target] = 0.0  # the C3D convention for interpolated samples
     if confidence is not None:  # accept's own array (copy=False): masked in place

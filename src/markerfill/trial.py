@@ -112,6 +112,19 @@ def _missing_block(positions: np.ndarray, out: np.ndarray | None = None) -> np.n
     return np.logical_or(out, nan[..., 2], out=out)
 
 
+def copy_samples(dst: np.ndarray, src, where: np.ndarray) -> np.ndarray:
+    """``np.copyto(dst, src, where=where[:, :, None])``: the samples (frames, markers, 3) of ``src``
+    (an array of ``dst``'s shape, or a scalar such as NaN) written into ``dst`` where the
+    (frames, markers) mask ``where`` is True.  One coordinate plane at a time: numpy broadcasts a
+    mask over a last axis of three element by element, ~1.7x slower on a trial than three copies
+    against the (frames, markers) mask itself (issue 15, batch); the same values, and no
+    temporary."""
+    scalar = np.ndim(src) == 0
+    for a in range(dst.shape[-1]):
+        np.copyto(dst[..., a], src if scalar else src[..., a], where=where)
+    return dst
+
+
 def zeros_to_missing(positions: np.ndarray, residuals: np.ndarray | None = None) -> int:
     """Mark samples whose three coordinates are exactly 0.0 as missing (NaN), in place.
 

@@ -11,7 +11,7 @@ import numpy as np
 
 from ...constraints import observed_mask
 from ...gaps import Gap, runs
-from ...trial import Trial
+from ...trial import Trial, copy_samples
 from ..base import FillMethod, Filled, Interval, Options, register
 from . import kernels as _kernels
 from .fallbacks import _fill_whole_frames
@@ -304,7 +304,7 @@ class LWPCA(FillMethod):
                 if wt is None:
                     pos.fill(np.nan)
                 else:
-                    np.copyto(pos, np.nan, where=~wt[:, :, None])
+                    copy_samples(pos, np.nan, ~wt)
                 out = Filled(pos)
                 gap_pos.write_into(out.positions, keep=wt)
             else:
