@@ -18,7 +18,7 @@ import numpy as np
 from .acceptance import ERROR_BOUND_MM, Piece, accept
 from .gaps import Gap, find_gaps, gap_mask
 from .methods.base import EDGE_POLICIES, FillMethod, get_method
-from .trial import Trial, copy_samples, strip_prefix
+from .trial import Trial, copy_samples, finite_mask, missing_mask, strip_prefix
 
 __all__ = ["fill", "FillReport", "align_training", "AlignedTraining", "default_method", "DEFAULT"]
 
@@ -45,7 +45,7 @@ def default_method(trial: Trial) -> str:
     names = method_names()
     if "lwpca" not in names:
         return "pchip"
-    obs = ~np.isnan(trial.positions).any(axis=2)[:, trial.fillable]
+    obs = ~missing_mask(trial.positions)[:, trial.fillable]
     seen = obs.any(axis=0)  # markers observed at all (never observed: only training data fills them)
     share = 1.0 - float(obs[:, seen].mean()) if seen.any() else 0.0
     if "auto" in names and share >= HEAVY_MISSING and obs.size <= SHORT_SAMPLES:
@@ -413,7 +413,7 @@ def fill(
     # are ``values`` itself (accept's array, the method's work done) with every other sample
     # copied in from the trial, bit for bit: no third trial-sized array (issue 15: memory)
     target = gap_mask(to_method + to_hold, trial.positions.shape[:2])
-    target &= np.isfinite(values).all(axis=2)
+    target &= finite_mask(values)
     if (values.dtype == trial.positions.dtype and values.shape == trial.positions.shape
             and values.flags.writeable and not np.may_share_memory(values, trial.positions)):
         copy_samples(values, trial.positions, ~target)

@@ -112,6 +112,17 @@ def _missing_block(positions: np.ndarray, out: np.ndarray | None = None) -> np.n
     return np.logical_or(out, nan[..., 2], out=out)
 
 
+def finite_mask(values: np.ndarray) -> np.ndarray:
+    """Boolean (frames, markers) of ``values`` (frames, markers, 3): True where all three
+    coordinates are finite; the values of ``isfinite(values).all(axis=2)`` one coordinate plane
+    at a time, without its (frames, markers, 3) temporary and its slow reduction over a last axis
+    of three."""
+    out = np.isfinite(values[..., 0])
+    for a in range(1, values.shape[-1]):
+        out &= np.isfinite(values[..., a])
+    return out
+
+
 def copy_samples(dst: np.ndarray, src, where: np.ndarray) -> np.ndarray:
     """``np.copyto(dst, src, where=where[:, :, None])``: the samples (frames, markers, 3) of ``src``
     (an array of ``dst``'s shape, or a scalar such as NaN) written into ``dst`` where the
@@ -132,7 +143,9 @@ def zeros_to_missing(positions: np.ndarray, residuals: np.ndarray | None = None)
     axis plane and stays observed.  ``residuals`` (frames, markers), if given, become NaN
     there too.  Returns the number of samples made missing.
     """
-    zero = (positions == 0.0).all(axis=-1)
+    zero = positions[..., 0] == 0.0  # (one coordinate plane at a time: the values of (positions == 0).all(axis=-1))
+    zero &= positions[..., 1] == 0.0
+    zero &= positions[..., 2] == 0.0
     count = int(zero.sum())
     if count:
         positions[zero] = np.nan

@@ -41,7 +41,7 @@ from scipy.linalg import cho_factor, cho_solve
 
 from ..gaps import Gap, gap_mask, runs as _runs
 from ..hermite import pchip_at
-from ..trial import Trial
+from ..trial import Trial, finite_mask, missing_mask
 from .base import FillMethod, Filled, Interval, Options, register
 from .interpolate import Pchip
 
@@ -679,11 +679,11 @@ class FrameRegressor(FillMethod):
         info: dict = {"whole-frame runs": len(runs)}
         if runs:
             est, detail = _fill_whole_frames(trial, runs, training, **params)
-            take = requested & np.isfinite(est).all(axis=2)
+            take = requested & finite_mask(est)
             out.positions[take] = est[take]
             if detail["bridged"]:
                 info["whole-frame runs bridged by PCHIP"] = "; ".join(detail["bridge_reasons"])
-        rest = requested & np.isnan(out.positions).any(axis=2)
+        rest = requested & missing_mask(out.positions)
         if rest.any() and self.other == "pchip":
             staged = trial.copy()
             staged.positions[np.isfinite(out.positions)] = out.positions[np.isfinite(out.positions)]

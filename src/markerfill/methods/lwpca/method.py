@@ -11,7 +11,7 @@ import numpy as np
 
 from ...constraints import observed_mask
 from ...gaps import Gap, runs
-from ...trial import Trial, copy_samples
+from ...trial import Trial, copy_samples, missing_mask
 from ..base import FillMethod, Filled, Interval, Options, register
 from . import kernels as _kernels
 from .fallbacks import _fill_whole_frames
@@ -240,7 +240,7 @@ class LWPCA(FillMethod):
             # written straight into the predictors' copy (whole rows: every labelled marker is
             # missing there): filled whole frames become predictors for the rest
             _fill_whole_frames(trial, frame_runs, training, info, out=pos)
-            pos[whole[:, None] & np.isnan(pos).any(axis=2)] = np.nan  # (a partial sample: none)
+            pos[whole[:, None] & missing_mask(pos)] = np.nan  # (a partial sample: none)
         # the fill's own arrays, once the regressor's are gone (a tiny trial's peak memory)
         if refined:
             out, confidence = (None, None) if store is None else (Filled(np.empty((0, n_markers, 3))), None)
