@@ -273,3 +273,108 @@ def test_piece_frames_match_the_numpy_path(kern, degenerate):
     with np.errstate(invalid="ignore", divide="ignore"):
         bad = kern.plane_fit(both, idx, 0, c, rot, np.empty((3,) + both.shape))
     assert (bad > 0) == degenerate
+
+
+# -- the acceptance step's compiled checks: NumPy's bits wherever numba is loaded ------------
+def _grounded_both_ways(pos, usable):
+    from markerfill import _compiled_checks
+    from markerfill.constraints import GROUNDED_MAX_ROWS, GroundedRanges
+
+    g = GroundedRanges(pos, usable)
+    n = pos.shape[1]
+    for marker in range(n):
+        rows = np.flatnonzero(g.obs[:, marker])
+        rows = rows[:: -(-rows.size // GROUNDED_MAX_ROWS)] if rows.size > GROUNDED_MAX_ROWS else rows
+        want, want_count = g._tables(marker, rows)
+        got, count = np.empty((3, n)), np.empty(n, dtype=np.int64)
+        _compiled_checks.grounded_columns(g.pos, g.obs, marker, rows, np.empty((rows.size, n)), count,
+                                          got[1], got[2], got[0])
+        assert np.array_equal(got.view(np.int64), want.view(np.int64)), marker  # bit for bit, inf and NaN too
+        assert np.array_equal(count, want_count)
+
+
+def test_grounded_tables_compiled_are_numpys_bits(kern):
+    rng = np.random.default_rng(7)
+    pos = rng.normal(size=(5000, 9, 3)) * 40.0 + rng.normal(size=(1, 9, 3)) * 300.0
+    pos[rng.random((5000, 9)) < 0.3] = np.nan  # gaps
+    pos[:, 4] = np.nan  # a marker never seen
+    pos[:40, 2] = np.nan  # a marker seen with the others in fewer frames
+    pos[100, 3, 1] = np.inf  # an infinite coordinate (observed by the NaN rule: NaN distances)
+    pos[200:, 6] = pos[200:, 5] + 25.0  # a rigid pair
+    usable = np.ones(9, bool)
+    usable[7] = False  # a marker that does not count
+    _grounded_both_ways(pos, usable)
+    _grounded_both_ways(pos[:3], usable)  # fewer rows than two together
+    trial = markerfill.load(shared_file("gait/Eb015pr.c3d")).in_mm()
+    _grounded_both_ways(trial.positions, trial.fillable)
+
+
+def test_compiled_checks_only_where_numba_is_loaded(monkeypatch, kern):
+    from markerfill.constraints import compiled_checks
+
+    assert compiled_checks() is not None  # (loaded by the fixture)
+    monkeypatch.setenv(kernels.ENV, "numpy")
+    assert compiled_checks() is None  # the reference path asked for
+    monkeypatch.delenv(kernels.ENV)
+    monkeypatch.setattr(kernels, "_loaded", None)
+    assert compiled_checks() is None  # not loaded yet: never loaded for the checks alone
+    code = ("import sys, markerfill; from markerfill.constraints import compiled_checks; "
+            "print(compiled_checks(), 'numba' in sys.modules)")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert out.stdout.split() == ["None", "False"]
+
+
+def _kernels_loaded_here():
+    from markerfill.constraints import compiled_checks
+
+    return kernels.loaded(), compiled_checks() is not None
+
+
+def test_batch_workers_have_the_kernels_loaded(monkeypatch):
+    monkeypatch.delenv(kernels.ENV, raising=False)
+    from markerfill import batch
+
+    with batch.LocalExecutor(1) as ex:
+        assert ex.submit(_kernels_loaded_here).result() == (True, True)
+
+
+def test_fills_are_the_same_with_the_compiled_checks(monkeypatch, kern):
+    trial = markerfill.load(shared_file("cmu/85_02.c3d"))
+    gappy, _ = punch_gaps(trial, 8, 10, 300, rng=8)
+    got, rep = fill(gappy, "lwpca")
+    monkeypatch.setattr(kernels, "_loaded", False)  # the NumPy checks
+    ref, rep_ref = fill(gappy, "lwpca")
+    assert np.array_equal(got.positions, ref.positions, equal_nan=True)
+    assert [o.status for o in rep.outcomes] == [o.status for o in rep_ref.outcomes]
+
+
+def _ranges_bits(r):
+    import dataclasses
+
+    out = []
+    for f in dataclasses.fields(r):
+        v = getattr(r, f.name)
+        out.append(v.view(np.int64).tobytes() if isinstance(v, np.ndarray) and v.dtype.kind == "f"
+                   else (v.tobytes() if isinstance(v, np.ndarray) else np.float64(v).tobytes()))
+    return out
+
+
+def test_observed_ranges_compiled_are_numpys_bits(monkeypatch, kern):
+    from markerfill.constraints import observed_ranges
+
+    rng = np.random.default_rng(9)
+    pos = rng.normal(size=(3000, 8, 3)) * 40.0 + rng.normal(size=(1, 8, 3)) * 300.0
+    pos[rng.random((3000, 8)) < 0.25] = np.nan
+    pos[:, 5] = pos[:, 4] + 30.0  # a rigid pair
+    pos[50, 2, 0] = np.inf  # an infinite coordinate: observed, its steps and distances not finite
+    pos[:, 7] = np.nan  # never seen
+    trial = markerfill.load(shared_file("cmu/85_02.c3d")).in_mm()
+    usable = np.ones(8, bool)
+    usable[3] = False
+    for p, use, markers in ((pos, usable, [0, 2, 4]), (pos, None, None), (pos[:1], None, None),
+                            (trial.positions, trial.fillable, [1, 5, 9])):
+        got = _ranges_bits(observed_ranges(p, use, markers=markers))
+        monkeypatch.setattr(kernels, "_loaded", False)  # the NumPy code
+        want = _ranges_bits(observed_ranges(p, use, markers=markers))
+        monkeypatch.setattr(kernels, "_loaded", kern)
+        assert got == want

@@ -587,8 +587,9 @@ def _die_with_parent() -> None:
 def _import_methods_in_server() -> None:
     """Run on import, in a fork server (or spawned worker) started by a LocalExecutor (found as
     :func:`_die_with_parent` finds it): import every method module once, so that the workers
-    forked from it have them all.  A module that fails to import is skipped here (the server
-    must run): a trial that asks for its method fails, naming the error."""
+    forked from it have them all, and numba's kernels where installed.  A module that fails to
+    import is skipped here (the server must run): a trial that asks for its method fails, naming
+    the error."""
     owner = os.environ.get(_PARENT_VAR)
     if not (owner and owner.isdigit() and int(owner) == os.getppid()):
         return
@@ -599,6 +600,15 @@ def _import_methods_in_server() -> None:
             importlib.import_module(f"{__package__}.methods.{name}")
         except Exception:  # noqa: BLE001 - said by the trials that use it
             pass
+    # numba's kernels (the ``fast`` extra), loaded once here for every worker (~0.5 s, once per
+    # batch): the acceptance step's kernels, which give NumPy's bits, then serve every trial; a
+    # fill's own choice of lwpca's path is unchanged (decided per fill, :mod:`.methods.lwpca.kernels`)
+    with contextlib.suppress(Exception):
+        from .constraints import warm_compiled_checks
+        from .methods.lwpca import kernels
+
+        kernels.load()
+        warm_compiled_checks()  # (their machine code read from numba's cache once, here)
 
 
 class LocalExecutor:

@@ -11,6 +11,7 @@ touches the trial's start or end).  All lengths are in mm, positions in frames (
 from __future__ import annotations
 
 import os
+import sys
 from dataclasses import dataclass
 from typing import Sequence
 
@@ -278,7 +279,10 @@ def observed_ranges(positions: np.ndarray, usable: np.ndarray | None = None,
     obs = observed_mask(pos, usable) if observed is None else observed
     lo, hi = np.full(3, np.inf), np.full(3, -np.inf)
     max_step = np.full(n, -1.0)
-    for b0, b1 in _frame_blocks(n_frames, n, overlap=1):
+    kern = compiled_checks()  # (where numba is loaded: the same values in one pass, no block)
+    if kern is not None:
+        kern.extent_and_steps(pos, obs, lo, hi, max_step)
+    for b0, b1 in _frame_blocks(n_frames, n, overlap=1) if kern is None else ():
         blk = np.where(obs[b0:b1, :, None], pos[b0:b1], np.nan)
         ok = obs[b0:b1]
         if ok.any():
@@ -332,7 +336,9 @@ def observed_ranges(positions: np.ndarray, usable: np.ndarray | None = None,
         d_lo = np.full(order.shape, np.inf)
         d_hi = np.full(order.shape, -np.inf)
         n_both = np.zeros(order.shape, dtype=np.int64)
-        for b0, b1 in _frame_blocks(n_frames, n, width=order.size):
+        if kern is not None:
+            kern.neighbour_ranges(pos, obs, sel, order, ok, d_lo, d_hi, n_both)
+        for b0, b1 in _frame_blocks(n_frames, n, width=order.size) if kern is None else ():
             both = obs[b0:b1, sel, None] & obs[b0:b1][:, order] & ok[None]
             d, tmp = _distances(lambda a, buf: np.subtract(pos[b0:b1, :, a][:, sel, None], pos[b0:b1, :, a][:, order],
                                                            out=buf), (b1 - b0, *order.shape))
@@ -488,6 +494,31 @@ GROUNDED_MARGIN_MM = 50.0
 GROUNDED_MAX_ROWS = 4096
 
 
+def compiled_checks():
+    """The checks' compiled kernels (:mod:`markerfill._compiled_checks`: NumPy's bits, a few times
+    faster), where numba's kernels are loaded in this process already (:mod:`markerfill.methods.lwpca.kernels`:
+    a heavy lwpca fill, or a batch's workers, whose fork server loads them once); else None, the
+    NumPy code: loading numba for the checks alone would cost more than they save.  Either way
+    the same tables."""
+    kernels = sys.modules.get(f"{__package__}.methods.lwpca.kernels")  # (never imported here: a
+    # fill of another method pays nothing; where that module is not imported, numba is not loaded)
+    if kernels is None or not kernels.loaded():
+        return None
+    from . import _compiled_checks
+
+    return _compiled_checks
+
+
+def warm_compiled_checks() -> None:
+    """Run the checks' compiled kernels once on a tiny table (where :func:`compiled_checks` gives
+    them), so that their machine code is loaded before the first trial (a batch's fork server)."""
+    kern = compiled_checks()
+    if kern is not None:
+        pos, obs = np.zeros((2, 2, 3)), np.ones((2, 2), dtype=bool)
+        tables, count = np.empty((3, 2)), np.empty(2, dtype=np.int64)
+        kern.grounded_columns(pos, obs, 0, np.arange(2), np.empty((2, 2)), count, tables[1], tables[2], tables[0])
+
+
 class GroundedRanges:
     """Per marker, the distance (mm) to every other usable marker over the frames both are
     observed: its spread (std; inf where they share fewer than :data:`GROUNDED_MIN_COMMON`
@@ -528,31 +559,47 @@ class GroundedRanges:
         if marker not in self._cache:
             rows = np.flatnonzero(self.obs[:, marker])  # (only where the marker is seen: fewer passes)
             rows = rows[:: -(-rows.size // GROUNDED_MAX_ROWS)] if rows.size > GROUNDED_MAX_ROWS else rows
-            both = self.obs[rows]
-            both[:, marker] = False
             n = self.pos.shape[1]
-            # d the only (rows, markers) float array (its scratch array a block): the deviations
-            # are worked out in d itself once its range is taken (issue 15: memory)
-            d = distances_to(self.pos, marker, rows)
-            count = column_counts(both)
-            # the smallest and largest over the frames both are seen: d is NaN exactly where the
-            # other marker is missing (the rows are the marker's observed ones), which fmin and fmax
-            # pass over; the pairs never seen (no rows, the marker itself, unusable markers) get
-            # inf and -inf, as masked reductions give (a minimum is exact: any order, the same value)
-            lo = np.where(count > 0, np.fmin.reduce(d, axis=0, initial=np.inf), np.inf)
-            hi = np.where(count > 0, np.fmax.reduce(d, axis=0, initial=-np.inf), -np.inf)
-            apart = np.logical_not(both, out=both)  # (in place: both is not needed after)
-            np.copyto(d, 0.0, where=apart)
-            spread = np.where(count >= 2, spread_in_place(d, apart, np.maximum(count, 1), zeroed=True), np.inf)
-            # kept as two arrays, (spread, lo, hi) and (frames together, the stable order of the
-            # spreads) as int32 (counts and marker indices): a tiny trial's per-marker tables
-            # weigh as much as its positions, their array headers included (issue 15: memory)
-            ints = np.empty((2, n), dtype=np.int32)
-            ints[0] = count
-            ints[1] = np.argsort(spread, kind="stable")
-            self._cache[marker] = (np.stack([spread, lo, hi]), ints)
+            kern = compiled_checks() if n >= 2 else None  # (one marker: numpy sums a lone column pairwise)
+            if kern is not None:  # the same tables, bit for bit, in two passes over the rows
+                tables, count = np.empty((3, n)), np.empty(n, dtype=np.int64)
+                kern.grounded_columns(self.pos, self.obs, marker, rows, np.empty((rows.size, n)), count,
+                                      tables[1], tables[2], tables[0])
+            else:
+                tables, count = self._tables(marker, rows)
+            self._keep(marker, tables, count)
         (spread, lo, hi), (count, _) = self._cache[marker]
         return spread, lo, hi, count
+
+    def _tables(self, marker: int, rows: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(spread, lo, hi) (3, markers) and the frames together (markers,) for ``marker`` over
+        the frames ``rows``, in NumPy."""
+        both = self.obs[rows]
+        both[:, marker] = False
+        # d the only (rows, markers) float array (its scratch array a block): the deviations
+        # are worked out in d itself once its range is taken (issue 15: memory)
+        d = distances_to(self.pos, marker, rows)
+        count = column_counts(both)
+        # the smallest and largest over the frames both are seen: d is NaN exactly where the
+        # other marker is missing (the rows are the marker's observed ones), which fmin and fmax
+        # pass over; the pairs never seen (no rows, the marker itself, unusable markers) get
+        # inf and -inf, as masked reductions give (a minimum is exact: any order, the same value)
+        lo = np.where(count > 0, np.fmin.reduce(d, axis=0, initial=np.inf), np.inf)
+        hi = np.where(count > 0, np.fmax.reduce(d, axis=0, initial=-np.inf), -np.inf)
+        apart = np.logical_not(both, out=both)  # (in place: both is not needed after)
+        np.copyto(d, 0.0, where=apart)
+        spread = np.where(count >= 2, spread_in_place(d, apart, np.maximum(count, 1), zeroed=True), np.inf)
+        return np.stack([spread, lo, hi]), count
+
+    def _keep(self, marker: int, tables: np.ndarray, count: np.ndarray) -> None:
+        """Keep ``marker``'s tables: (spread, lo, hi) (3, markers) and, as int32, the frames
+        together ``count`` and the stable order of the spreads (counts and marker indices): a tiny
+        trial's per-marker tables weigh as much as its positions, their array headers included
+        (issue 15: memory)."""
+        ints = np.empty((2, tables.shape[1]), dtype=np.int32)
+        ints[0] = count
+        ints[1] = np.argsort(tables[0], kind="stable")
+        self._cache[marker] = (tables, ints)
 
     def ranked(self, marker: int, min_common: int | None = None) -> np.ndarray:
         """The markers whose spread against ``marker`` is finite (:meth:`of`), least spread first

@@ -61,6 +61,13 @@ def load():
     return _loaded or None
 
 
+def loaded() -> bool:
+    """Whether numba's kernels are loaded in this process already (imports nothing): where they
+    are, kernels that give NumPy's bits (the acceptance step's, :func:`markerfill.constraints.compiled_checks`)
+    are used on every fill, at no cost of loading."""
+    return bool(_loaded) and _mode() != "numpy"
+
+
 def enabled() -> bool:
     """Whether numba's kernels can be used here (installed, compiled, not switched off)."""
     return load() is not None

@@ -1,0 +1,138 @@
+"""numba's compiled kernels for the acceptance step's checks (:mod:`.constraints`): each gives
+the bits of the NumPy code it stands for, so that whether it runs changes no fill, only its time.
+
+Imported only where numba is loaded in the process already (:func:`markerfill.constraints.compiled_checks`:
+lwpca's heavy fills, a batch's workers): loading numba for the checks alone would cost more
+than they save.  Module-level functions, so that numba's on-disk cache holds them."""
+
+from __future__ import annotations
+
+import numba
+import numpy as np
+
+# fastmath off (IEEE arithmetic in the order written, no fused multiply-add: NumPy's bits);
+# error_model="numpy": NaN and inf as NumPy gives them, no exception
+jit = numba.njit(cache=True, nogil=True, boundscheck=False, fastmath=False, error_model="numpy")
+
+
+@jit
+def grounded_columns(pos, obs, marker, rows, d, count, lo, hi, spread):
+    """The tables of :meth:`markerfill.constraints.GroundedRanges._of` for ``marker``, NumPy's bits:
+    ``pos`` (frames, markers, 3) mm, ``obs`` (frames, markers) the usable observed samples,
+    ``rows`` the frames taken (the marker observed); ``d`` (rows, markers) scratch (the distances).
+    Writes per marker: ``count`` the rows both are observed (the marker itself: 0), ``lo``/``hi``
+    the smallest and largest distance over them (inf / -inf where none), ``spread`` its standard
+    deviation there (inf below two rows).
+
+    The same operations in the same order: each distance ((dx² + dy²) + dz², its root, as
+    :func:`markerfill.constraints._distances`), the range as fmin/fmax (NaN passed over), the sums
+    of the mean and of the squared deviations row after row (as numpy adds the rows of a
+    C-ordered 2-D array per column), the rows not shared adding 0."""
+    n = pos.shape[1]
+    n_rows = rows.shape[0]
+    for c in range(n):
+        count[c] = 0
+        lo[c] = np.inf
+        hi[c] = -np.inf
+        spread[c] = 0.0  # (the sum of the distances, then of the squared deviations)
+    for i in range(n_rows):
+        r = rows[i]
+        m0, m1, m2 = pos[r, marker, 0], pos[r, marker, 1], pos[r, marker, 2]
+        for c in range(n):
+            x = pos[r, c, 0] - m0
+            v = x * x
+            y = pos[r, c, 1] - m1
+            v += y * y
+            z = pos[r, c, 2] - m2
+            v += z * z
+            d[i, c] = np.sqrt(v)
+    for i in range(n_rows):
+        r = rows[i]
+        for c in range(n):
+            x = d[i, c]
+            if x < lo[c]:  # (False for NaN: fmin's value)
+                lo[c] = x
+            if x > hi[c]:
+                hi[c] = x
+            if obs[r, c] and c != marker:
+                count[c] += 1
+                spread[c] += x
+    for c in range(n):
+        if count[c] == 0:
+            lo[c] = np.inf
+            hi[c] = -np.inf
+        spread[c] = spread[c] / max(count[c], 1)  # the mean
+    mean = spread.copy()
+    for c in range(n):
+        spread[c] = 0.0
+    for i in range(n_rows):
+        r = rows[i]
+        for c in range(n):
+            if obs[r, c] and c != marker:
+                e = d[i, c] - mean[c]
+                spread[c] += e * e
+    for c in range(n):
+        spread[c] = np.sqrt(spread[c] / max(count[c], 1)) if count[c] >= 2 else np.inf
+
+
+@jit
+def extent_and_steps(pos, obs, lo, hi, max_step):
+    """The observed volume and every marker's largest step of :func:`markerfill.constraints.observed_ranges`:
+    ``pos`` (frames, markers, 3) mm, ``obs`` the usable observed samples; ``lo``/``hi`` (3,) the
+    smallest and largest coordinate of the observed samples (start them at inf / -inf),
+    ``max_step`` (markers,) the largest finite distance between consecutive frames both observed
+    (start it at -1: none).  Minima and maxima are exact in any order; each step
+    ((dx² + dy²) + dz², its root) as :func:`markerfill.constraints._top_steps` computes it."""
+    n_frames, n = obs.shape
+    for f in range(n_frames):
+        for c in range(n):
+            if obs[f, c]:
+                for a in range(3):
+                    v = pos[f, c, a]
+                    if v < lo[a]:
+                        lo[a] = v
+                    if v > hi[a]:
+                        hi[a] = v
+                if f > 0 and obs[f - 1, c]:
+                    x = pos[f, c, 0] - pos[f - 1, c, 0]
+                    s = x * x
+                    y = pos[f, c, 1] - pos[f - 1, c, 1]
+                    s += y * y
+                    z = pos[f, c, 2] - pos[f - 1, c, 2]
+                    s += z * z
+                    s = np.sqrt(s)
+                    if s > max_step[c] and s < np.inf:  # (NaN and inf: not a step)
+                        max_step[c] = s
+
+
+@jit
+def neighbour_ranges(pos, obs, sel, order, ok, d_lo, d_hi, n_both):
+    """The distance ranges of :func:`markerfill.constraints.observed_ranges`' candidate
+    neighbours: for every marker ``sel[s]`` and its candidates ``order[s]`` (where ``ok``), over
+    the frames both are observed, the smallest and largest distance (``d_lo``/``d_hi`` (sel, k),
+    started at inf / -inf; a NaN distance, from an infinite coordinate, stays, as numpy's minimum
+    keeps it) and their number (``n_both``, started at 0)."""
+    n_frames = obs.shape[0]
+    n_sel, k = order.shape
+    for f in range(n_frames):
+        for s in range(n_sel):
+            i = sel[s]
+            if not obs[f, i]:
+                continue
+            p0, p1, p2 = pos[f, i, 0], pos[f, i, 1], pos[f, i, 2]
+            for q in range(k):
+                j = order[s, q]
+                if not (ok[s, q] and obs[f, j]):
+                    continue
+                x = p0 - pos[f, j, 0]
+                v = x * x
+                y = p1 - pos[f, j, 1]
+                v += y * y
+                z = p2 - pos[f, j, 2]
+                v += z * z
+                dist = np.sqrt(v)
+                n_both[s, q] += 1
+                if d_lo[s, q] == d_lo[s, q] and (dist != dist or dist < d_lo[s, q]):
+                    d_lo[s, q] = dist
+                if d_hi[s, q] == d_hi[s, q] and (dist != dist or dist > d_hi[s, q]):
+                    d_hi[s, q] = dist
