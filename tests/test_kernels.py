@@ -275,9 +275,9 @@ def test_piece_frames_match_the_numpy_path(kern, degenerate):
     assert (bad > 0) == degenerate
 
 
-# -- the acceptance step's compiled checks: NumPy's bits wherever numba is loaded ------------
+# -- the exact kernels (markerfill.exact_kernels): NumPy's bits wherever numba is loaded -------
 def _grounded_both_ways(pos, usable):
-    from markerfill import _compiled_checks
+    from markerfill import _exact_compiled
     from markerfill.constraints import GROUNDED_MAX_ROWS, GroundedRanges
 
     g = GroundedRanges(pos, usable)
@@ -287,7 +287,7 @@ def _grounded_both_ways(pos, usable):
         rows = rows[:: -(-rows.size // GROUNDED_MAX_ROWS)] if rows.size > GROUNDED_MAX_ROWS else rows
         want, want_count = g._tables(marker, rows)
         got, count = np.empty((3, n)), np.empty(n, dtype=np.int64)
-        _compiled_checks.grounded_columns(g.pos, g.obs, marker, rows, np.empty((rows.size, n)), count,
+        _exact_compiled.grounded_columns(g.pos, g.obs, marker, rows, np.empty((rows.size, n)), count,
                                           got[1], got[2], got[0])
         assert np.array_equal(got.view(np.int64), want.view(np.int64)), marker  # bit for bit, inf and NaN too
         assert np.array_equal(count, want_count)
@@ -309,25 +309,25 @@ def test_grounded_tables_compiled_are_numpys_bits(kern):
     _grounded_both_ways(trial.positions, trial.fillable)
 
 
-def test_compiled_checks_only_where_numba_is_loaded(monkeypatch, kern):
-    from markerfill.constraints import compiled_checks
+def test_exact_kernels_only_where_numba_is_loaded(monkeypatch, kern):
+    from markerfill import exact_kernels
 
-    assert compiled_checks() is not None  # (loaded by the fixture)
+    assert exact_kernels.get() is not None  # (loaded by the fixture)
     monkeypatch.setenv(kernels.ENV, "numpy")
-    assert compiled_checks() is None  # the reference path asked for
+    assert exact_kernels.get() is None  # the reference path asked for
     monkeypatch.delenv(kernels.ENV)
     monkeypatch.setattr(kernels, "_loaded", None)
-    assert compiled_checks() is None  # not loaded yet: never loaded for the checks alone
-    code = ("import sys, markerfill; from markerfill.constraints import compiled_checks; "
-            "print(compiled_checks(), 'numba' in sys.modules)")
+    assert exact_kernels.get() is None  # not loaded yet: never loaded for these alone
+    code = ("import sys, markerfill; from markerfill import exact_kernels; "
+            "print(exact_kernels.get(), 'numba' in sys.modules)")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     assert out.stdout.split() == ["None", "False"]
 
 
 def _kernels_loaded_here():
-    from markerfill.constraints import compiled_checks
+    from markerfill import exact_kernels
 
-    return kernels.loaded(), compiled_checks() is not None
+    return kernels.loaded(), exact_kernels.get() is not None
 
 
 def test_batch_workers_have_the_kernels_loaded(monkeypatch):
@@ -338,7 +338,7 @@ def test_batch_workers_have_the_kernels_loaded(monkeypatch):
         assert ex.submit(_kernels_loaded_here).result() == (True, True)
 
 
-def test_fills_are_the_same_with_the_compiled_checks(monkeypatch, kern):
+def test_fills_are_the_same_with_the_exact_kernels(monkeypatch, kern):
     trial = markerfill.load(shared_file("cmu/85_02.c3d"))
     gappy, _ = punch_gaps(trial, 8, 10, 300, rng=8)
     got, rep = fill(gappy, "lwpca")
@@ -378,3 +378,26 @@ def test_observed_ranges_compiled_are_numpys_bits(monkeypatch, kern):
         want = _ranges_bits(observed_ranges(p, use, markers=markers))
         monkeypatch.setattr(kernels, "_loaded", kern)
         assert got == want
+
+
+def test_distance_stats_compiled_are_numpys_bits(monkeypatch, kern):
+    from markerfill.skeleton import distance_stats
+
+    rng = np.random.default_rng(10)
+    pos = rng.normal(size=(2000, 7, 3)) * 40.0 + rng.normal(size=(1, 7, 3)) * 300.0
+    pos[rng.random((2000, 7)) < 0.2] = np.nan
+    pos[30, 1, 2] = np.nan  # one coordinate missing: the sample is missing
+    pos[:, 6] = np.nan  # never seen
+    pos[70, 3, 0] = np.inf  # an infinite coordinate: its pairs' sums not finite, as in NumPy
+    pairs = rng.random((7, 7)) < 0.4
+    trial = markerfill.load(shared_file("gait/Eb015pr.c3d")).in_mm()
+    cases = [(pos, {}), (pos, {"pairs": pairs}), (pos, {"rows": np.arange(0, 2000, 3)}), (pos, {"chunk": 5}),
+             (trial.positions, {})]
+    for p, options in cases:
+        with np.errstate(invalid="ignore"):  # (inf - inf: NaN either way, NumPy's warning)
+            got = distance_stats(p, **options)
+            monkeypatch.setattr(kernels, "_loaded", False)  # the NumPy code
+            want = distance_stats(p, **options)
+        monkeypatch.setattr(kernels, "_loaded", kern)
+        for g, w in zip(got, want):
+            assert np.array_equal(g.view(np.int64), w.view(np.int64))

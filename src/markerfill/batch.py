@@ -604,11 +604,11 @@ def _import_methods_in_server() -> None:
     # batch): the acceptance step's kernels, which give NumPy's bits, then serve every trial; a
     # fill's own choice of lwpca's path is unchanged (decided per fill, :mod:`.methods.lwpca.kernels`)
     with contextlib.suppress(Exception):
-        from .constraints import warm_compiled_checks
+        from . import exact_kernels
         from .methods.lwpca import kernels
 
         kernels.load()
-        warm_compiled_checks()  # (their machine code read from numba's cache once, here)
+        exact_kernels.warm()  # (numba's machinery and their machine code loaded once, here)
 
 
 class LocalExecutor:

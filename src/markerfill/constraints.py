@@ -11,12 +11,12 @@ touches the trial's start or end).  All lengths are in mm, positions in frames (
 from __future__ import annotations
 
 import os
-import sys
 from dataclasses import dataclass
 from typing import Sequence
 
 import numpy as np
 
+from . import exact_kernels
 from .gaps import Gap
 from .trial import missing_mask
 
@@ -279,7 +279,7 @@ def observed_ranges(positions: np.ndarray, usable: np.ndarray | None = None,
     obs = observed_mask(pos, usable) if observed is None else observed
     lo, hi = np.full(3, np.inf), np.full(3, -np.inf)
     max_step = np.full(n, -1.0)
-    kern = compiled_checks()  # (where numba is loaded: the same values in one pass, no block)
+    kern = exact_kernels.get()  # (where numba is loaded: the same values in one pass, no block)
     if kern is not None:
         kern.extent_and_steps(pos, obs, lo, hi, max_step)
     for b0, b1 in _frame_blocks(n_frames, n, overlap=1) if kern is None else ():
@@ -494,31 +494,6 @@ GROUNDED_MARGIN_MM = 50.0
 GROUNDED_MAX_ROWS = 4096
 
 
-def compiled_checks():
-    """The checks' compiled kernels (:mod:`markerfill._compiled_checks`: NumPy's bits, a few times
-    faster), where numba's kernels are loaded in this process already (:mod:`markerfill.methods.lwpca.kernels`:
-    a heavy lwpca fill, or a batch's workers, whose fork server loads them once); else None, the
-    NumPy code: loading numba for the checks alone would cost more than they save.  Either way
-    the same tables."""
-    kernels = sys.modules.get(f"{__package__}.methods.lwpca.kernels")  # (never imported here: a
-    # fill of another method pays nothing; where that module is not imported, numba is not loaded)
-    if kernels is None or not kernels.loaded():
-        return None
-    from . import _compiled_checks
-
-    return _compiled_checks
-
-
-def warm_compiled_checks() -> None:
-    """Run the checks' compiled kernels once on a tiny table (where :func:`compiled_checks` gives
-    them), so that their machine code is loaded before the first trial (a batch's fork server)."""
-    kern = compiled_checks()
-    if kern is not None:
-        pos, obs = np.zeros((2, 2, 3)), np.ones((2, 2), dtype=bool)
-        tables, count = np.empty((3, 2)), np.empty(2, dtype=np.int64)
-        kern.grounded_columns(pos, obs, 0, np.arange(2), np.empty((2, 2)), count, tables[1], tables[2], tables[0])
-
-
 class GroundedRanges:
     """Per marker, the distance (mm) to every other usable marker over the frames both are
     observed: its spread (std; inf where they share fewer than :data:`GROUNDED_MIN_COMMON`
@@ -560,7 +535,7 @@ class GroundedRanges:
             rows = np.flatnonzero(self.obs[:, marker])  # (only where the marker is seen: fewer passes)
             rows = rows[:: -(-rows.size // GROUNDED_MAX_ROWS)] if rows.size > GROUNDED_MAX_ROWS else rows
             n = self.pos.shape[1]
-            kern = compiled_checks() if n >= 2 else None  # (one marker: numpy sums a lone column pairwise)
+            kern = exact_kernels.get() if n >= 2 else None  # (one marker: numpy sums a lone column pairwise)
             if kern is not None:  # the same tables, bit for bit, in two passes over the rows
                 tables, count = np.empty((3, n)), np.empty(n, dtype=np.int64)
                 kern.grounded_columns(self.pos, self.obs, marker, rows, np.empty((rows.size, n)), count,

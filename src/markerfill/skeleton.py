@@ -31,6 +31,7 @@ import json
 from dataclasses import dataclass, field
 
 import numpy as np
+from . import exact_kernels
 from ._lazy_scipy import connected_components, csr_matrix, minimum_spanning_tree, shortest_path
 from .constraints import observed_mask
 from .trial import Trial, is_unlabelled, strip_prefix
@@ -227,7 +228,10 @@ def distance_stats(positions: np.ndarray, *, chunk: int | None = None, pairs: np
     # Blocks of frames, each vectorised over (frames, pairs); sums of d and d^2 are exact enough
     # in float64 for mm-scale distances (d ~ 1e3, spread ~ 1: 1e-10 relative).  Missing samples
     # are zeroed block by block (no trial-sized copy: issue 15, peak memory).
-    for start in range(0, n_frames, chunk):
+    kern = exact_kernels.get()  # (where numba is loaded: the same sums in one pass, no block)
+    if kern is not None:
+        kern.pair_sums(pos, np.arange(n_frames) if sample is None else sample, a, b, sums, seen_count)
+    for start in range(0, n_frames, chunk) if kern is None else ():
         part = pos[start:start + chunk] if sample is None else pos[sample[start:start + chunk]]
         seen = observed_mask(part)  # (one pass per coordinate: the same mask)
         seen_count += seen.sum(axis=0)

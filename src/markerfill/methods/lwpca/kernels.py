@@ -63,7 +63,7 @@ def load():
 
 def loaded() -> bool:
     """Whether numba's kernels are loaded in this process already (imports nothing): where they
-    are, kernels that give NumPy's bits (the acceptance step's, :func:`markerfill.constraints.compiled_checks`)
+    are, the kernels that give NumPy's bits (:mod:`markerfill.exact_kernels`)
     are used on every fill, at no cost of loading."""
     return bool(_loaded) and _mode() != "numpy"
 

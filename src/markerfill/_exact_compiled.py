@@ -1,9 +1,7 @@
-"""numba's compiled kernels for the acceptance step's checks (:mod:`.constraints`): each gives
-the bits of the NumPy code it stands for, so that whether it runs changes no fill, only its time.
-
-Imported only where numba is loaded in the process already (:func:`markerfill.constraints.compiled_checks`:
-lwpca's heavy fills, a batch's workers): loading numba for the checks alone would cost more
-than they save.  Module-level functions, so that numba's on-disk cache holds them."""
+"""numba's compiled kernels that give the bits of the NumPy code they stand for (the acceptance
+step's tables, the skeleton's distance sums): whether they run changes no fill, only its time.
+Imported only through :func:`markerfill.exact_kernels.get`, where numba is loaded already.
+Module-level functions, so that numba's on-disk cache holds them."""
 
 from __future__ import annotations
 
@@ -136,3 +134,38 @@ def neighbour_ranges(pos, obs, sel, order, ok, d_lo, d_hi, n_both):
                     d_lo[s, q] = dist
                 if d_hi[s, q] == d_hi[s, q] and (dist != dist or dist > d_hi[s, q]):
                     d_hi[s, q] = dist
+
+
+@jit
+def pair_sums(pos, rows, a, b, sums, seen_count):
+    """The running sums of :func:`markerfill.skeleton.distance_stats`, NumPy's bits: over the
+    frames ``rows`` of ``pos`` (frames, markers, 3) mm, in order, for every pair ``a[p]``,
+    ``b[p]``: ``sums[0, p]`` the frames both are observed, ``sums[1, p]`` the sum of their
+    distance, ``sums[2, p]`` of its square (added to what ``sums`` holds); ``seen_count``
+    (markers,) the frames each is observed.  As the NumPy code does it: a missing sample's
+    coordinates count as 0, a pair's squared distance ((dx² + dy²) + dz²) is multiplied by 1.0 or
+    0.0 (both observed or not) before its root, and every frame's terms are added, 0 or not."""
+    n = pos.shape[1]
+    seen = np.empty(n, dtype=np.float64)
+    x = np.empty((n, 3))
+    for i in range(rows.shape[0]):
+        f = rows[i]
+        for m in range(n):
+            ok = not (np.isnan(pos[f, m, 0]) or np.isnan(pos[f, m, 1]) or np.isnan(pos[f, m, 2]))
+            seen[m] = 1.0 if ok else 0.0
+            seen_count[m] += 1 if ok else 0
+            for k in range(3):
+                x[m, k] = pos[f, m, k] if ok else 0.0
+        for p in range(a.shape[0]):
+            i0, i1 = a[p], b[p]
+            dx = x[i0, 0] - x[i1, 0]
+            d2 = dx * dx
+            dy = x[i0, 1] - x[i1, 1]
+            d2 += dy * dy
+            dz = x[i0, 2] - x[i1, 2]
+            d2 += dz * dz
+            both = seen[i0] * seen[i1]
+            d2 *= both
+            sums[0, p] += both
+            sums[1, p] += np.sqrt(d2)
+            sums[2, p] += d2
