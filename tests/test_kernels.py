@@ -401,3 +401,35 @@ def test_distance_stats_compiled_are_numpys_bits(monkeypatch, kern):
         monkeypatch.setattr(kernels, "_loaded", kern)
         for g, w in zip(got, want):
             assert np.array_equal(g.view(np.int64), w.view(np.int64))
+
+
+def test_sample_masks_and_copies_compiled_are_numpys_bits(monkeypatch, kern):
+    from markerfill.acceptance import _all_nan
+    from markerfill.constraints import HARD_LIMIT_MM, hard_guard
+    from markerfill.trial import copy_samples, finite_mask, missing_mask
+
+    rng = np.random.default_rng(11)
+    v = rng.normal(size=(3001, 9, 3)) * 500.0
+    v[rng.random(v.shape) < 0.05] = np.nan
+    v[rng.random(v.shape[:2]) < 0.1] = np.nan
+    v[5, 1, 2], v[6, 2, 0], v[7, 3, 1] = np.inf, -np.inf, 2 * HARD_LIMIT_MM
+    v[8, 4] = [0.0, -0.0, 0.0]
+    where = rng.random(v.shape[:2]) < 0.5
+    src = rng.normal(size=v.shape)
+    src[0, 0, 0] = -0.0
+
+    def run():
+        masks = [missing_mask(x) for x in (v, v[::2], v[:, ::-1])]
+        masks += [finite_mask(v), hard_guard(v), _all_nan(v)]
+        copies = []
+        for value in (src, np.nan, 0.0):
+            got = v.copy()
+            copy_samples(got, value, where)
+            copies.append(got.view(np.int64).copy())
+        return masks, copies
+
+    got = run()
+    monkeypatch.setattr(kernels, "_loaded", False)  # the NumPy code
+    want = run()
+    for g, w in zip(got[0] + got[1], want[0] + want[1]):
+        assert g.dtype == w.dtype and np.array_equal(g, w)

@@ -169,3 +169,60 @@ def pair_sums(pos, rows, a, b, sums, seen_count):
             sums[0, p] += both
             sums[1, p] += np.sqrt(d2)
             sums[2, p] += d2
+
+
+# -- a trial's (frames, markers) masks and masked copies: one pass over its samples ----------
+@jit
+def missing_samples(pos, out):
+    """``out[f, m]`` = any coordinate of ``pos[f, m]`` (frames, markers, 3) is NaN."""
+    for f in range(pos.shape[0]):
+        for m in range(pos.shape[1]):
+            out[f, m] = np.isnan(pos[f, m, 0]) or np.isnan(pos[f, m, 1]) or np.isnan(pos[f, m, 2])
+
+
+@jit
+def all_nan_samples(pos, out):
+    """``out[f, m]`` = every coordinate of ``pos[f, m]`` is NaN."""
+    for f in range(pos.shape[0]):
+        for m in range(pos.shape[1]):
+            out[f, m] = np.isnan(pos[f, m, 0]) and np.isnan(pos[f, m, 1]) and np.isnan(pos[f, m, 2])
+
+
+@jit
+def finite_samples(pos, out):
+    """``out[f, m]`` = every coordinate of ``pos[f, m]`` is finite."""
+    for f in range(pos.shape[0]):
+        for m in range(pos.shape[1]):
+            out[f, m] = np.isfinite(pos[f, m, 0]) and np.isfinite(pos[f, m, 1]) and np.isfinite(pos[f, m, 2])
+
+
+@jit
+def within_samples(pos, limit, out):
+    """``out[f, m]`` = every coordinate of ``pos[f, m]`` is within [-limit, limit] (NaN: not)."""
+    for f in range(pos.shape[0]):
+        for m in range(pos.shape[1]):
+            ok = True
+            for a in range(3):
+                v = pos[f, m, a]
+                ok = ok and v >= -limit and v <= limit
+            out[f, m] = ok
+
+
+@jit
+def copy_where(dst, src, where):
+    """``dst[f, m] = src[f, m]`` (frames, markers, 3) where ``where[f, m]``: the bits copied."""
+    for f in range(dst.shape[0]):
+        for m in range(dst.shape[1]):
+            if where[f, m]:
+                dst[f, m, 0], dst[f, m, 1], dst[f, m, 2] = src[f, m, 0], src[f, m, 1], src[f, m, 2]
+
+
+@jit
+def fill_where(dst, value, where):
+    """``dst[f, m] = value`` (all three coordinates) where ``where[f, m]``."""
+    for f in range(dst.shape[0]):
+        for m in range(dst.shape[1]):
+            if where[f, m]:
+                dst[f, m, 0] = value
+                dst[f, m, 1] = value
+                dst[f, m, 2] = value

@@ -39,6 +39,7 @@ from typing import Mapping, Sequence
 
 import numpy as np
 
+from . import exact_kernels
 from .constraints import (STEP_FACTOR, GroundedRanges, apply_constraints, check_edge_steps, check_grounded, check_piece,
                           column_counts, distances_to, hard_guard, linear_ramp,
                           observed_ranges, split_gap, spread_in_place, unobserved_runs)
@@ -253,6 +254,11 @@ def _heavy_tables(pos: np.ndarray) -> bool:
 def _all_nan(values: np.ndarray) -> np.ndarray:
     """(frames, markers) bool: samples of ``values`` (frames, markers, 3) with every coordinate
     NaN; one pass per coordinate (the values of ``isnan(values).all(axis=2)``)."""
+    kern = exact_kernels.get() if values.dtype == np.float64 else None
+    if kern is not None:  # (one pass over the samples)
+        out = np.empty(values.shape[:-1], bool)
+        kern.all_nan_samples(values, out)
+        return out
     out = np.isnan(values[..., 0])
     out &= np.isnan(values[..., 1])
     out &= np.isnan(values[..., 2])

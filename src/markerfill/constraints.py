@@ -391,6 +391,11 @@ def hard_guard(values: np.ndarray) -> np.ndarray:
     """(…,) mask of samples (…, 3) mm that may be written at all: finite, within
     :data:`HARD_LIMIT_MM` of the origin."""
     v = np.asarray(values, dtype=float)
+    kern = exact_kernels.get() if v.ndim == 3 and v.shape[-1] == 3 else None
+    if kern is not None:  # (one pass, the same comparisons)
+        out = np.empty(v.shape[:-1], bool)
+        kern.within_samples(v, HARD_LIMIT_MM, out)
+        return out
     # two comparisons (False for NaN, and inf is beyond the limit): no float temporary of v's size;
     # one coordinate at a time (no (…, 3) boolean temporaries, no reduction over a last axis of 3)
     out = np.ones(v.shape[:-1], bool)

@@ -1,7 +1,8 @@
 """numba kernels that give NumPy's bits: where they run changes no result, only its time.
 
-The acceptance step's per-marker tables and observed ranges (:mod:`.constraints`) and the
-skeleton's distance sums (:mod:`.skeleton`) pass over every frame of a trial in a few dozen
+The acceptance step's per-marker tables and observed ranges (:mod:`.constraints`), the
+skeleton's distance sums (:mod:`.skeleton`) and a trial's (frames, markers) masks and masked
+copies (:mod:`.trial`, the hard guard) pass over every frame of a trial in a few or a few dozen
 NumPy calls each; compiled (:mod:`._exact_compiled`) they take one pass and a fraction of the time.
 They are used wherever numba's kernels are loaded in the process already
 (:mod:`markerfill.methods.lwpca.kernels`: a heavy lwpca fill, or a batch's workers, whose fork
@@ -43,3 +44,8 @@ def warm() -> None:
                           tables[:1, :1], tables[1:2, :1], np.zeros((1, 1), dtype=np.int64))
     pair = np.zeros(1, dtype=np.intp)
     kern.pair_sums(pos, np.arange(2), pair, pair + 1, np.zeros((3, 2)), np.zeros(2, dtype=np.int64))
+    for mask in (kern.missing_samples, kern.all_nan_samples, kern.finite_samples):
+        mask(pos, obs)
+    kern.within_samples(pos, 1.0, obs)
+    kern.copy_where(pos, pos.copy(), obs)
+    kern.fill_where(pos, 0.0, obs)

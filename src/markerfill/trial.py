@@ -19,6 +19,8 @@ from typing import Any, Iterable, Sequence
 
 import numpy as np
 
+from . import exact_kernels
+
 __all__ = ["Trial", "TrialError", "strip_prefix", "is_unlabelled", "unique_labels", "zeros_to_missing", "missing_mask",
            "MM_PER_UNIT"]
 
@@ -87,6 +89,14 @@ def unique_labels(labels: Iterable[str]) -> tuple[list[str], dict[str, str]]:
 _MASK_ROWS = 8192
 
 
+def _samples_kernel(values: np.ndarray):
+    """:mod:`markerfill.exact_kernels` for a (frames, markers, 3) float64 array, where numba is
+    loaded (one pass over its samples instead of several; the same values); else None."""
+    if values.ndim != 3 or values.shape[-1] != 3 or values.dtype != np.float64:
+        return None
+    return exact_kernels.get()
+
+
 def missing_mask(positions: np.ndarray) -> np.ndarray:
     """Boolean (frames, markers) of ``positions`` (frames, markers, 3): True where a sample is
     missing (any coordinate NaN); the values of ``isnan(positions).any(axis=2)``.
@@ -98,6 +108,11 @@ def missing_mask(positions: np.ndarray) -> np.ndarray:
     positions = np.asarray(positions)
     if positions.ndim < 2:  # one sample: a bool
         return np.isnan(positions).any(axis=-1)
+    kern = _samples_kernel(positions)
+    if kern is not None:
+        out = np.empty(positions.shape[:-1], bool)
+        kern.missing_samples(positions, out)
+        return out
     if positions.shape[0] <= _MASK_ROWS:
         return _missing_block(positions)
     out = np.empty(positions.shape[:-1], bool)
@@ -117,6 +132,11 @@ def finite_mask(values: np.ndarray) -> np.ndarray:
     coordinates are finite; the values of ``isfinite(values).all(axis=2)`` one coordinate plane
     at a time, without its (frames, markers, 3) temporary and its slow reduction over a last axis
     of three."""
+    kern = _samples_kernel(values)
+    if kern is not None:
+        out = np.empty(values.shape[:-1], bool)
+        kern.finite_samples(values, out)
+        return out
     out = np.isfinite(values[..., 0])
     for a in range(1, values.shape[-1]):
         out &= np.isfinite(values[..., a])
@@ -131,6 +151,13 @@ def copy_samples(dst: np.ndarray, src, where: np.ndarray) -> np.ndarray:
     against the (frames, markers) mask itself (issue 15, batch); the same values, and no
     temporary."""
     scalar = np.ndim(src) == 0
+    kern = _samples_kernel(dst)
+    if kern is not None and dst.dtype == np.float64 and (scalar or (src.shape == dst.shape and src.dtype == np.float64)):
+        if scalar:
+            kern.fill_where(dst, float(src), where)
+        else:
+            kern.copy_where(dst, src, where)
+        return dst
     for a in range(dst.shape[-1]):
         np.copyto(dst[..., a], src if scalar else src[..., a], where=where)
     return dst
