@@ -172,40 +172,26 @@ def pair_sums(pos, rows, a, b, sums, seen_count):
 
 
 # -- a trial's (frames, markers) masks and masked copies: one pass over its samples ----------
-@jit
-def missing_samples(pos, out):
-    """``out[f, m]`` = any coordinate of ``pos[f, m]`` (frames, markers, 3) is NaN."""
-    for f in range(pos.shape[0]):
-        for m in range(pos.shape[1]):
-            out[f, m] = np.isnan(pos[f, m, 0]) or np.isnan(pos[f, m, 1]) or np.isnan(pos[f, m, 2])
+#: the tests of :func:`sample_test`
+ANY_NAN, ALL_NAN, ALL_FINITE, WITHIN = 0, 1, 2, 3
 
 
 @jit
-def all_nan_samples(pos, out):
-    """``out[f, m]`` = every coordinate of ``pos[f, m]`` is NaN."""
+def sample_test(pos, kind, limit, out):
+    """``out[f, m]`` for every sample ``pos[f, m]`` (frames, markers, 3): any coordinate NaN
+    (``kind`` :data:`ANY_NAN`), all NaN (:data:`ALL_NAN`), all finite (:data:`ALL_FINITE`), or all
+    within [-limit, limit] (:data:`WITHIN`: False for NaN, as two comparisons give it)."""
     for f in range(pos.shape[0]):
         for m in range(pos.shape[1]):
-            out[f, m] = np.isnan(pos[f, m, 0]) and np.isnan(pos[f, m, 1]) and np.isnan(pos[f, m, 2])
-
-
-@jit
-def finite_samples(pos, out):
-    """``out[f, m]`` = every coordinate of ``pos[f, m]`` is finite."""
-    for f in range(pos.shape[0]):
-        for m in range(pos.shape[1]):
-            out[f, m] = np.isfinite(pos[f, m, 0]) and np.isfinite(pos[f, m, 1]) and np.isfinite(pos[f, m, 2])
-
-
-@jit
-def within_samples(pos, limit, out):
-    """``out[f, m]`` = every coordinate of ``pos[f, m]`` is within [-limit, limit] (NaN: not)."""
-    for f in range(pos.shape[0]):
-        for m in range(pos.shape[1]):
-            ok = True
-            for a in range(3):
-                v = pos[f, m, a]
-                ok = ok and v >= -limit and v <= limit
-            out[f, m] = ok
+            x, y, z = pos[f, m, 0], pos[f, m, 1], pos[f, m, 2]
+            if kind == ANY_NAN:
+                out[f, m] = np.isnan(x) or np.isnan(y) or np.isnan(z)
+            elif kind == ALL_NAN:
+                out[f, m] = np.isnan(x) and np.isnan(y) and np.isnan(z)
+            elif kind == ALL_FINITE:
+                out[f, m] = np.isfinite(x) and np.isfinite(y) and np.isfinite(z)
+            else:
+                out[f, m] = (x >= -limit and x <= limit) and (y >= -limit and y <= limit) and (z >= -limit and z <= limit)
 
 
 @jit

@@ -257,7 +257,7 @@ def _all_nan(values: np.ndarray) -> np.ndarray:
     kern = exact_kernels.get() if values.dtype == np.float64 else None
     if kern is not None:  # (one pass over the samples)
         out = np.empty(values.shape[:-1], bool)
-        kern.all_nan_samples(values, out)
+        kern.sample_test(values, kern.ALL_NAN, 0.0, out)
         return out
     out = np.isnan(values[..., 0])
     out &= np.isnan(values[..., 1])

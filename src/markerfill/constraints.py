@@ -394,7 +394,7 @@ def hard_guard(values: np.ndarray) -> np.ndarray:
     kern = exact_kernels.get() if v.ndim == 3 and v.shape[-1] == 3 else None
     if kern is not None:  # (one pass, the same comparisons)
         out = np.empty(v.shape[:-1], bool)
-        kern.within_samples(v, HARD_LIMIT_MM, out)
+        kern.sample_test(v, kern.WITHIN, HARD_LIMIT_MM, out)
         return out
     # two comparisons (False for NaN, and inf is beyond the limit): no float temporary of v's size;
     # one coordinate at a time (no (…, 3) boolean temporaries, no reduction over a last axis of 3)

@@ -44,8 +44,7 @@ def warm() -> None:
                           tables[:1, :1], tables[1:2, :1], np.zeros((1, 1), dtype=np.int64))
     pair = np.zeros(1, dtype=np.intp)
     kern.pair_sums(pos, np.arange(2), pair, pair + 1, np.zeros((3, 2)), np.zeros(2, dtype=np.int64))
-    for mask in (kern.missing_samples, kern.all_nan_samples, kern.finite_samples):
-        mask(pos, obs)
-    kern.within_samples(pos, 1.0, obs)
+    for kind in (kern.ANY_NAN, kern.ALL_NAN, kern.ALL_FINITE, kern.WITHIN):
+        kern.sample_test(pos, kind, 1.0, obs)
     kern.copy_where(pos, pos.copy(), obs)
     kern.fill_where(pos, 0.0, obs)

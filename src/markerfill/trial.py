@@ -111,7 +111,7 @@ def missing_mask(positions: np.ndarray) -> np.ndarray:
     kern = _samples_kernel(positions)
     if kern is not None:
         out = np.empty(positions.shape[:-1], bool)
-        kern.missing_samples(positions, out)
+        kern.sample_test(positions, kern.ANY_NAN, 0.0, out)
         return out
     if positions.shape[0] <= _MASK_ROWS:
         return _missing_block(positions)
@@ -135,7 +135,7 @@ def finite_mask(values: np.ndarray) -> np.ndarray:
     kern = _samples_kernel(values)
     if kern is not None:
         out = np.empty(values.shape[:-1], bool)
-        kern.finite_samples(values, out)
+        kern.sample_test(values, kern.ALL_FINITE, 0.0, out)
         return out
     out = np.isfinite(values[..., 0])
     for a in range(1, values.shape[-1]):
