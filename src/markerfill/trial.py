@@ -89,7 +89,7 @@ def unique_labels(labels: Iterable[str]) -> tuple[list[str], dict[str, str]]:
 _MASK_ROWS = 8192
 
 
-def _samples_kernel(values: np.ndarray):
+def _samples_kernel(values: np.ndarray) -> Any:
     """:mod:`markerfill.exact_kernels` for a (frames, markers, 3) float64 array, where numba is
     loaded (one pass over its samples instead of several; the same values); else None."""
     if values.ndim != 3 or values.shape[-1] != 3 or values.dtype != np.float64:
@@ -143,23 +143,26 @@ def finite_mask(values: np.ndarray) -> np.ndarray:
     return out
 
 
-def copy_samples(dst: np.ndarray, src, where: np.ndarray) -> np.ndarray:
+def copy_samples(dst: np.ndarray, src: np.ndarray | float, where: np.ndarray) -> np.ndarray:
     """``np.copyto(dst, src, where=where[:, :, None])``: the samples (frames, markers, 3) of ``src``
     (an array of ``dst``'s shape, or a scalar such as NaN) written into ``dst`` where the
     (frames, markers) mask ``where`` is True.  One coordinate plane at a time: numpy broadcasts a
     mask over a last axis of three element by element, ~1.7x slower on a trial than three copies
     against the (frames, markers) mask itself (issue 15, batch); the same values, and no
     temporary."""
-    scalar = np.ndim(src) == 0
     kern = _samples_kernel(dst)
-    if kern is not None and dst.dtype == np.float64 and (scalar or (src.shape == dst.shape and src.dtype == np.float64)):
-        if scalar:
+    if not isinstance(src, np.ndarray) or src.ndim == 0:  # a value
+        if kern is not None:
             kern.fill_where(dst, float(src), where)
-        else:
-            kern.copy_where(dst, src, where)
+            return dst
+        for a in range(dst.shape[-1]):
+            np.copyto(dst[..., a], src, where=where)
+        return dst
+    if kern is not None and src.shape == dst.shape and src.dtype == np.float64:
+        kern.copy_where(dst, src, where)
         return dst
     for a in range(dst.shape[-1]):
-        np.copyto(dst[..., a], src if scalar else src[..., a], where=where)
+        np.copyto(dst[..., a], src[..., a], where=where)
     return dst
 
 
