@@ -404,9 +404,8 @@ def test_distance_stats_compiled_are_numpys_bits(monkeypatch, kern):
 
 
 def test_sample_masks_and_copies_compiled_are_numpys_bits(monkeypatch, kern):
-    from markerfill.acceptance import _all_nan
     from markerfill.constraints import HARD_LIMIT_MM, hard_guard
-    from markerfill.trial import copy_samples, finite_mask, missing_mask
+    from markerfill.trial import all_nan_mask, copy_samples, finite_mask, missing_mask
 
     rng = np.random.default_rng(11)
     v = rng.normal(size=(3001, 9, 3)) * 500.0
@@ -420,7 +419,7 @@ def test_sample_masks_and_copies_compiled_are_numpys_bits(monkeypatch, kern):
 
     def run():
         masks = [missing_mask(x) for x in (v, v[::2], v[:, ::-1])]
-        masks += [finite_mask(v), hard_guard(v), _all_nan(v)]
+        masks += [finite_mask(v), hard_guard(v), all_nan_mask(v)]
         copies = []
         for value in (src, np.nan, 0.0):
             got = v.copy()

@@ -4,7 +4,7 @@ values as the numpy expressions they replace (issue 15, batch speed)."""
 import numpy as np
 import pytest
 
-from markerfill.trial import copy_samples, finite_mask, zeros_to_missing
+from markerfill.trial import all_nan_mask, copy_samples, finite_mask, zeros_to_missing
 
 
 def _samples(shape, seed):
@@ -22,6 +22,7 @@ def test_finite_mask_is_isfinite_all(shape):
     for view in (a, a[::2], a[:, ::-1]):
         got = finite_mask(view)
         assert got.shape == view.shape[:2] and np.array_equal(got, np.isfinite(view).all(axis=2))
+        assert np.array_equal(all_nan_mask(view), np.isnan(view).all(axis=2))
 
 
 @pytest.mark.parametrize("shape", [(1, 1, 3), (40, 4, 3), (3001, 41, 3)])

@@ -1,5 +1,6 @@
 """numba's compiled kernels that give the bits of the NumPy code they stand for (the acceptance
-step's tables, the skeleton's distance sums): whether they run changes no fill, only its time.
+step's tables, the skeleton's distance sums, a trial's masks and masked copies): whether they
+run changes no fill, only its time.
 Imported only through :func:`markerfill.exact_kernels.get`, where numba is loaded already.
 Module-level functions, so that numba's on-disk cache holds them."""
 
@@ -11,6 +12,16 @@ import numpy as np
 # fastmath off (IEEE arithmetic in the order written, no fused multiply-add: NumPy's bits);
 # error_model="numpy": NaN and inf as NumPy gives them, no exception
 jit = numba.njit(cache=True, nogil=True, boundscheck=False, fastmath=False, error_model="numpy")
+#: helpers inlined into their callers in numba's own IR (LLVM keeps calls that return tuples)
+inline = numba.njit(inline="always", boundscheck=False, fastmath=False, error_model="numpy")
+
+
+@inline
+def _squared_distance(a0, a1, a2, b0, b1, b2):
+    """((a0 - b0)² + (a1 - b1)²) + (a2 - b2)²: the order in which
+    :func:`markerfill.constraints._distances` (and a sum over a last axis of three) adds them."""
+    x, y, z = a0 - b0, a1 - b1, a2 - b2
+    return (x * x + y * y) + z * z
 
 
 @jit
@@ -37,13 +48,7 @@ def grounded_columns(pos, obs, marker, rows, d, count, lo, hi, spread):
         r = rows[i]
         m0, m1, m2 = pos[r, marker, 0], pos[r, marker, 1], pos[r, marker, 2]
         for c in range(n):
-            x = pos[r, c, 0] - m0
-            v = x * x
-            y = pos[r, c, 1] - m1
-            v += y * y
-            z = pos[r, c, 2] - m2
-            v += z * z
-            d[i, c] = np.sqrt(v)
+            d[i, c] = np.sqrt(_squared_distance(pos[r, c, 0], pos[r, c, 1], pos[r, c, 2], m0, m1, m2))
     for i in range(n_rows):
         r = rows[i]
         for c in range(n):
@@ -92,13 +97,8 @@ def extent_and_steps(pos, obs, lo, hi, max_step):
                     if v > hi[a]:
                         hi[a] = v
                 if f > 0 and obs[f - 1, c]:
-                    x = pos[f, c, 0] - pos[f - 1, c, 0]
-                    s = x * x
-                    y = pos[f, c, 1] - pos[f - 1, c, 1]
-                    s += y * y
-                    z = pos[f, c, 2] - pos[f - 1, c, 2]
-                    s += z * z
-                    s = np.sqrt(s)
+                    s = np.sqrt(_squared_distance(pos[f, c, 0], pos[f, c, 1], pos[f, c, 2],
+                                                  pos[f - 1, c, 0], pos[f - 1, c, 1], pos[f - 1, c, 2]))
                     if s > max_step[c] and s < np.inf:  # (NaN and inf: not a step)
                         max_step[c] = s
 
@@ -122,13 +122,7 @@ def neighbour_ranges(pos, obs, sel, order, ok, d_lo, d_hi, n_both):
                 j = order[s, q]
                 if not (ok[s, q] and obs[f, j]):
                     continue
-                x = p0 - pos[f, j, 0]
-                v = x * x
-                y = p1 - pos[f, j, 1]
-                v += y * y
-                z = p2 - pos[f, j, 2]
-                v += z * z
-                dist = np.sqrt(v)
+                dist = np.sqrt(_squared_distance(p0, p1, p2, pos[f, j, 0], pos[f, j, 1], pos[f, j, 2]))
                 n_both[s, q] += 1
                 if d_lo[s, q] == d_lo[s, q] and (dist != dist or dist < d_lo[s, q]):
                     d_lo[s, q] = dist
@@ -158,12 +152,7 @@ def pair_sums(pos, rows, a, b, sums, seen_count):
                 x[m, k] = pos[f, m, k] if ok else 0.0
         for p in range(a.shape[0]):
             i0, i1 = a[p], b[p]
-            dx = x[i0, 0] - x[i1, 0]
-            d2 = dx * dx
-            dy = x[i0, 1] - x[i1, 1]
-            d2 += dy * dy
-            dz = x[i0, 2] - x[i1, 2]
-            d2 += dz * dz
+            d2 = _squared_distance(x[i0, 0], x[i0, 1], x[i0, 2], x[i1, 0], x[i1, 1], x[i1, 2])
             both = seen[i0] * seen[i1]
             d2 *= both
             sums[0, p] += both
@@ -172,7 +161,7 @@ def pair_sums(pos, rows, a, b, sums, seen_count):
 
 
 # -- a trial's (frames, markers) masks and masked copies: one pass over its samples ----------
-#: the tests of :func:`sample_test`
+#: the tests of :func:`sample_test`, in the order of :data:`markerfill.exact_kernels.SAMPLE_TESTS`
 ANY_NAN, ALL_NAN, ALL_FINITE, WITHIN = 0, 1, 2, 3
 
 
@@ -191,7 +180,8 @@ def sample_test(pos, kind, limit, out):
             elif kind == ALL_FINITE:
                 out[f, m] = np.isfinite(x) and np.isfinite(y) and np.isfinite(z)
             else:
-                out[f, m] = (x >= -limit and x <= limit) and (y >= -limit and y <= limit) and (z >= -limit and z <= limit)
+                out[f, m] = ((x >= -limit and x <= limit) and (y >= -limit and y <= limit)
+                             and (z >= -limit and z <= limit))
 
 
 @jit

@@ -39,13 +39,12 @@ from typing import Mapping, Sequence
 
 import numpy as np
 
-from . import exact_kernels
 from .constraints import (STEP_FACTOR, GroundedRanges, apply_constraints, check_edge_steps, check_grounded, check_piece,
                           column_counts, distances_to, hard_guard, linear_ramp,
                           observed_ranges, split_gap, spread_in_place, unobserved_runs)
 from .gaps import Gap, runs
 from .hermite import end_slope, inner_slope
-from .trial import copy_samples
+from .trial import all_nan_mask, copy_samples
 
 __all__ = ["Accepted", "Piece", "accept", "short_piece", "whole_frames_limit", "ERROR_BOUND_MM", "LEAVE_BOUND_MM", "MIN_PIECE",
            "WELL_OBSERVED"]
@@ -155,7 +154,7 @@ def accept(trial_mm, values: np.ndarray, gaps: Sequence[Gap], method, training=(
     if constraints:
         out.moved = apply_constraints(pos, values, gaps, constraints, ranges)
     ok = hard_guard(values) & miss
-    refused = miss & ~ok & ~_all_nan(values)  # given, but non-finite or out of range
+    refused = miss & ~ok & ~all_nan_mask(values)  # given, but non-finite or out of range
     copy_samples(values, np.nan, ~ok)  # what the hard guard refuses is never written
     # the context the checks see (observed samples and the fills so far) is ``values`` itself with
     # the observed samples written in (no third array of the trial's size: issue 15, memory); they
@@ -249,20 +248,6 @@ def _heavy_tables(pos: np.ndarray) -> bool:
     step can land on a higher point than the first build (2 000 frames x 82 markers: +0.04x)."""
     n = pos.shape[1]
     return pos.nbytes <= HEAVY_TABLES_MAX_BYTES and HEAVY_TABLES_SHARE * 40 * n * n > pos.nbytes
-
-
-def _all_nan(values: np.ndarray) -> np.ndarray:
-    """(frames, markers) bool: samples of ``values`` (frames, markers, 3) with every coordinate
-    NaN; one pass per coordinate (the values of ``isnan(values).all(axis=2)``)."""
-    kern = exact_kernels.get() if values.dtype == np.float64 else None
-    if kern is not None:  # (one pass over the samples)
-        out = np.empty(values.shape[:-1], bool)
-        kern.sample_test(values, kern.ALL_NAN, 0.0, out)
-        return out
-    out = np.isnan(values[..., 0])
-    out &= np.isnan(values[..., 1])
-    out &= np.isnan(values[..., 2])
-    return out
 
 
 def _prefer_interpolation(ctx, pos, conf, g: Gap, piece: Piece, rate: float, ranges, grounded,
@@ -669,11 +654,7 @@ def _fewer_predictors(trial_mm, pieces, method, training, ctx: np.ndarray | None
         flat = ctx.reshape(-1, 3)
         # the fills (what ctx holds at missing samples other than NaN), kept aside: only those
         # (most of a heavily missing trial's missing samples hold none; memory)
-        empty = np.isnan(ctx[..., 0])  # (coordinate by coordinate: (frames, markers) temporaries)
-        empty &= np.isnan(ctx[..., 1])
-        empty &= np.isnan(ctx[..., 2])
-        at = miss & ~empty
-        del empty
+        at = miss & ~all_nan_mask(ctx)
         aside = flat[at.reshape(-1)]
         at = np.packbits(at)  # (their places, 8 to a byte while the method runs: a short trial's peak)
         copy_samples(ctx, pos, miss)

@@ -282,17 +282,18 @@ def observed_ranges(positions: np.ndarray, usable: np.ndarray | None = None,
     kern = exact_kernels.get()  # (where numba is loaded: the same values in one pass, no block)
     if kern is not None:
         kern.extent_and_steps(pos, obs, lo, hi, max_step)
-    for b0, b1 in _frame_blocks(n_frames, n, overlap=1) if kern is None else ():
-        blk = np.where(obs[b0:b1, :, None], pos[b0:b1], np.nan)
-        ok = obs[b0:b1]
-        if ok.any():
-            # (fmin/fmax: the NaN of what is not seen left out; frames first, then markers: a
-            # reduction over both axes at once is ~3x slower, and min/max are exact in any order)
-            lo = np.minimum(lo, np.fmin.reduce(np.fmin.reduce(blk, axis=0), axis=0))
-            hi = np.maximum(hi, np.fmax.reduce(np.fmax.reduce(blk, axis=0), axis=0))
-        if b1 - b0 > 1:
-            max_step = np.maximum(max_step, _top_steps(blk))
-        del blk
+    else:
+        for b0, b1 in _frame_blocks(n_frames, n, overlap=1):
+            blk = np.where(obs[b0:b1, :, None], pos[b0:b1], np.nan)
+            ok = obs[b0:b1]
+            if ok.any():
+                # (fmin/fmax: the NaN of what is not seen left out; frames first, then markers: a
+                # reduction over both axes at once is ~3x slower, and min/max are exact in any order)
+                lo = np.minimum(lo, np.fmin.reduce(np.fmin.reduce(blk, axis=0), axis=0))
+                hi = np.maximum(hi, np.fmax.reduce(np.fmax.reduce(blk, axis=0), axis=0))
+            if b1 - b0 > 1:
+                max_step = np.maximum(max_step, _top_steps(blk))
+            del blk
     if not obs.any():
         lo, hi = np.full(3, -np.inf), np.full(3, np.inf)
     max_step = np.where(max_step >= 0, max_step, np.nan)
@@ -338,17 +339,19 @@ def observed_ranges(positions: np.ndarray, usable: np.ndarray | None = None,
         n_both = np.zeros(order.shape, dtype=np.int64)
         if kern is not None:
             kern.neighbour_ranges(pos, obs, sel, order, ok, d_lo, d_hi, n_both)
-        for b0, b1 in _frame_blocks(n_frames, n, width=order.size) if kern is None else ():
-            both = obs[b0:b1, sel, None] & obs[b0:b1][:, order] & ok[None]
-            d, tmp = _distances(lambda a, buf: np.subtract(pos[b0:b1, :, a][:, sel, None], pos[b0:b1, :, a][:, order],
-                                                           out=buf), (b1 - b0, *order.shape))
-            np.copyto(tmp, d)
-            np.copyto(tmp, np.inf, where=~both)
-            d_lo = np.minimum(d_lo, tmp.min(axis=0))
-            np.copyto(tmp, -np.inf, where=~both)
-            d_hi = np.maximum(d_hi, tmp.max(axis=0))
-            n_both += both.sum(axis=0)
-            del d, tmp, both
+        else:
+            for b0, b1 in _frame_blocks(n_frames, n, width=order.size):
+                both = obs[b0:b1, sel, None] & obs[b0:b1][:, order] & ok[None]
+                d, tmp = _distances(lambda a, buf: np.subtract(pos[b0:b1, :, a][:, sel, None],
+                                                               pos[b0:b1, :, a][:, order], out=buf),
+                                    (b1 - b0, *order.shape))
+                np.copyto(tmp, d)
+                np.copyto(tmp, np.inf, where=~both)
+                d_lo = np.minimum(d_lo, tmp.min(axis=0))
+                np.copyto(tmp, -np.inf, where=~both)
+                d_hi = np.maximum(d_hi, tmp.max(axis=0))
+                n_both += both.sum(axis=0)
+                del d, tmp, both
         good = ((n_both >= max(MIN_COMMON, MIN_COMMON_FRACTION * n_frames))
                 & (d_hi - d_lo <= RIGID_WIDTH * d_hi))
         neighbours[sel] = np.where(good, order, -1)
@@ -391,11 +394,9 @@ def hard_guard(values: np.ndarray) -> np.ndarray:
     """(…,) mask of samples (…, 3) mm that may be written at all: finite, within
     :data:`HARD_LIMIT_MM` of the origin."""
     v = np.asarray(values, dtype=float)
-    kern = exact_kernels.get() if v.ndim == 3 and v.shape[-1] == 3 else None
-    if kern is not None:  # (one pass, the same comparisons)
-        out = np.empty(v.shape[:-1], bool)
-        kern.sample_test(v, kern.WITHIN, HARD_LIMIT_MM, out)
-        return out
+    compiled = exact_kernels.sample_mask(v, "within", HARD_LIMIT_MM)  # (where numba is loaded: one pass)
+    if compiled is not None:
+        return compiled
     # two comparisons (False for NaN, and inf is beyond the limit): no float temporary of v's size;
     # one coordinate at a time (no (…, 3) boolean temporaries, no reduction over a last axis of 3)
     out = np.ones(v.shape[:-1], bool)

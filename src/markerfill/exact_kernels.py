@@ -29,6 +29,31 @@ def get():
     return _exact_compiled
 
 
+def for_samples(values: np.ndarray):
+    """:func:`get` for a (frames, markers, 3) float64 array of samples (the layout the sample
+    kernels take); None for any other array, or where numba is not loaded."""
+    if values.ndim != 3 or values.shape[-1] != 3 or values.dtype != np.float64:
+        return None
+    return get()
+
+
+#: the tests :func:`sample_mask` can make of each sample (see :func:`._exact_compiled.sample_test`)
+SAMPLE_TESTS = ("any_nan", "all_nan", "all_finite", "within")
+
+
+def sample_mask(values: np.ndarray, test: str, limit: float = 0.0) -> np.ndarray | None:
+    """The (frames, markers) bool mask of one of :data:`SAMPLE_TESTS` over the samples of
+    ``values`` (frames, markers, 3) in one compiled pass ("within": every coordinate in
+    [-limit, limit]); None where :func:`for_samples` gives no kernels (the caller's NumPy code,
+    the same values)."""
+    kern = for_samples(values)
+    if kern is None:
+        return None
+    out = np.empty(values.shape[:-1], bool)
+    kern.sample_test(values, SAMPLE_TESTS.index(test), limit, out)
+    return out
+
+
 def warm() -> None:
     """Run every exact kernel once on tiny arrays (where :func:`get` gives them), so that numba's
     machinery and their machine code are loaded before the first trial (a batch's fork server:
@@ -44,7 +69,7 @@ def warm() -> None:
                           tables[:1, :1], tables[1:2, :1], np.zeros((1, 1), dtype=np.int64))
     pair = np.zeros(1, dtype=np.intp)
     kern.pair_sums(pos, np.arange(2), pair, pair + 1, np.zeros((3, 2)), np.zeros(2, dtype=np.int64))
-    for kind in (kern.ANY_NAN, kern.ALL_NAN, kern.ALL_FINITE, kern.WITHIN):
+    for kind in range(len(SAMPLE_TESTS)):
         kern.sample_test(pos, kind, 1.0, obs)
     kern.copy_where(pos, pos.copy(), obs)
     kern.fill_where(pos, 0.0, obs)

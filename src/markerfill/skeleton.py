@@ -231,42 +231,43 @@ def distance_stats(positions: np.ndarray, *, chunk: int | None = None, pairs: np
     kern = exact_kernels.get()  # (where numba is loaded: the same sums in one pass, no block)
     if kern is not None:
         kern.pair_sums(pos, np.arange(n_frames) if sample is None else sample, a, b, sums, seen_count)
-    for start in range(0, n_frames, chunk) if kern is None else ():
-        part = pos[start:start + chunk] if sample is None else pos[sample[start:start + chunk]]
-        seen = observed_mask(part)  # (one pass per coordinate: the same mask)
-        seen_count += seen.sum(axis=0)
-        rows = part.shape[0]
-        # the block by coordinate planes (rows, markers), missing samples zeroed: the pairs'
-        # coordinates are then gathered along a contiguous axis (np.take, ~2x faster than
-        # p[:, a, k] on (rows, markers, 3); the same values, so the same bits: issue 15, speed)
-        planes = np.empty((3, rows, n_markers))
-        for k in range(3):
-            np.copyto(planes[k], part[:, :, k])
-            np.copyto(planes[k], 0.0, where=~seen)
-        del part
-        o = seen.astype(np.float64)
-        blk = np.zeros((3, rows + 1, width))
-        blk[:, 0] = sums
-        d2 = blk[2, 1:, :a.size]
-        at_a, at_b = np.empty((rows, a.size)), np.empty((rows, a.size))
-        for k in range(3):
-            np.take(planes[k], a, axis=1, out=at_a, mode="clip")  # (valid indices: "clip" only
-            np.take(planes[k], b, axis=1, out=at_b, mode="clip")  # spares take a buffered copy)
-            np.subtract(at_a, at_b, out=at_a)
-            np.multiply(at_a, at_a, out=at_a)
-            d2 += at_a
-        del planes
-        both = blk[0, 1:, :a.size]
-        np.multiply(np.take(o, a, axis=1, out=at_a, mode="clip"), np.take(o, b, axis=1, out=at_b, mode="clip"),
-                    out=both)
-        del at_a, at_b
-        d2 *= both  # zero unless both markers are observed
-        np.sqrt(d2, out=blk[1, 1:, :a.size])
-        for i in range(3):
-            sums[i] = blk[i].sum(axis=0)
-        # the block's arrays, before the next block's (its views included) and before the
-        # (markers, markers) ones (a tiny trial's peak memory)
-        del blk, o, seen, d2, both
+    else:
+        for start in range(0, n_frames, chunk):
+            part = pos[start:start + chunk] if sample is None else pos[sample[start:start + chunk]]
+            seen = observed_mask(part)  # (one pass per coordinate: the same mask)
+            seen_count += seen.sum(axis=0)
+            rows = part.shape[0]
+            # the block by coordinate planes (rows, markers), missing samples zeroed: the pairs'
+            # coordinates are then gathered along a contiguous axis (np.take, ~2x faster than
+            # p[:, a, k] on (rows, markers, 3); the same values, so the same bits: issue 15, speed)
+            planes = np.empty((3, rows, n_markers))
+            for k in range(3):
+                np.copyto(planes[k], part[:, :, k])
+                np.copyto(planes[k], 0.0, where=~seen)
+            del part
+            o = seen.astype(np.float64)
+            blk = np.zeros((3, rows + 1, width))
+            blk[:, 0] = sums
+            d2 = blk[2, 1:, :a.size]
+            at_a, at_b = np.empty((rows, a.size)), np.empty((rows, a.size))
+            for k in range(3):
+                np.take(planes[k], a, axis=1, out=at_a, mode="clip")  # (valid indices: "clip" only
+                np.take(planes[k], b, axis=1, out=at_b, mode="clip")  # spares take a buffered copy)
+                np.subtract(at_a, at_b, out=at_a)
+                np.multiply(at_a, at_a, out=at_a)
+                d2 += at_a
+            del planes
+            both = blk[0, 1:, :a.size]
+            np.multiply(np.take(o, a, axis=1, out=at_a, mode="clip"), np.take(o, b, axis=1, out=at_b, mode="clip"),
+                        out=both)
+            del at_a, at_b
+            d2 *= both  # zero unless both markers are observed
+            np.sqrt(d2, out=blk[1, 1:, :a.size])
+            for i in range(3):
+                sums[i] = blk[i].sum(axis=0)
+            # the block's arrays, before the next block's (its views included) and before the
+            # (markers, markers) ones (a tiny trial's peak memory)
+            del blk, o, seen, d2, both
     pairs, total, total_sq = sums[0, :a.size], sums[1, :a.size], sums[2, :a.size]
     count = np.rint(_symmetric(pairs, a, b, n_markers)).astype(np.int64)
     np.fill_diagonal(count, seen_count)

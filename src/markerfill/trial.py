@@ -89,14 +89,6 @@ def unique_labels(labels: Iterable[str]) -> tuple[list[str], dict[str, str]]:
 _MASK_ROWS = 8192
 
 
-def _samples_kernel(values: np.ndarray) -> Any:
-    """:mod:`markerfill.exact_kernels` for a (frames, markers, 3) float64 array, where numba is
-    loaded (one pass over its samples instead of several; the same values); else None."""
-    if values.ndim != 3 or values.shape[-1] != 3 or values.dtype != np.float64:
-        return None
-    return exact_kernels.get()
-
-
 def missing_mask(positions: np.ndarray) -> np.ndarray:
     """Boolean (frames, markers) of ``positions`` (frames, markers, 3): True where a sample is
     missing (any coordinate NaN); the values of ``isnan(positions).any(axis=2)``.
@@ -108,11 +100,9 @@ def missing_mask(positions: np.ndarray) -> np.ndarray:
     positions = np.asarray(positions)
     if positions.ndim < 2:  # one sample: a bool
         return np.isnan(positions).any(axis=-1)
-    kern = _samples_kernel(positions)
-    if kern is not None:
-        out = np.empty(positions.shape[:-1], bool)
-        kern.sample_test(positions, kern.ANY_NAN, 0.0, out)
-        return out
+    compiled = exact_kernels.sample_mask(positions, "any_nan")  # (where numba is loaded: one pass)
+    if compiled is not None:
+        return compiled
     if positions.shape[0] <= _MASK_ROWS:
         return _missing_block(positions)
     out = np.empty(positions.shape[:-1], bool)
@@ -132,14 +122,26 @@ def finite_mask(values: np.ndarray) -> np.ndarray:
     coordinates are finite; the values of ``isfinite(values).all(axis=2)`` one coordinate plane
     at a time, without its (frames, markers, 3) temporary and its slow reduction over a last axis
     of three."""
-    kern = _samples_kernel(values)
-    if kern is not None:
-        out = np.empty(values.shape[:-1], bool)
-        kern.sample_test(values, kern.ALL_FINITE, 0.0, out)
-        return out
-    out = np.isfinite(values[..., 0])
+    return _every_coordinate(values, np.isfinite, "all_finite")
+
+
+def all_nan_mask(values: np.ndarray) -> np.ndarray:
+    """Boolean (frames, markers) of ``values`` (frames, markers, 3): True where every coordinate
+    is NaN (a sample not given at all); the values of ``isnan(values).all(axis=2)`` one coordinate
+    plane at a time."""
+    return _every_coordinate(values, np.isnan, "all_nan")
+
+
+def _every_coordinate(values: np.ndarray, ufunc: np.ufunc, test: str) -> np.ndarray:
+    """(frames, markers) bool: ``ufunc`` true of every coordinate of each sample of ``values``
+    (frames, markers, 3), one plane at a time; or the exact kernels' ``test`` (the same values,
+    one pass, where numba is loaded)."""
+    compiled = exact_kernels.sample_mask(values, test)
+    if compiled is not None:
+        return compiled
+    out = ufunc(values[..., 0])
     for a in range(1, values.shape[-1]):
-        out &= np.isfinite(values[..., a])
+        out &= ufunc(values[..., a])
     return out
 
 
@@ -150,7 +152,7 @@ def copy_samples(dst: np.ndarray, src: np.ndarray | float, where: np.ndarray) ->
     mask over a last axis of three element by element, ~1.7x slower on a trial than three copies
     against the (frames, markers) mask itself (issue 15, batch); the same values, and no
     temporary."""
-    kern = _samples_kernel(dst)
+    kern = exact_kernels.for_samples(dst)  # (where numba is loaded: one pass)
     if not isinstance(src, np.ndarray) or src.ndim == 0:  # a value
         if kern is not None:
             kern.fill_where(dst, float(src), where)
